@@ -1,0 +1,31 @@
+//! # bgn-ensemble
+//!
+//! The original Barrett–Garcke–Nürnberg parametric finite element method for
+//! curve-shortening (mean curvature) flow of closed plane curves, for thousands of curves
+//! at once, on the GPU (wgpu) and on the CPU. The mathematics is in `shared/SPEC.md` and
+//! the paper `shared/paper/bgn-convergence.tex`; equation names in comments are the
+//! paper's labels.
+//!
+//! Layout:
+//! - [`curve`], [`shapes`]: ragged batches of polygons and the initial curve families;
+//! - [`cpu`]: CPU ports of the WGSL kernels (`assemble`, `solve`, `update`), the reference;
+//! - [`scheme`]: one BGN step of one curve, built from those kernels;
+//! - [`solver`]: the [`solver::Solver`] API over all backends;
+//! - [`diagnostics`]: area, length, mesh ratio, curvature, manifold distance.
+
+pub mod cpu;
+pub mod curve;
+pub mod diagnostics;
+pub mod error;
+pub mod real;
+pub mod scheme;
+pub mod shapes;
+pub mod solver;
+pub mod status;
+
+pub use curve::Batch;
+pub use error::{Error, Result};
+pub use real::{Precision, Real};
+pub use shapes::Shape;
+pub use solver::{Backend, CurveParams, Ensemble, RunConfig, Solver};
+pub use status::Status;

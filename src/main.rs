@@ -1,0 +1,7 @@
+//! `bgn`: the command-line front end of bgn-ensemble. See README.md.
+
+mod cli;
+
+fn main() -> std::process::ExitCode {
+    cli::main()
+}
