@@ -11,12 +11,14 @@
 //! - [`cpu`]: CPU ports of the WGSL kernels (`assemble`, `solve`, `update`), the reference;
 //! - [`scheme`]: one BGN step of one curve, built from those kernels;
 //! - [`solver`]: the [`solver::Solver`] API over all backends;
-//! - [`diagnostics`]: area, length, mesh ratio, curvature, manifold distance.
+//! - [`diagnostics`]: area, length, mesh ratio, curvature, manifold distance;
+//! - [`gpu`]: the wgpu backend (WGSL kernels in `shaders/`).
 
 pub mod cpu;
 pub mod curve;
 pub mod diagnostics;
 pub mod error;
+pub mod gpu;
 pub mod real;
 pub mod scheme;
 pub mod shapes;

@@ -333,11 +333,8 @@ impl Solver {
             (Backend::Reference, Precision::F32) => Box::new(ReferenceEngine::<f32>::new(false)),
             (Backend::Cpu, Precision::F64) => Box::new(ReferenceEngine::<f64>::new(true)),
             (Backend::Cpu, Precision::F32) => Box::new(ReferenceEngine::<f32>::new(true)),
-            (Backend::Gpu, _) => {
-                return Err(Error::Unsupported(
-                    "the GPU backend is not built yet; use --backend cpu".into(),
-                ));
-            }
+            (Backend::Gpu, Precision::F64) => Box::new(crate::gpu::GpuEngine::<f64>::new()?),
+            (Backend::Gpu, Precision::F32) => Box::new(crate::gpu::GpuEngine::<f32>::new()?),
         };
         Ok(Solver {
             backend,

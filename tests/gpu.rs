@@ -1,0 +1,698 @@
+//! The GPU backend against its CPU ports (issue 3). Every kernel is compared with the CPU
+//! port of the same name on the same input; whole runs are compared with the reference
+//! engine. Every tolerance is derived in a comment.
+//!
+//! Under `CI=true` a missing adapter (or a missing f64 feature) fails these tests; outside
+//! CI they print a loud skip. All tests share one device (pipelines compile once per
+//! binary on lavapipe), and every GPU call sits in validation/out-of-memory error scopes
+//! (inside the engine, plus [`scoped`] here), so a validation error fails the test.
+
+#![allow(
+    clippy::needless_range_loop,
+    reason = "node loops read like the kernels"
+)]
+
+use std::sync::Arc;
+
+use bgn_ensemble::cpu::update::{Limits, StepDiagnostics};
+use bgn_ensemble::cpu::{assemble, solve, update};
+use bgn_ensemble::curve::Batch;
+use bgn_ensemble::gpu::context::ErrorScope;
+use bgn_ensemble::gpu::shaders::Kernel;
+use bgn_ensemble::gpu::{GpuContext, GpuEngine};
+use bgn_ensemble::solver::{CurveParams, CurveState, Engine, Ensemble, RunConfig, Solver};
+use bgn_ensemble::{Backend, Precision, Real, Shape, Status};
+use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::{Rng, SeedableRng};
+
+// ---------------------------------------------------------------------------------------
+// Device and helpers
+
+/// The shared context, or `None` (with a loud message) when there is no adapter outside CI.
+fn context(need_f64: bool) -> Option<Arc<GpuContext>> {
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1");
+    match GpuContext::shared() {
+        Ok(ctx) => {
+            if need_f64 && !ctx.has_f64 {
+                assert!(!ci, "CI: adapter {} has no SHADER_F64", ctx.adapter_name());
+                eprintln!("SKIPPED: adapter {} has no SHADER_F64", ctx.adapter_name());
+                return None;
+            }
+            eprintln!("adapter: {}", ctx.adapter_name());
+            Some(ctx)
+        }
+        Err(e) => {
+            assert!(!ci, "CI: no GPU adapter: {e}");
+            eprintln!("\n*** SKIPPED: no GPU adapter: {e} ***\n");
+            None
+        }
+    }
+}
+
+/// Runs `f` inside validation/out-of-memory error scopes; a GPU error fails the test.
+fn scoped<R>(ctx: &GpuContext, what: &str, f: impl FnOnce() -> R) -> R {
+    let scope = ErrorScope::push(&ctx.device);
+    let r = f();
+    scope.pop(what).unwrap();
+    r
+}
+
+fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64)
+}
+
+/// A seeded random ragged batch: star-shaped curves with random shape, size and centre,
+/// with the given node counts.
+fn random_batch(seed: u64, nodes: &[usize]) -> Batch<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut b = Batch::new();
+    for &n in nodes {
+        let shape = Shape::Star {
+            seed: rng.next_u64(),
+            modes: 1 + (rng.next_u64() % 6) as u32,
+            amplitude: uniform(&mut rng, 0.0, 0.4),
+        };
+        let scale = uniform(&mut rng, 0.5, 2.0);
+        let c = [uniform(&mut rng, -2.0, 2.0), uniform(&mut rng, -2.0, 2.0)];
+        let p: Vec<[f64; 2]> = shape
+            .sample(n)
+            .iter()
+            .map(|q| [c[0] + scale * q[0], c[1] + scale * q[1]])
+            .collect();
+        b.push(&p).unwrap();
+    }
+    b
+}
+
+/// Node counts from 3 to 1024 mixed: small, odd, non-powers of two, powers of two, and
+/// random ones.
+fn mixed_nodes(seed: u64, random: usize) -> Vec<usize> {
+    let mut v = vec![
+        3, 4, 5, 7, 16, 31, 64, 100, 127, 256, 257, 511, 1000, 1023, 1024,
+    ];
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    for _ in 0..random {
+        v.push(3 + (rng.next_u64() % 1022) as usize);
+    }
+    v
+}
+
+/// Largest `|a - b|` over a batch relative to the largest `|b|` (the polygons' scale).
+fn max_rel_dev<A: Real, B: Real>(a: &[[A; 2]], b: &[[B; 2]]) -> f64 {
+    let mut dev = 0.0f64;
+    let mut scale = 0.0f64;
+    for (p, q) in a.iter().zip(b) {
+        for c in 0..2 {
+            let d = (p[c].f64() - q[c].f64()).abs();
+            assert!(!d.is_nan(), "NaN in a compared position");
+            dev = dev.max(d);
+            scale = scale.max(q[c].f64().abs());
+        }
+    }
+    dev / scale
+}
+
+/// `A v` for the periodic block-tridiagonal matrix in the `assemble` layout.
+fn matvec(diag: &[[f64; 4]], v: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let n = diag.len();
+    (0..n)
+        .map(|j| {
+            let (p, q) = ((j + n - 1) % n, (j + 1) % n);
+            let (dj, an) = (diag[j], diag[q][3]);
+            [
+                dj[0] * v[j][0] + dj[1] * v[j][1] - dj[3] * v[p][0] - an * v[q][0],
+                dj[1] * v[j][0] + dj[2] * v[j][1] - dj[3] * v[p][1] - an * v[q][1],
+            ]
+        })
+        .collect()
+}
+
+fn norm(v: &[[f64; 2]]) -> f64 {
+    v.iter()
+        .map(|p| p[0] * p[0] + p[1] * p[1])
+        .sum::<f64>()
+        .sqrt()
+}
+
+/// Estimates `lambda_max` and `lambda_min` of the SPD system by power iteration on `A`
+/// and on `A^{-1}` (with the CPU solve); 60 iterations give both to a few per cent,
+/// which is all a tolerance needs.
+fn extreme_eigenvalues(diag: &[[f64; 4]]) -> (f64, f64) {
+    let n = diag.len();
+    let mut rng = ChaCha8Rng::seed_from_u64(n as u64);
+    let start: Vec<[f64; 2]> = (0..n)
+        .map(|_| [uniform(&mut rng, -1.0, 1.0), uniform(&mut rng, -1.0, 1.0)])
+        .collect();
+    let mut v = start.clone();
+    let mut lmax = 0.0;
+    for _ in 0..60 {
+        let w = matvec(diag, &v);
+        lmax = norm(&w) / norm(&v);
+        let s = 1.0 / norm(&w);
+        v = w.iter().map(|p| [p[0] * s, p[1] * s]).collect();
+    }
+    let mut v = start;
+    let mut inv_lmin = 0.0;
+    let (mut sinv, mut z, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+    for _ in 0..60 {
+        solve::solve(diag, &v, &mut sinv, &mut z, &mut d).unwrap();
+        inv_lmin = norm(&d) / norm(&v);
+        let s = 1.0 / norm(&d);
+        v = d.iter().map(|p| [p[0] * s, p[1] * s]).collect();
+    }
+    (lmax, 1.0 / inv_lmin)
+}
+
+fn ensemble(batch: Batch<f64>, params: Vec<CurveParams>) -> Ensemble {
+    Ensemble::new(batch, params).unwrap()
+}
+
+/// `tau = min(h^2, cap)` and `steps` for every curve.
+fn params_h2(batch: &Batch<f64>, cap: f64, steps: u64) -> Vec<CurveParams> {
+    (0..batch.len())
+        .map(|i| {
+            let h = 1.0 / batch.nodes(i) as f64;
+            CurveParams {
+                tau: (h * h).min(cap),
+                steps,
+            }
+        })
+        .collect()
+}
+
+/// Runs an ensemble on `backend` to its end; returns the final ensemble.
+fn run(backend: Backend, precision: Precision, mut ens: Ensemble) -> Ensemble {
+    let mut solver = Solver::new(backend, precision).unwrap();
+    solver.run(&mut ens, &RunConfig::default()).unwrap();
+    ens
+}
+
+// ---------------------------------------------------------------------------------------
+// Every kernel against its CPU port, one step, f64
+
+#[test]
+fn kernels_match_cpu_ports_f64_on_a_random_ragged_batch() {
+    let Some(ctx) = context(true) else { return };
+    let nodes = mixed_nodes(11, 10);
+    let batch = random_batch(7, &nodes);
+    let params = params_h2(&batch, 1e-3, 5);
+    let ens = ensemble(batch.clone(), params.clone());
+    let limits = Limits::default();
+    let mut gpu = GpuEngine::<f64>::with_context(ctx.clone()).unwrap();
+    let eps = f64::EPSILON;
+    let (x0, assembled, solved) = scoped(&ctx, "one step kernel by kernel", || {
+        gpu.load(&ens, &limits).unwrap();
+        gpu.set_stops(&vec![1; ens.len()]).unwrap();
+        gpu.run_kernel(Kernel::Assemble).unwrap();
+        let a = gpu.scratch().unwrap();
+        gpu.run_kernel(Kernel::Solve).unwrap();
+        let s = gpu.scratch().unwrap();
+        gpu.run_kernel(Kernel::Update).unwrap();
+        (a.x.clone(), a, s)
+    });
+    assert_eq!(x0, batch.points(), "upload is exact in f64");
+    let mut states = ens.states.clone();
+    gpu.read_states(&mut states).unwrap();
+    let mut after = batch.clone();
+    gpu.positions(&mut after).unwrap();
+
+    let (mut worst_assemble, mut worst_solve, mut worst_update) = (0.0f64, 0.0f64, 0.0f64);
+    for i in 0..batch.len() {
+        let r = batch.offsets()[i] as usize..batch.offsets()[i + 1] as usize;
+        let n = r.len();
+        let tau = params[i].tau;
+
+        // assemble: each entry is a handful of flops on O(1) data, so it is within a few
+        // ulps of the entry's scale (|D| for diag, the unit tangents for rhs; the rhs is
+        // a difference of unit vectors and may cancel). 16 eps covers sqrt, division and
+        // the sums, with room for a different but correctly rounded order.
+        let (mut diag, mut rhs) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+        assemble::assemble(batch.curve(i), tau, &mut diag, &mut rhs);
+        for j in 0..n {
+            let (g, c) = (assembled.diag[r.start + j], diag[j]);
+            let scale = c[0].abs() + c[2].abs();
+            for k in 0..3 {
+                let e = (g[k] - c[k]).abs() / scale;
+                worst_assemble = worst_assemble.max(e);
+                assert!(
+                    e <= 16.0 * eps,
+                    "curve {i} node {j} diag[{k}]: {} vs {} ({e:e})",
+                    g[k],
+                    c[k]
+                );
+            }
+            let e = (g[3] - c[3]).abs() / c[3];
+            assert!(
+                e <= 16.0 * eps,
+                "curve {i} node {j} a_j: {} vs {}",
+                g[3],
+                c[3]
+            );
+            for k in 0..2 {
+                let e = (assembled.rhs[r.start + j][k] - rhs[j][k]).abs();
+                worst_assemble = worst_assemble.max(e);
+                assert!(e <= 16.0 * eps, "curve {i} node {j} rhs[{k}]: {e:e}");
+            }
+        }
+
+        // solve on the GPU's own system: both are the same backward-stable elimination
+        // with different rounding, so each is within cond(A) * c J eps of the exact
+        // solution (relative); their difference is bounded by twice that. c = 4 for the
+        // few flops per node and entry; cond(A) from power iteration.
+        let gdiag = &assembled.diag[r.clone()];
+        let grhs = &assembled.rhs[r.clone()];
+        let (mut sinv, mut z, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+        solve::solve(gdiag, grhs, &mut sinv, &mut z, &mut d).unwrap();
+        let (lmax, lmin) = extreme_eigenvalues(gdiag);
+        let cond = lmax / lmin;
+        let gd = &solved.d[r.clone()];
+        let diff: Vec<[f64; 2]> = gd
+            .iter()
+            .zip(&d)
+            .map(|(a, b)| [a[0] - b[0], a[1] - b[1]])
+            .collect();
+        let e = norm(&diff) / norm(&d);
+        let bound = 2.0 * cond * 4.0 * n as f64 * eps;
+        worst_solve = worst_solve.max(e);
+        assert!(
+            e <= bound,
+            "curve {i} (J={n}): solve differs by {e:e} > {bound:e} (cond {cond:e})"
+        );
+
+        // update on the GPU's own x and d: x + d is one correctly rounded add (exact
+        // agreement up to 1 ulp); the diagnostics are sums of n terms (error <= n eps
+        // times the sum of |terms|, twice for two implementations).
+        let mut x = batch.curve(i).to_vec();
+        let cd: StepDiagnostics<f64> = update::update(&mut x, gd, tau);
+        let e = max_rel_dev(after.curve(i), &x);
+        assert!(e <= 2.0 * eps, "curve {i}: x + d differs by {e:e}");
+        let s = &states[i];
+        let tol = 2.0 * n as f64 * eps;
+        let area_scale: f64 = (0..n)
+            .map(|j| {
+                let (a, b) = (x[(j + n - 1) % n], x[j]);
+                (a[0] * b[1]).abs() + (a[1] * b[0]).abs()
+            })
+            .sum::<f64>()
+            / 2.0;
+        let checks = [
+            ("area", s.area, cd.area, area_scale),
+            ("length", s.length, cd.length, cd.length),
+            ("min_edge", s.min_edge, cd.min_edge, cd.min_edge),
+            ("max_edge", s.max_edge, cd.max_edge, cd.max_edge),
+        ];
+        for (what, g, c, scale) in checks {
+            let e = (g - c).abs() / scale;
+            worst_update = worst_update.max(e);
+            assert!(e <= tol, "curve {i}: {what} {g} vs {c} ({e:e} > {tol:e})");
+        }
+        // kappa_j = -(d.w)/(tau l): a 2-term dot product and a division on the same data.
+        let e = (s.max_curvature - cd.max_curvature).abs() / cd.max_curvature;
+        assert!(
+            e <= 1e3 * eps,
+            "curve {i}: max_curvature {} vs {}",
+            s.max_curvature,
+            cd.max_curvature
+        );
+        assert_eq!((s.step, s.status), (1, Status::Running), "curve {i}");
+    }
+    eprintln!(
+        "one step, f64 GPU vs CPU port: assemble {worst_assemble:.2e} (of the entry scale), \
+         solve {worst_solve:.2e} (relative), update diagnostics {worst_update:.2e}"
+    );
+}
+
+/// Per-curve residual of the GPU solve against the GPU-assembled system.
+#[test]
+fn gpu_solve_residuals_are_at_roundoff() {
+    for precision in [Precision::F64, Precision::F32] {
+        let Some(ctx) = context(precision == Precision::F64) else {
+            continue;
+        };
+        let nodes = mixed_nodes(5, 5);
+        let batch = random_batch(3, &nodes);
+        let ens = ensemble(batch.clone(), params_h2(&batch, 1e-3, 1));
+        let (diag, rhs, d) = match precision {
+            Precision::F64 => residual_data::<f64>(&ctx, &ens),
+            Precision::F32 => residual_data::<f32>(&ctx, &ens),
+        };
+        let eps = precision.epsilon();
+        let mut worst = 0.0f64;
+        for i in 0..batch.len() {
+            let r = batch.offsets()[i] as usize..batch.offsets()[i + 1] as usize;
+            let n = r.len();
+            let ad = matvec(&diag[r.clone()], &d[r.clone()]);
+            let res: Vec<[f64; 2]> = ad
+                .iter()
+                .zip(&rhs[r.clone()])
+                .map(|(a, b)| [a[0] - b[0], a[1] - b[1]])
+                .collect();
+            let rel = norm(&res) / norm(&rhs[r.clone()]);
+            // Backward stability: ||A d - b|| <= c n eps ||A|| ||d|| (c = 8 for the flops
+            // per node and the Schur step), so the residual relative to ||b|| is at most
+            // c n eps ||A|| ||d|| / ||b|| <= c n eps cond(A).
+            let (lmax, _) = extreme_eigenvalues(&diag[r.clone()]);
+            let bound = 8.0 * n as f64 * eps * lmax * norm(&d[r.clone()]) / norm(&rhs[r.clone()]);
+            worst = worst.max(rel);
+            assert!(
+                rel <= bound,
+                "{precision} curve {i} (J={n}): ||Ad-b||/||b|| = {rel:e} > {bound:e}"
+            );
+        }
+        eprintln!("{precision}: worst per-curve ||A d - b|| / ||b|| of the GPU solve: {worst:.2e}");
+    }
+}
+
+/// `(diag, rhs, d)` of a batch, in f64.
+type System = (Vec<[f64; 4]>, Vec<[f64; 2]>, Vec<[f64; 2]>);
+
+fn residual_data<T: Real>(ctx: &Arc<GpuContext>, ens: &Ensemble) -> System {
+    let mut gpu = GpuEngine::<T>::with_context(ctx.clone()).unwrap();
+    let s = scoped(ctx, "assemble + solve", || {
+        gpu.load(ens, &Limits::default()).unwrap();
+        gpu.set_stops(&vec![1; ens.len()]).unwrap();
+        gpu.run_kernel(Kernel::Assemble).unwrap();
+        gpu.run_kernel(Kernel::Solve).unwrap();
+        gpu.scratch().unwrap()
+    });
+    let f4 = |v: &[[T; 4]]| v.iter().map(|p| p.map(|c| c.f64())).collect();
+    let f2 = |v: &[[T; 2]]| v.iter().map(|p| p.map(|c| c.f64())).collect();
+    (f4(&s.diag), f2(&s.rhs), f2(&s.d))
+}
+
+// ---------------------------------------------------------------------------------------
+// Whole runs against the reference engine
+
+/// 1000 steps in f64. One step agrees to ~cond * J eps ~ 1e-12 (test above); the flow is
+/// stable (normal perturbations decay, tangential ones are neutral), so differences grow
+/// at most linearly: 1000 * 1e-12 = 1e-9.
+#[test]
+fn thousand_steps_f64_match_reference() {
+    let Some(ctx) = context(true) else { return };
+    let mut batch = Batch::new();
+    batch.push(&Shape::paper_flower().sample(256)).unwrap();
+    let random = random_batch(21, &mixed_nodes(2, 5));
+    for c in random.iter() {
+        batch.push(c).unwrap();
+    }
+    let ens = ensemble(batch.clone(), params_h2(&batch, 2e-4, 1000));
+    let gpu = scoped(&ctx, "1000 steps", || {
+        run(Backend::Gpu, Precision::F64, ens.clone())
+    });
+    let cpu = run(Backend::Reference, Precision::F64, ens);
+    let mut worst = 0.0f64;
+    for i in 0..batch.len() {
+        assert_eq!(gpu.states[i].status, cpu.states[i].status, "curve {i}");
+        assert_eq!(gpu.states[i].step, cpu.states[i].step, "curve {i}");
+        let e = max_rel_dev(gpu.batch.curve(i), cpu.batch.curve(i));
+        worst = worst.max(e);
+        assert!(
+            e <= 1e-9,
+            "curve {i} (J={}): {e:e} after 1000 steps",
+            batch.nodes(i)
+        );
+    }
+    assert_eq!(gpu.states[0].status, Status::Done);
+    eprintln!(
+        "1000 steps f64: worst GPU vs reference relative deviation {worst:.2e} (flower: {:.2e})",
+        max_rel_dev(gpu.batch.curve(0), cpu.batch.curve(0))
+    );
+}
+
+/// f32 on the GPU against f64 on the CPU, paper's flower at h = 2^-8, tau = h^2, to
+/// T = 13/128 (6656 steps).
+#[test]
+fn f32_gpu_error_on_the_paper_flower_at_h_2_pow_minus_8() {
+    let Some(ctx) = context(false) else { return };
+    let n = 256;
+    let h = 1.0 / n as f64;
+    let mut batch = Batch::new();
+    batch.push(&Shape::paper_flower().sample(n)).unwrap();
+    let p = CurveParams::new(h * h, 13.0 / 128.0).unwrap();
+    assert_eq!(p.steps, 6656);
+    let one = ensemble(batch.clone(), vec![CurveParams { steps: 1, ..p }]);
+    let full = ensemble(batch, vec![p]);
+    let (g1, gm) = scoped(&ctx, "f32 flower", || {
+        (
+            run(Backend::Gpu, Precision::F32, one.clone()),
+            run(Backend::Gpu, Precision::F32, full.clone()),
+        )
+    });
+    let c1 = run(Backend::Reference, Precision::F64, one);
+    let cm = run(Backend::Reference, Precision::F64, full);
+    let e1 = max_rel_dev(g1.batch.curve(0), c1.batch.curve(0));
+    let em = max_rel_dev(gm.batch.curve(0), cm.batch.curve(0));
+    // Discrete L2(I) norm (h sum |.|^2)^(1/2) of the deviation, the norm of the L2 column.
+    let l2 = |a: &[[f64; 2]], b: &[[f64; 2]]| {
+        (h * a
+            .iter()
+            .zip(b)
+            .map(|(p, q)| (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2))
+            .sum::<f64>())
+        .sqrt()
+    };
+    let dev_l2 = l2(gm.batch.curve(0), cm.batch.curve(0));
+    eprintln!(
+        "f32 GPU vs f64 CPU, flower J=256: max node deviation {e1:.2e} after 1 step, {em:.2e} after 6656 steps; L2(I) {dev_l2:.2e}"
+    );
+    assert_eq!(gm.states[0].status, Status::Done);
+    // One step: positions are rounded to f32 on upload (eps/2 ~ 6e-8 relative) and the
+    // increment (~tau |kappa| ~ 3e-5) carries cond * eps relative error on top. Measured
+    // on lavapipe: 1.0e-7. 4 eps = 4.8e-7 allows for the increment's own error.
+    assert!(e1 <= 4.0 * f32::EPSILON as f64, "1 step: {e1:e}");
+    // 6656 steps: measured 3.95e-5 on lavapipe (PLATFORM.md's independent f32
+    // implementation: 3.6e-5). The rounding of x + d each step (eps |x|) accumulates
+    // along the curve, with the tangential conditioning ~1/h^2 making it grow faster than
+    // the step count; another compiler's rounding sequence gives a different but similar
+    // number. A factor 2 over the measurement allows that and still fails on a kernel
+    // that loses a digit.
+    const MEASURED: f64 = 3.95e-5;
+    assert!(em <= 2.0 * MEASURED, "6656 steps: {em:e}");
+}
+
+// ---------------------------------------------------------------------------------------
+// Failure isolation, large ragged batches, chunking
+
+fn isolation_case(precision: Precision, ctx: &GpuContext) {
+    let nodes = [12, 40, 7, 100, 33, 64];
+    let clean = random_batch(31, &nodes);
+    // Poison 1: a NaN node. Poison 2: an edge of 1e-7 of the mean edge (collapsed).
+    let mut nan = Shape::paper_flower().sample(50);
+    nan[17][1] = f64::NAN;
+    let mut tiny = Shape::paper_ellipse().sample(30);
+    tiny[5] = [tiny[4][0] + 1e-8, tiny[4][1]];
+    // Not poison but a curve that ends early: a small circle that goes extinct after a
+    // few dozen steps (R^2 = R0^2 - 2t falls below the threshold area 4 pi tau / pi).
+    let small = Shape::Circle {
+        radius: 0.02,
+        centre: [3.0, 0.0],
+    }
+    .sample(16);
+    let mut poisoned = Batch::new();
+    for (k, c) in clean.iter().enumerate() {
+        if k == 2 {
+            poisoned.push_unchecked(&nan);
+        }
+        if k == 4 {
+            poisoned.push_unchecked(&tiny);
+        }
+        poisoned.push(c).unwrap();
+    }
+    poisoned.push(&small).unwrap();
+    let mut p_clean = params_h2(&clean, 1e-3, 200);
+    p_clean[1].steps = 50; // a curve with an earlier end time
+    let mut p_poisoned = p_clean.clone();
+    p_poisoned.insert(
+        2,
+        CurveParams {
+            tau: 1e-3,
+            steps: 200,
+        },
+    );
+    p_poisoned.insert(
+        5,
+        CurveParams {
+            tau: 1e-3,
+            steps: 200,
+        },
+    );
+    p_poisoned.push(CurveParams {
+        tau: 2e-6,
+        steps: 200,
+    });
+    let a = scoped(ctx, "clean", || {
+        run(Backend::Gpu, precision, ensemble(clean.clone(), p_clean))
+    });
+    let b = scoped(ctx, "poisoned", || {
+        run(
+            Backend::Gpu,
+            precision,
+            ensemble(poisoned.clone(), p_poisoned.clone()),
+        )
+    });
+    let r = run(
+        Backend::Reference,
+        precision,
+        ensemble(poisoned, p_poisoned),
+    );
+    // The poisoned curves: same status and status step as the reference engine.
+    for i in [2, 5] {
+        assert_eq!(
+            (b.states[i].status, b.states[i].status_step),
+            (r.states[i].status, r.states[i].status_step),
+            "{precision} poisoned curve {i}"
+        );
+        assert!(
+            b.states[i].status.is_failure(),
+            "{precision} curve {i}: {:?}",
+            b.states[i].status
+        );
+    }
+    let e = &b.states[8];
+    assert_eq!(
+        (e.status, e.status_step),
+        (r.states[8].status, r.states[8].status_step)
+    );
+    assert_eq!(e.status, Status::Extinct);
+    assert!(e.status_step > 10 && e.status_step < 200, "{e:?}");
+    eprintln!(
+        "{precision}: small circle -> extinct at step {}",
+        e.status_step
+    );
+    eprintln!(
+        "{precision}: NaN curve -> {} at step {}, tiny edge -> {} at step {}",
+        b.states[2].status, b.states[2].status_step, b.states[5].status, b.states[5].status_step
+    );
+    // Everyone else: bit-identical to the batch without the poisoned curves.
+    let map = [0, 1, 3, 4, 6, 7];
+    for (k, &i) in map.iter().enumerate() {
+        assert_eq!(
+            a.batch.curve(k),
+            b.batch.curve(i),
+            "{precision} curve {k} positions"
+        );
+        assert_eq!(a.states[k], b.states[i], "{precision} curve {k} state");
+    }
+    assert_eq!(a.states[1].status, Status::Done);
+    assert_eq!(a.states[1].step, 50);
+}
+
+#[test]
+fn one_poisoned_curve_does_not_touch_the_others() {
+    let Some(ctx) = context(false) else { return };
+    isolation_case(Precision::F32, &ctx);
+    if ctx.has_f64 {
+        isolation_case(Precision::F64, &ctx);
+    }
+}
+
+/// 10,000 curves, J from 3 to 24, each with its own tau and end time, f64 GPU against
+/// the reference engine (bound as for the 1000-step test, scaled to <= 60 steps: 1e-10,
+/// with the conditioning of small J being mild).
+#[test]
+fn ten_thousand_curve_ragged_batch() {
+    let Some(ctx) = context(true) else { return };
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    let nodes: Vec<usize> = (0..10_000)
+        .map(|_| 3 + (rng.next_u64() % 22) as usize)
+        .collect();
+    let batch = random_batch(5, &nodes);
+    let params: Vec<CurveParams> = (0..batch.len())
+        .map(|_| CurveParams {
+            tau: uniform(&mut rng, 1e-4, 2e-3),
+            steps: 1 + rng.next_u64() % 60,
+        })
+        .collect();
+    let ens = ensemble(batch, params.clone());
+    let g = scoped(&ctx, "10k curves", || {
+        run(Backend::Gpu, Precision::F64, ens.clone())
+    });
+    let c = run(Backend::Reference, Precision::F64, ens);
+    let mut by_status = std::collections::BTreeMap::new();
+    for i in 0..g.len() {
+        assert_eq!(g.states[i].status, c.states[i].status, "curve {i}");
+        assert_eq!(g.states[i].step, c.states[i].step, "curve {i}");
+        *by_status.entry(g.states[i].status.label()).or_insert(0) += 1;
+        let e = max_rel_dev(g.batch.curve(i), c.batch.curve(i));
+        assert!(e <= 1e-10, "curve {i}: {e:e}");
+    }
+    eprintln!("10k curves: {by_status:?}");
+}
+
+/// Splitting a batch into chunks (forced small here) changes nothing, bit for bit, and
+/// several advances with output times give the same result as one.
+#[test]
+fn chunked_and_resumed_runs_are_bit_identical() {
+    let Some(ctx) = context(false) else { return };
+    let batch = random_batch(8, &mixed_nodes(4, 6));
+    let params = params_h2(&batch, 1e-3, 40);
+    let ens = ensemble(batch.clone(), params);
+    let limits = Limits::default();
+    let go = |max_chunk: Option<usize>, stops: &[u64]| {
+        let mut e = GpuEngine::<f32>::with_context(ctx.clone()).unwrap();
+        if let Some(m) = max_chunk {
+            e.max_chunk_nodes = m;
+        }
+        e.steps_per_submit = 7;
+        let mut states = ens.states.clone();
+        let mut b = batch.clone();
+        scoped(&ctx, "chunked", || {
+            e.load(&ens, &limits).unwrap();
+            for &s in stops {
+                e.advance(&vec![s; ens.len()], &mut states).unwrap();
+            }
+            e.positions(&mut b).unwrap();
+        });
+        (e.chunks(), states, b)
+    };
+    let (c1, s1, b1) = go(None, &[40]);
+    let (c2, s2, b2) = go(Some(1100), &[3, 17, 40]);
+    assert_eq!(c1, 1);
+    assert!(c2 > 5, "{c2} chunks");
+    assert_eq!(s1, s2);
+    assert_eq!(b1, b2);
+    assert!(
+        s1.iter()
+            .all(|s: &CurveState| s.status == Status::Done && s.step == 40)
+    );
+}
+
+#[test]
+fn validation_errors_are_caught_by_error_scopes() {
+    let Some(ctx) = context(false) else { return };
+    let scope = ErrorScope::push(&ctx.device);
+    // A buffer with MAP_READ and STORAGE usage is invalid.
+    let _ = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("invalid on purpose"),
+        size: 16,
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::STORAGE,
+        mapped_at_creation: false,
+    });
+    let err = scope.pop("creating an invalid buffer").unwrap_err();
+    assert!(
+        err.to_string().contains("creating an invalid buffer"),
+        "{err}"
+    );
+}
+
+#[test]
+fn too_few_nodes_is_a_typed_error() {
+    let Some(ctx) = context(false) else { return };
+    let mut b = Batch::new();
+    b.push(&Shape::paper_flower().sample(8)).unwrap();
+    b.push_unchecked(&[[0.0, 0.0], [1.0, 0.0]]);
+    let ens = Ensemble {
+        states: b.iter().map(CurveState::initial).collect(),
+        params: vec![
+            CurveParams {
+                tau: 1e-3,
+                steps: 1
+            };
+            2
+        ],
+        batch: b,
+    };
+    let mut e = GpuEngine::<f32>::with_context(ctx).unwrap();
+    let err = e.load(&ens, &Limits::default()).unwrap_err();
+    assert!(err.to_string().contains("curve 1"), "{err}");
+}
