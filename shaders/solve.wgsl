@@ -1,10 +1,11 @@
 // solve: the periodic block-tridiagonal solve of one curve. CPU port: src/cpu/solve.rs
-// (read it for the derivation: bordering node 0, block Thomas on nodes 1..J-1 for y and
-// the two coupling columns Z, then the 2x2 Schur complement of node 0).
+// (read it for the derivation: bordering node 0, block LDL^T of nodes 1..J-1 with the
+// forward sweep run for b' and the two coupling columns C at once, the 2x2 Schur
+// complement of node 0 summed during that sweep, then one back substitution).
 //
-// One invocation per curve. The CPU port reads back sinv[j-1], d[j-1], z[j-1] (forward)
-// and d[j+1], z[j+1] (backward) from the scratch arrays; here the same values are carried
-// in registers, which is the same arithmetic with fewer loads.
+// One invocation per curve. The CPU port reads back sinv[j-1] and d[j+1] from the
+// scratch arrays; here the same values are carried in registers, which is the same
+// arithmetic with fewer loads.
 // Bindings: the batch (0-1), then the arguments of `cpu::solve::solve` in order.
 // A failed solve freezes the curve as in `CurveState::fail_solve`: status Singular at
 // step + 1, positions untouched (update skips the curve).
@@ -54,10 +55,13 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let a0 = diag[o].w;
     let a1 = diag[o + 1u].w;
 
-    // Forward sweep over nodes 1 .. n-1; y is accumulated in d, Z in z.
+    // Forward sweep over nodes 1 .. n-1: g in d, c in z, and the Schur sums
+    // m = sum c^T S^{-1} c (xx, xy, yy) and q = sum c^T S^{-1} g.
+    var m = vec3<real>(zero);
+    var q = real2(zero);
     var p_prev = real4(zero);
-    var g_prev = real2(zero);
-    var z_prev = real4(zero);
+    var pg = real2(zero);
+    var pc = real4(zero);
     for (var j = 1u; j < n; j++) {
         let dj = diag[o + j];
         var s = dj.xyz;
@@ -75,9 +79,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         if j > 1u {
             let aj = dj.w;
             s -= aj * aj * p_prev.xyz;
-            let pg = sym_mul(p_prev, g_prev);
             g = real2(g.x + aj * pg.x, g.y + aj * pg.y);
-            cz += aj * sym_mul_mat(p_prev, z_prev);
+            cz += aj * pc;
         }
         // inverse_spd: the pivot must be SPD and finite.
         let det = s.x * s.z - s.y * s.y;
@@ -87,58 +90,46 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         }
         let r = real(1.0) / det;
         p_prev = real4(s.z * r, -s.y * r, s.x * r, zero);
-        g_prev = g;
-        z_prev = cz;
         sinv[o + j] = p_prev;
         d[o + j] = g;
         z[o + j] = cz;
-    }
-
-    // Back substitution: x_{n-1} = S^{-1} g_{n-1}, x_j = S_j^{-1} (g_j + a_{j+1} x_{j+1}).
-    var d_next = real2(zero);
-    var z_next = real4(zero);
-    for (var k = 1u; k < n; k++) {
-        let j = n - k;
-        let p = sinv[o + j];
-        var g = d[o + j];
-        var cz = z[o + j];
-        if j < n - 1u {
-            let an = diag[o + j + 1u].w;
-            g = real2(g.x + an * d_next.x, g.y + an * d_next.y);
-            cz += an * z_next;
-        }
-        d_next = sym_mul(p, g);
-        z_next = sym_mul_mat(p, cz);
-        d[o + j] = d_next;
-        z[o + j] = z_next;
+        pg = sym_mul(p_prev, g);
+        pc = sym_mul_mat(p_prev, cz);
+        m.x += cz.x * pc.x + cz.z * pc.z;
+        m.y += cz.x * pc.y + cz.z * pc.w;
+        m.z += cz.y * pc.y + cz.w * pc.w;
+        q.x += pc.x * g.x + pc.z * g.y;
+        q.y += pc.y * g.x + pc.w * g.y;
     }
 
     // Row 0: the 2x2 Schur complement.
     let d0diag = diag[o];
-    let z1 = z[o + 1u];
-    let zl = z[o + n - 1u];
-    let y1 = d[o + 1u];
-    let yl = d[o + n - 1u];
-    let s = real4(
-        d0diag.x - a1 * z1.x - a0 * zl.x,
-        d0diag.y - a1 * z1.y - a0 * zl.y,
-        d0diag.y - a1 * z1.z - a0 * zl.z,
-        d0diag.z - a1 * z1.w - a0 * zl.w,
-    );
+    let s = d0diag.xyz - m;
     let b0 = rhs[o];
-    let rr = real2(b0.x + a1 * y1.x + a0 * yl.x, b0.y + a1 * y1.y + a0 * yl.y);
-    let det = s.x * s.w - s.y * s.z;
-    let tr = s.x + s.w;
+    let rr = real2(b0.x + q.x, b0.y + q.y);
+    let det = s.x * s.z - s.y * s.y;
+    let tr = s.x + s.z;
     let bound = singular_factor_eps() * tr * tr;
     if !(det > bound && is_finite(det)) {
         fail(c);
         return;
     }
-    let d0 = real2((s.w * rr.x - s.y * rr.y) / det, (s.x * rr.y - s.z * rr.x) / det);
+    let d0 = real2((s.z * rr.x - s.y * rr.y) / det, (s.x * rr.y - s.y * rr.x) / det);
     d[o] = d0;
-    for (var j = 1u; j < n; j++) {
-        let zj = z[o + j];
-        let dj = d[o + j];
-        d[o + j] = real2(dj.x + zj.x * d0.x + zj.y * d0.y, dj.y + zj.z * d0.x + zj.w * d0.y);
+
+    // Back substitution: d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1}).
+    var d_next = real2(zero);
+    for (var k = 1u; k < n; k++) {
+        let j = n - k;
+        let p = sinv[o + j];
+        let g = d[o + j];
+        let cz = z[o + j];
+        var u = real2(g.x + cz.x * d0.x + cz.y * d0.y, g.y + cz.z * d0.x + cz.w * d0.y);
+        if j < n - 1u {
+            let an = diag[o + j + 1u].w;
+            u = real2(u.x + an * d_next.x, u.y + an * d_next.y);
+        }
+        d_next = sym_mul(p, u);
+        d[o + j] = d_next;
     }
 }

@@ -696,3 +696,91 @@ fn too_few_nodes_is_a_typed_error() {
     let err = e.load(&ens, &Limits::default()).unwrap_err();
     assert!(err.to_string().contains("curve 1"), "{err}");
 }
+
+/// Time per kernel on a large batch (a profile, not a test: `cargo test --test gpu --
+/// --ignored --nocapture profile`). Sizes from BGN_PROFILE_B / BGN_PROFILE_J. Reports wall
+/// time and the process's CPU time (lavapipe's threads included), which is the steadier
+/// number on a shared machine.
+#[test]
+#[ignore]
+fn profile_kernels() {
+    let Some(ctx) = context(false) else { return };
+    let env = |k: &str, d: usize| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let (b, j) = (env("BGN_PROFILE_B", 4096), env("BGN_PROFILE_J", 256));
+    let batch = random_batch(1, &vec![j; b]);
+    let ens = ensemble(batch.clone(), params_h2(&batch, 1e-6, 1_000_000));
+    let wait = || {
+        ctx.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .unwrap()
+    };
+    for precision in [Precision::F32, Precision::F64] {
+        let mut gpu: Box<dyn ProfiledEngine> = match precision {
+            Precision::F32 => Box::new(GpuEngine::<f32>::with_context(ctx.clone()).unwrap()),
+            Precision::F64 => Box::new(GpuEngine::<f64>::with_context(ctx.clone()).unwrap()),
+        };
+        gpu.prepare(&ens);
+        let reps = 20;
+        let (mut total, mut total_cpu) = (0.0, 0.0);
+        for k in Kernel::ALL {
+            gpu.kernel(k); // warm-up (lavapipe compiles at first dispatch)
+            wait();
+            let t = std::time::Instant::now();
+            let c0 = cpu_seconds();
+            for _ in 0..reps {
+                gpu.kernel(k);
+            }
+            wait();
+            let s = t.elapsed().as_secs_f64() / reps as f64;
+            let c = (cpu_seconds() - c0) / reps as f64;
+            total += s;
+            total_cpu += c;
+            eprintln!(
+                "{precision} B={b} J={j} {:>8}: {:6.2} ms wall, {:6.2} ms CPU",
+                k.name(),
+                s * 1e3,
+                c * 1e3
+            );
+        }
+        eprintln!(
+            "{precision} B={b} J={j}    step: {:.1} M node-steps/s wall, {:.1} M per CPU-second",
+            (b * j) as f64 / total / 1e6,
+            (b * j) as f64 / total_cpu / 1e6
+        );
+    }
+}
+
+/// User + system CPU time of this process (all threads), from /proc/self/stat (ticks of
+/// 10 ms).
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit(')').next().unwrap_or("");
+    let fields: Vec<&str> = after.split_whitespace().collect();
+    let tick = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|v| v.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
+    (tick(11) + tick(12)) / 100.0
+}
+
+trait ProfiledEngine {
+    fn prepare(&mut self, ens: &Ensemble);
+    fn kernel(&mut self, k: Kernel);
+}
+
+impl<T: Real> ProfiledEngine for GpuEngine<T> {
+    fn prepare(&mut self, ens: &Ensemble) {
+        self.load(ens, &Limits::default()).unwrap();
+        self.set_stops(&vec![1_000_000; ens.len()]).unwrap();
+    }
+    fn kernel(&mut self, k: Kernel) {
+        self.run_kernel(k).unwrap();
+    }
+}

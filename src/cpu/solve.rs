@@ -4,19 +4,27 @@
 //! symmetric positive definite. It is solved by bordering node 0:
 //!
 //! 1. Nodes `1 .. J-1` form an open block-tridiagonal SPD system `T'` (a principal
-//!    submatrix). One block-Thomas sweep solves `T' y = b'` and `T' Z = C`, where the two
+//!    submatrix) with the block factorisation `T' = L D L^T`, `D = diag(S_j)`,
+//!    `L_{j,j-1} = -a_j S_{j-1}^{-1}`:
+//!    `S_1 = D_1`, `S_j = D_j - a_j^2 S_{j-1}^{-1}`. Every `S_j` is SPD, so no pivoting is
+//!    needed; a pivot that is not positive definite means an edge of zero length or
+//!    non-finite input.
+//! 2. With `d' = (d_1 .. d_{J-1})`, rows `1 .. J-1` read `T' d' = b' + C d_0`, where the two
 //!    columns `C` hold the coupling to node 0: `a_1 I` in row 1 and `a_0 I` in row `J-1`.
-//!    Then `d_j = y_j + Z_j d_0`.
-//! 2. Row 0 gives the 2x2 Schur complement
-//!    `(D_0 - a_1 Z_1 - a_0 Z_{J-1}) d_0 = b_0 + a_1 y_1 + a_0 y_{J-1}`,
-//!    which is singular exactly when the whole system is (nodal normals that do not span
-//!    the plane).
+//!    The forward sweep `L u = r` is run for `b'` and for `C` at once:
+//!    `g_j = b_j + a_j S_{j-1}^{-1} g_{j-1}`, `c_j = C_j + a_j S_{j-1}^{-1} c_{j-1}`.
+//! 3. Row 0 gives the 2x2 Schur complement
+//!    `(D_0 - C^T T'^{-1} C) d_0 = b_0 + C^T T'^{-1} b'`, and since
+//!    `T'^{-1} = L^{-T} D^{-1} L^{-1}`, both products are sums over the forward sweep:
+//!    `C^T T'^{-1} C = sum_j c_j^T S_j^{-1} c_j`, `C^T T'^{-1} b' = sum_j c_j^T S_j^{-1} g_j`.
+//!    The complement is singular exactly when the whole system is (nodal normals that
+//!    do not span the plane).
+//! 4. Back substitution `L^T d' = D^{-1} (g + c d_0)`:
+//!    `d_{J-1} = S_{J-1}^{-1} (g_{J-1} + c_{J-1} d_0)`,
+//!    `d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1})`.
 //!
-//! Block Thomas on `T'` (coupling `-a_j` between nodes `j-1` and `j`):
-//! `S_1 = D_1`, `S_j = D_j - a_j^2 S_{j-1}^{-1}`, `g_j = r_j + a_j S_{j-1}^{-1} g_{j-1}`, then
-//! `x_{J-1} = S_{J-1}^{-1} g_{J-1}`, `x_j = S_j^{-1} (g_j + a_{j+1} x_{j+1})`. Every `S_j`
-//! is SPD, so no pivoting is needed; a pivot that is not positive definite means an edge
-//! of zero length or non-finite input.
+//! Scratch per node: `sinv = S_j^{-1}` (xx, xy, yy, 0), `z = c_j` (row-major xx, xy, yx,
+//! yy) and `g_j`, kept in `d` until the back substitution overwrites it.
 
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
 
@@ -82,7 +90,13 @@ pub fn solve<T: Real>(
     let zero = T::zero();
     let a = |j: usize| diag[j % n][3];
 
-    // Forward sweep over nodes 1 .. n-1; y is accumulated in d, Z in z.
+    // Forward sweep over nodes 1 .. n-1: g in d, c in z, and the two Schur sums
+    // m = sum c^T S^{-1} c (symmetric: xx, xy, yy) and q = sum c^T S^{-1} g.
+    // `pg` and `pc` are S_{j-1}^{-1} g_{j-1} and S_{j-1}^{-1} c_{j-1}.
+    let mut m = [zero; 3];
+    let mut q = [zero; 2];
+    let mut pg = [zero; 2];
+    let mut pc = [zero; 4];
     for j in 1..n {
         let mut s = [diag[j][0], diag[j][1], diag[j][2]];
         let mut g = rhs[j];
@@ -102,11 +116,9 @@ pub fn solve<T: Real>(
             s[0] -= aj * aj * p[0];
             s[1] -= aj * aj * p[1];
             s[2] -= aj * aj * p[2];
-            let pg = sym_mul(p, d[j - 1]);
             g = [g[0] + aj * pg[0], g[1] + aj * pg[1]];
-            let pz = sym_mul_mat(p, z[j - 1]);
             for k in 0..4 {
-                c[k] += aj * pz[k];
+                c[k] += aj * pc[k];
             }
         }
         let Some(inv) = inverse_spd(s) else {
@@ -115,53 +127,44 @@ pub fn solve<T: Real>(
         sinv[j] = [inv[0], inv[1], inv[2], zero];
         d[j] = g;
         z[j] = c;
-    }
-
-    // Back substitution: x_{n-1} = S^{-1} g_{n-1}, x_j = S_j^{-1} (g_j + a_{j+1} x_{j+1}).
-    for j in (1..n).rev() {
-        let p = [sinv[j][0], sinv[j][1], sinv[j][2]];
-        let (mut g, mut c) = (d[j], z[j]);
-        if j < n - 1 {
-            let an = a(j + 1);
-            g = [g[0] + an * d[j + 1][0], g[1] + an * d[j + 1][1]];
-            for k in 0..4 {
-                c[k] += an * z[j + 1][k];
-            }
-        }
-        d[j] = sym_mul(p, g);
-        z[j] = sym_mul_mat(p, c);
+        pg = sym_mul(inv, g);
+        pc = sym_mul_mat(inv, c);
+        // c^T (S^{-1} c) and c^T (S^{-1} g); c is row-major (xx, xy, yx, yy).
+        m[0] += c[0] * pc[0] + c[2] * pc[2];
+        m[1] += c[0] * pc[1] + c[2] * pc[3];
+        m[2] += c[1] * pc[1] + c[3] * pc[3];
+        q[0] += pc[0] * g[0] + pc[2] * g[1];
+        q[1] += pc[1] * g[0] + pc[3] * g[1];
     }
 
     // Row 0: the 2x2 Schur complement.
-    let (a0, a1) = (a(0), a(1));
-    let (z1, zl) = (z[1], z[n - 1]);
-    let s = [
-        diag[0][0] - a1 * z1[0] - a0 * zl[0],
-        diag[0][1] - a1 * z1[1] - a0 * zl[1],
-        diag[0][1] - a1 * z1[2] - a0 * zl[2],
-        diag[0][2] - a1 * z1[3] - a0 * zl[3],
-    ];
-    let r = [
-        rhs[0][0] + a1 * d[1][0] + a0 * d[n - 1][0],
-        rhs[0][1] + a1 * d[1][1] + a0 * d[n - 1][1],
-    ];
-    let det = s[0] * s[3] - s[1] * s[2];
-    let tr = s[0] + s[3];
+    let s = [diag[0][0] - m[0], diag[0][1] - m[1], diag[0][2] - m[2]];
+    let r = [rhs[0][0] + q[0], rhs[0][1] + q[1]];
+    let det = s[0] * s[2] - s[1] * s[1];
+    let tr = s[0] + s[2];
     let bound = T::of(SINGULAR_FACTOR) * T::epsilon() * tr * tr;
     if !(det > bound && det.is_finite()) {
         return Err(SolveFailure::Singular);
     }
     let d0 = [
-        (s[3] * r[0] - s[1] * r[1]) / det,
-        (s[0] * r[1] - s[2] * r[0]) / det,
+        (s[2] * r[0] - s[1] * r[1]) / det,
+        (s[0] * r[1] - s[1] * r[0]) / det,
     ];
     d[0] = d0;
-    for j in 1..n {
-        let zj = z[j];
-        d[j] = [
-            d[j][0] + zj[0] * d0[0] + zj[1] * d0[1],
-            d[j][1] + zj[2] * d0[0] + zj[3] * d0[1],
+
+    // Back substitution: d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1}).
+    for j in (1..n).rev() {
+        let p = [sinv[j][0], sinv[j][1], sinv[j][2]];
+        let (g, c) = (d[j], z[j]);
+        let mut u = [
+            g[0] + c[0] * d0[0] + c[1] * d0[1],
+            g[1] + c[2] * d0[0] + c[3] * d0[1],
         ];
+        if j < n - 1 {
+            let an = a(j + 1);
+            u = [u[0] + an * d[j + 1][0], u[1] + an * d[j + 1][1]];
+        }
+        d[j] = sym_mul(p, u);
     }
     Ok(())
 }
