@@ -11,17 +11,23 @@
 //! - [`cpu`]: CPU ports of the WGSL kernels (`assemble`, `solve`, `update`), the reference;
 //! - [`scheme`]: one BGN step of one curve, built from those kernels;
 //! - [`solver`]: the [`solver::Solver`] API over all backends;
-//! - [`diagnostics`]: area, length, mesh ratio, curvature, manifold distance.
+//! - [`diagnostics`]: area, length, mesh ratio, curvature, manifold distance;
+//! - [`sweep`], [`ensemble`], [`output`], [`plots`]: sweep files, the ensemble runner, its
+//!   output files and SVG plots (`bgn run`).
 
 pub mod cpu;
 pub mod curve;
 pub mod diagnostics;
+pub mod ensemble;
 pub mod error;
+pub mod output;
+pub mod plots;
 pub mod real;
 pub mod scheme;
 pub mod shapes;
 pub mod solver;
 pub mod status;
+pub mod sweep;
 
 pub use curve::Batch;
 pub use error::{Error, Result};

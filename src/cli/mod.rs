@@ -4,6 +4,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod example_sweep;
+mod merge;
 mod run;
 
 /// The BGN parametric finite element method for curve-shortening flow, for ensembles of
@@ -19,6 +21,10 @@ struct Cli {
 enum Command {
     /// Run an ensemble sweep (a built-in default without a file).
     Run(run::RunArgs),
+    /// Print the built-in default sweep (a commented sweep file to start from).
+    ExampleSweep(example_sweep::ExampleSweepArgs),
+    /// Merge the outputs of `bgn run --shard K/N` into one set.
+    Merge(merge::MergeArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -26,6 +32,8 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => run::main(args),
+        Command::ExampleSweep(args) => example_sweep::main(args),
+        Command::Merge(args) => merge::main(args),
     };
     match result {
         Ok(code) => code,

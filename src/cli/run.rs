@@ -1,55 +1,362 @@
-//! `bgn run`: for now, the paper's flower on the CPU reference, with its diagnostics.
+//! `bgn run [SWEEP.toml]`: runs an ensemble sweep (the built-in default without a file) and
+//! writes its outputs; `--resume DIR` continues an interrupted run, `--shard K/N` runs one
+//! slice of the sweep.
 
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
-use anyhow::Context;
-use bgn_ensemble::{Backend, Batch, Ensemble, Precision, RunConfig, Shape, Solver};
+use anyhow::{Context, bail};
+use bgn_ensemble::ensemble::{self, Plan, Progress, Shard};
+use bgn_ensemble::output::{self, RunInfo};
+use bgn_ensemble::solver::Flow;
+use bgn_ensemble::sweep::{DEFAULT_SWEEP, Sweep};
+use bgn_ensemble::{Backend, Precision, Solver};
 
 #[derive(clap::Args)]
 pub struct RunArgs {
-    /// Nodes of the flower.
-    #[arg(long, default_value_t = 128)]
-    nodes: usize,
+    /// Sweep file (TOML). Without it, the built-in default sweep (see `bgn example-sweep`).
+    sweep: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Backend: gpu or cpu [default: gpu if an adapter exists, else cpu].
+    #[arg(long, value_name = "gpu|cpu")]
+    backend: Option<Backend>,
+    /// Precision [default: f32 on the GPU, f64 on the CPU].
+    #[arg(long, value_name = "f32|f64")]
+    precision: Option<Precision>,
+    /// No progress and no final table (errors still go to stderr).
+    #[arg(long)]
+    quiet: bool,
+    /// Exit with status 1 when any curve failed.
+    #[arg(long)]
+    strict: bool,
+    /// Continue the interrupted run in DIR (its outputs are completed in place).
+    #[arg(long, value_name = "DIR")]
+    resume: Option<PathBuf>,
+    /// Run only the K-th of N balanced slices of the sweep (combine with `bgn merge`).
+    #[arg(long, value_name = "K/N")]
+    shard: Option<Shard>,
 }
 
+/// Set by Ctrl-C: the run stops at the next output time.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Exit status of an interrupted run (128 + SIGINT, as shells report it).
+const EXIT_INTERRUPTED: u8 = 130;
+
 pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
-    let shape = Shape::paper_flower();
-    let mut batch = Batch::new();
-    batch
-        .push(&shape.sample(args.nodes))
-        .context("initial flower")?;
-    let h = 1.0 / args.nodes as f64;
-    let t_end = 13.0 / 128.0;
-    let mut ens = Ensemble::uniform(batch, h * h, t_end)?;
-    let mut solver = Solver::new(Backend::Reference, Precision::F64)?;
-    let cfg = RunConfig {
-        output_times: RunConfig::every(Some(t_end / 8.0), t_end),
-        ..RunConfig::default()
+    let started = Instant::now();
+    let resumed = args.resume.is_some();
+
+    // The sweep, where its outputs go, and (for a resume) what the interrupted run saved.
+    let (sweep, sweep_file, base_dir, out, saved, stored) = match &args.resume {
+        Some(dir) => {
+            let m = output::read_manifest(dir)
+                .with_context(|| format!("reading the run to resume in {}", dir.display()))?;
+            if m["complete"].as_bool() == Some(true) {
+                bail!(
+                    "{} holds a complete run: there is nothing to resume",
+                    dir.display()
+                );
+            }
+            if let Some(o) = &args.out
+                && o != dir
+            {
+                bail!(
+                    "--resume writes into the run's own directory; drop --out {}",
+                    o.display()
+                );
+            }
+            let text = m["sweep_toml"].as_str().unwrap_or_default();
+            let sweep = Sweep::parse(text)
+                .map_err(|e| anyhow::anyhow!("the sweep saved in {}: {e}", dir.display()))?;
+            if let Some(path) = &args.sweep {
+                let given = read_sweep(path)?;
+                if given.to_json() != sweep.to_json() {
+                    bail!(
+                        "{} is not the sweep of the interrupted run in {} (leave it out to \
+                         resume that run)",
+                        path.display(),
+                        dir.display()
+                    );
+                }
+            }
+            let saved = output::read_saved(dir)
+                .with_context(|| format!("reading the saved state in {}", dir.display()))?;
+            let base = PathBuf::from(m["sweep_dir"].as_str().unwrap_or("."));
+            let file = m["sweep_file"].as_str().unwrap_or("").to_string();
+            (sweep, file, base, dir.clone(), Some(saved), Some(m))
+        }
+        None => {
+            let (sweep, file, base) = match &args.sweep {
+                Some(path) => {
+                    let sweep = read_sweep(path)?;
+                    let base = path
+                        .parent()
+                        .map(|p| {
+                            if p.as_os_str().is_empty() {
+                                Path::new(".")
+                            } else {
+                                p
+                            }
+                        })
+                        .unwrap_or(Path::new("."))
+                        .canonicalize()
+                        .with_context(|| format!("the directory of {}", path.display()))?;
+                    (sweep, path.display().to_string(), base)
+                }
+                None => (
+                    Sweep::parse(DEFAULT_SWEEP)
+                        .map_err(|e| anyhow::anyhow!("default sweep: {e}"))?,
+                    "built-in default".to_string(),
+                    std::env::current_dir().context("the working directory")?,
+                ),
+            };
+            let out = args.out.clone().unwrap_or_else(|| PathBuf::from("bgn-out"));
+            if let Ok(m) = output::read_manifest(&out)
+                && m["complete"].as_bool() == Some(false)
+            {
+                bail!(
+                    "{0} holds an interrupted run: continue it with `bgn run --resume {0}`, or \
+                     remove it or choose another --out",
+                    out.display()
+                );
+            }
+            (sweep, file, base, out, None, None)
+        }
     };
-    println!(
-        "{:>10} {:>14} {:>14} {:>10} {:>12}",
-        "t", "area", "length", "mesh", "max kappa"
-    );
-    let report = solver.run_observed(&mut ens, &cfg, &mut |cp| {
-        let s = &cp.ensemble.states[0];
-        let p = &cp.ensemble.params[0];
-        println!(
-            "{:>10.6} {:>14.10} {:>14.10} {:>10.6} {:>12.6}",
-            s.t(p),
-            s.area,
-            s.length,
-            s.mesh_ratio(),
-            s.max_curvature
+
+    // Backend, precision and shard: flags, then the sweep file, then the defaults; a resumed
+    // run keeps the interrupted run's (its results must not change).
+    let stored_str = |k: &str| {
+        stored
+            .as_ref()
+            .and_then(|m| m[k].as_str().map(str::to_string))
+    };
+    let shard = match stored_str("shard") {
+        Some(s) => {
+            let s: Shard = s.parse()?;
+            if args.shard.is_some_and(|a| a != s) {
+                bail!("the interrupted run is shard {s}; drop --shard or give --shard {s}");
+            }
+            s
+        }
+        None => args.shard.unwrap_or(Shard::WHOLE),
+    };
+    let mut solver = match (stored_str("backend"), stored_str("precision")) {
+        (Some(b), Some(p)) => {
+            let b: Backend = b.parse().map_err(anyhow::Error::msg)?;
+            let p: Precision = p.parse().map_err(anyhow::Error::msg)?;
+            if args.backend.is_some_and(|a| a != b) || args.precision.is_some_and(|a| a != p) {
+                bail!(
+                    "the interrupted run used --backend {b} --precision {p}; resume it with those"
+                );
+            }
+            Solver::new(b, p)
+                .with_context(|| format!("the {b} backend in {p} of the interrupted run"))?
+        }
+        _ => choose_solver(
+            args.backend.or(sweep.settings.backend),
+            args.precision.or(sweep.settings.precision),
+        )?,
+    };
+
+    let plan = Plan::new(sweep, &base_dir);
+    let ids = plan.shard_ids(shard);
+    if !args.quiet {
+        eprintln!(
+            "bgn run: {} curves{} of {}, {:.3} G node-steps planned; backend {} ({}), {} -> {}",
+            ids.len(),
+            if shard.count > 1 {
+                format!(" (shard {shard})")
+            } else {
+                String::new()
+            },
+            sweep_file,
+            plan.work(&ids) as f64 / 1e9,
+            solver.backend(),
+            solver.device(),
+            solver.precision(),
+            out.display()
         );
-        bgn_ensemble::solver::Flow::Continue
-    })?;
-    let s = &ens.states[0];
-    println!(
-        "status {}, {} steps, area-law error A(t) - (A0 - 2 pi t) = {:.3e}, {:.1} M node-steps/s",
-        s.status,
-        s.step,
-        s.area - (s.area0 - 2.0 * std::f64::consts::PI * s.t(&ens.params[0])),
-        report.node_steps_per_s() / 1e6
-    );
+    }
+
+    ctrlc::set_handler(|| {
+        if INTERRUPTED.swap(true, Ordering::SeqCst) {
+            eprintln!("\nsecond interrupt: exiting now (completed output files are kept)");
+            std::process::exit(EXIT_INTERRUPTED.into());
+        }
+        eprintln!("\ninterrupt: stopping at the next output time (Ctrl-C again to quit at once)");
+    })
+    .context("installing the Ctrl-C handler")?;
+
+    let mut progress = Reporter::new(args.quiet);
+    let outcome = ensemble::run(&mut solver, &plan, shard, saved, &mut |p| {
+        progress.update(p);
+        if INTERRUPTED.load(Ordering::SeqCst) {
+            Flow::Stop
+        } else {
+            Flow::Continue
+        }
+    })
+    .context("running the sweep")?;
+    progress.finish();
+
+    let earlier_runs = stored
+        .as_ref()
+        .and_then(|m| m["runs"].as_array().cloned())
+        .unwrap_or_default();
+    let info = RunInfo {
+        backend: solver.backend().name().to_string(),
+        adapter: solver.device(),
+        precision: solver.precision().name().to_string(),
+        sweep_file,
+        wall_s: started.elapsed().as_secs_f64(),
+        earlier_runs,
+    };
+    output::write_run(&out, &plan, &outcome, &info)
+        .with_context(|| format!("writing the outputs to {}", out.display()))?;
+
+    let counts = output::status_counts(&plan, &outcome);
+    if !args.quiet {
+        println!("{:<28} {:>8}", "status", "curves");
+        for (k, v) in &counts {
+            println!("{k:<28} {v:>8}");
+        }
+        let r = &outcome.report;
+        println!(
+            "{} node-steps in {:.2} s: {:.1} M node-steps/s ({}, {}, {}){}",
+            r.node_steps,
+            r.wall.as_secs_f64(),
+            r.node_steps_per_s() / 1e6,
+            r.backend,
+            r.device,
+            r.precision,
+            if resumed { ", this resumed part" } else { "" }
+        );
+        println!("outputs in {}", out.display());
+    }
+    if let Some(t) = outcome.interrupted_at {
+        eprintln!(
+            "interrupted at t = {t}: outputs written with the curves' current state; continue \
+             with `bgn run --resume {}`",
+            out.display()
+        );
+        return Ok(ExitCode::from(EXIT_INTERRUPTED));
+    }
+    let failed: usize = counts
+        .iter()
+        .filter(|(k, _)| k.starts_with("failed"))
+        .map(|(_, v)| v)
+        .sum();
+    if args.strict && failed > 0 {
+        eprintln!("--strict: {failed} curve(s) failed (see the status column of summary.csv)");
+        return Ok(ExitCode::from(1));
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+fn read_sweep(path: &Path) -> anyhow::Result<Sweep> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading the sweep file {}", path.display()))?;
+    Sweep::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// The backend asked for, or the default: the GPU when it can start, else the CPU with a
+/// one-line notice. f32 on the GPU and f64 on the CPU unless a precision is asked for.
+fn choose_solver(backend: Option<Backend>, precision: Option<Precision>) -> anyhow::Result<Solver> {
+    let default_precision = |b: Backend| match b {
+        Backend::Gpu => Precision::F32,
+        _ => Precision::F64,
+    };
+    match backend {
+        Some(b) => {
+            let p = precision.unwrap_or(default_precision(b));
+            Solver::new(b, p).with_context(|| format!("starting the {b} backend in {p}"))
+        }
+        None => {
+            let p = precision.unwrap_or(Precision::F32);
+            match Solver::new(Backend::Gpu, p) {
+                Ok(s) => Ok(s),
+                Err(e) => {
+                    let p = precision.unwrap_or(Precision::F64);
+                    eprintln!("note: no GPU backend ({e}); running on the CPU backend in {p}");
+                    Solver::new(Backend::Cpu, p)
+                        .with_context(|| format!("starting the CPU backend in {p}"))
+                }
+            }
+        }
+    }
+}
+
+/// Progress on stderr: a bar on a terminal, plain lines every few seconds otherwise.
+struct Reporter {
+    bar: Option<indicatif::ProgressBar>,
+    plain: bool,
+    start: Instant,
+    last_line: Option<Instant>,
+}
+
+impl Reporter {
+    fn new(quiet: bool) -> Reporter {
+        let terminal = std::io::stderr().is_terminal();
+        let bar = (!quiet && terminal).then(|| {
+            let bar = indicatif::ProgressBar::new(1);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:32.cyan/blue}] {percent:>3}% {msg}  ETA {eta}",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+            );
+            bar
+        });
+        Reporter {
+            bar,
+            plain: !quiet && !terminal,
+            start: Instant::now(),
+            last_line: None,
+        }
+    }
+
+    fn update(&mut self, p: &Progress) {
+        let msg = format!(
+            "curves {}/{} finished, t = {:.4}/{:.4}",
+            p.finished, p.curves, p.t, p.t_end
+        );
+        if let Some(bar) = &self.bar {
+            bar.set_length(p.work_total.max(1));
+            bar.set_position(p.work_done.min(p.work_total));
+            bar.set_message(msg);
+        } else if self.plain {
+            let now = Instant::now();
+            if self
+                .last_line
+                .is_none_or(|l| now - l >= Duration::from_secs(2) || p.t >= p.t_end)
+            {
+                let frac = p.work_done as f64 / p.work_total.max(1) as f64;
+                let el = self.start.elapsed().as_secs_f64();
+                let eta = if frac > 0.0 {
+                    el * (1.0 - frac) / frac
+                } else {
+                    f64::NAN
+                };
+                eprintln!(
+                    "progress: {msg}, {:.0}% of node-steps, {el:.1} s elapsed, ETA {eta:.0} s",
+                    100.0 * frac.min(1.0)
+                );
+                self.last_line = Some(now);
+            }
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
 }

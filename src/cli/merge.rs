@@ -1,0 +1,46 @@
+//! `bgn merge DIR... [--out DIR]`: combines the outputs of the shards of one sweep
+//! (`bgn run --shard K/N`) into one set, identical to that of a single-machine run.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+
+#[derive(clap::Args)]
+pub struct MergeArgs {
+    /// Output directories of the shards (all N of them, any order).
+    #[arg(required = true, value_name = "DIR")]
+    dirs: Vec<PathBuf>,
+    /// Where the merged outputs go.
+    #[arg(long, value_name = "DIR", default_value = "bgn-out")]
+    out: PathBuf,
+    /// No summary table.
+    #[arg(long)]
+    quiet: bool,
+}
+
+pub fn main(args: MergeArgs) -> anyhow::Result<ExitCode> {
+    if args.dirs.iter().any(|d| d == &args.out) {
+        anyhow::bail!(
+            "--out {} is one of the shard directories; merge into a new directory",
+            args.out.display()
+        );
+    }
+    bgn_ensemble::output::merge(&args.dirs, &args.out)
+        .with_context(|| format!("merging {} shard directories", args.dirs.len()))?;
+    if !args.quiet {
+        let m = bgn_ensemble::output::read_manifest(&args.out)?;
+        println!(
+            "merged {} shards: {} curves into {}",
+            args.dirs.len(),
+            m["curves"],
+            args.out.display()
+        );
+        if let Some(counts) = m["counts"].as_object() {
+            for (k, v) in counts {
+                println!("  {:<28} {v:>8}", k);
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

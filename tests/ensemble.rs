@@ -1,0 +1,1064 @@
+//! Ensemble sweeps (issue 4): sweep files and their errors, the runner end to end on the
+//! CPU backend, interruption and resumption, shards and their merge, failing curves, and
+//! the `bgn` command line. Every test can fail if the feature is wrong.
+
+use std::collections::BTreeMap;
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use bgn_ensemble::ensemble::{self, Outcome, Plan, Shard};
+use bgn_ensemble::output::{self, RunInfo};
+use bgn_ensemble::solver::Flow;
+use bgn_ensemble::sweep::{DEFAULT_SWEEP, ShapeSpec, StepRule, Sweep};
+use bgn_ensemble::{Backend, Precision, Shape, Solver};
+
+const CSVS: [&str; 4] = [
+    "summary.csv",
+    "timeseries.csv",
+    "final_polygons.csv",
+    "snapshots.csv",
+];
+
+/// The default sweep made small: the same families, keys and ranges with fewer values and
+/// J = 32, 64 instead of 64, 128, 192 (78 curves, about 1.3 M node-steps).
+fn reduced_default() -> String {
+    let mut s = DEFAULT_SWEEP.to_string();
+    for (from, to) in [
+        ("count = 288", "count = 6"),
+        ("count = 16", "count = 4"),
+        ("count = 8", "count = 3"),
+        ("nodes = [64, 128, 192]", "nodes = [32, 64]"),
+    ] {
+        assert!(s.contains(from), "the default sweep no longer has `{from}`");
+        s = s.replace(from, to);
+    }
+    s
+}
+
+fn cpu() -> Solver {
+    Solver::new(Backend::Cpu, Precision::F64).unwrap()
+}
+
+/// Runs a shard of a sweep into `dir`; `stop_after` stops it after that many checkpoints
+/// (as Ctrl-C does), `resume` continues the interrupted run saved in `dir`.
+fn run_into(
+    solver: &mut Solver,
+    plan: &Plan,
+    dir: &Path,
+    shard: Shard,
+    stop_after: Option<usize>,
+    resume: bool,
+) -> Outcome {
+    let saved = resume.then(|| output::read_saved(dir).unwrap());
+    let mut seen = 0usize;
+    let outcome = ensemble::run(solver, plan, shard, saved, &mut |_| {
+        seen += 1;
+        if stop_after.is_some_and(|k| seen >= k) {
+            Flow::Stop
+        } else {
+            Flow::Continue
+        }
+    })
+    .unwrap();
+    let info = RunInfo {
+        backend: solver.backend().name().into(),
+        adapter: solver.device(),
+        precision: solver.precision().name().into(),
+        sweep_file: "test".into(),
+        wall_s: 0.0,
+        earlier_runs: Vec::new(),
+    };
+    output::write_run(dir, plan, &outcome, &info).unwrap();
+    outcome
+}
+
+fn plan_of(text: &str, base: &Path) -> Plan {
+    Plan::new(Sweep::parse(text).unwrap(), base)
+}
+
+fn read(dir: &Path, name: &str) -> String {
+    std::fs::read_to_string(dir.join(name)).unwrap()
+}
+
+/// Rows of a CSV as maps from column name to field.
+fn table(dir: &Path, name: &str) -> Vec<BTreeMap<String, String>> {
+    let (head, rows) = output::read_table(dir, name).unwrap();
+    rows.into_iter()
+        .map(|r| {
+            assert_eq!(r.len(), head.len(), "{name}: {r:?}");
+            head.iter().cloned().zip(r).collect()
+        })
+        .collect()
+}
+
+fn f(row: &BTreeMap<String, String>, k: &str) -> f64 {
+    row[k]
+        .parse()
+        .unwrap_or_else(|_| panic!("{k} = `{}`", row[k]))
+}
+
+// ---------------------------------------------------------------------------------------
+// Sweep files
+
+#[test]
+fn sweep_expansion_products_ranges_and_counts() {
+    let text = r#"
+t_end = 0.5
+tau = 1e-3
+[[curves]]
+shape = "flower"
+nodes = [16, 32]
+petals = { from = 3, count = 3 }
+amplitude = { from = 0.0, to = 0.3, count = 4 }
+[[curves]]
+name = "fat ellipses"
+shape = "ellipse"
+b = { from = 0.5, to = 2.0, step = 0.5 }
+a = 3
+lambda = [0.5, 1.0]
+[[curves]]
+shape = "star"
+seed = { from = 10, to = 40, count = 4 }
+"#;
+    let s = Sweep::parse(text).unwrap();
+    assert_eq!(
+        s.families.iter().map(|f| f.len).collect::<Vec<_>>(),
+        vec![24, 8, 4]
+    );
+    let c = s.expand();
+    assert_eq!(c.len(), 36);
+    // Flower: nodes (written first) varies slowest, amplitude (written last) fastest.
+    let flower = |i: usize| match &c[i].shape {
+        ShapeSpec::Smooth {
+            shape: Shape::Flower {
+                petals, amplitude, ..
+            },
+            nodes,
+        } => (*nodes, *petals, *amplitude),
+        other => panic!("{other:?}"),
+    };
+    assert_eq!(flower(0), (16, 3, 0.0));
+    assert_eq!(flower(1), (16, 3, 0.1));
+    assert_eq!(flower(3), (16, 3, 0.3)); // the range ends exactly at `to`
+    assert_eq!(flower(4), (16, 4, 0.0));
+    assert_eq!(flower(11), (16, 5, 0.3));
+    assert_eq!(flower(12), (32, 3, 0.0));
+    assert_eq!(flower(23), (32, 5, 0.3));
+    assert!(
+        c[..24]
+            .iter()
+            .all(|c| c.step == StepRule::Tau(1e-3) && c.t_end == 0.5)
+    );
+    // Ellipse: b (first) slowest, then a (single), then lambda; defaults: nodes = 128.
+    let ell: Vec<(f64, f64, StepRule)> = c[24..32]
+        .iter()
+        .map(|c| match &c.shape {
+            ShapeSpec::Smooth {
+                shape: Shape::Ellipse { a, b },
+                nodes: 128,
+            } => (*a, *b, c.step),
+            other => panic!("{other:?}"),
+        })
+        .collect();
+    assert_eq!(ell[0], (3.0, 0.5, StepRule::Lambda(0.5)));
+    assert_eq!(ell[1], (3.0, 0.5, StepRule::Lambda(1.0)));
+    assert_eq!(ell[7], (3.0, 2.0, StepRule::Lambda(1.0)));
+    assert_eq!(c[24].name, "fat ellipses");
+    assert_eq!(c[24].family, 1);
+    assert_eq!(StepRule::Lambda(0.5).tau(128), 0.5 / 128.0 / 128.0);
+    // Star: an integer linspace, defaults modes = 4, amplitude = 0.15.
+    let seeds: Vec<u64> = c[32..]
+        .iter()
+        .map(|c| match &c.shape {
+            ShapeSpec::Smooth {
+                shape:
+                    Shape::Star {
+                        seed,
+                        modes: 4,
+                        amplitude,
+                    },
+                ..
+            } if *amplitude == 0.15 => *seed,
+            other => panic!("{other:?}"),
+        })
+        .collect();
+    assert_eq!(seeds, vec![10, 20, 30, 40]);
+    assert_eq!(c[32].name, "star");
+    // Defaults are filled in in the sweep as run.
+    let j = s.to_json();
+    assert_eq!(j["curves"][2]["modes"], 4);
+    assert_eq!(j["curves"][1]["b"], serde_json::json!([0.5, 1.0, 1.5, 2.0]));
+    assert_eq!(j["output_every"], 0.5 / 16.0);
+    assert_eq!(j["total_curves"], 36);
+    // Output times: every t_end / 16 up to t_end.
+    let times = s.output_times();
+    assert_eq!(times.len(), 16);
+    assert_eq!(*times.last().unwrap(), 0.5);
+}
+
+/// Every error names the key with its line and column (1-based, in characters).
+#[test]
+fn sweep_errors_name_key_line_and_column() {
+    let flower = "[[curves]]\nshape = \"flower\"\n";
+    // (sweep text, key, line, the text the error points at in that line, message)
+    let t = |rest: &str| format!("t_end = 0.1\n{flower}{rest}");
+    let cases: Vec<(String, &str, usize, &str, &str)> = vec![
+        (
+            format!("t_end = 0.1\ncolour = 3\n{flower}"),
+            "colour",
+            2,
+            "colour",
+            "unknown key `colour`",
+        ),
+        (
+            "t_end = 0.1\n[[curves]]\nshape = \"ellipse\"\npetals = 5\n".into(),
+            "curves[0].petals",
+            4,
+            "petals",
+            "unknown key `petals` for shape `ellipse`",
+        ),
+        (
+            t("nodes = \"many\"\n"),
+            "curves[0].nodes",
+            4,
+            "\"many\"",
+            "expected an integer, found a string",
+        ),
+        (
+            t("nodes = [64, 96.5]\n"),
+            "curves[0].nodes[1]",
+            4,
+            "96.5",
+            "expected an integer, found a float",
+        ),
+        (
+            t("amplitude = []\n"),
+            "curves[0].amplitude",
+            4,
+            "[]",
+            "empty list",
+        ),
+        (
+            t("amplitude = { from = 0.0, to = 0.2, count = 0 }\n"),
+            "curves[0].amplitude.count",
+            4,
+            "0 }",
+            "empty range: count = 0",
+        ),
+        (
+            t("petals = { from = 5, to = 3 }\n"),
+            "curves[0].petals.to",
+            4,
+            "3 }",
+            "empty range: to = 3 is below from = 5",
+        ),
+        (
+            t("nodes = 2\n"),
+            "curves[0].nodes",
+            4,
+            "2",
+            "must be at least 3",
+        ),
+        (
+            t("amplitude = 1.0\n"),
+            "curves[0].amplitude",
+            4,
+            "1.0",
+            "|amplitude| < 1",
+        ),
+        (
+            t("amplitude = { from = 0.5, to = 1.5, count = 3 }\n"),
+            "curves[0].amplitude",
+            4,
+            "{",
+            "range value must satisfy |amplitude| < 1",
+        ),
+        (
+            "t_end = 0.1\n[[curves]]\nshape = \"star\"\namplitude = -0.1\n".into(),
+            "curves[0].amplitude",
+            4,
+            "-0.1",
+            "must lie in [0, 1)",
+        ),
+        (
+            format!("t_end = 0.1\ntau = 0\n{flower}"),
+            "tau",
+            2,
+            "0",
+            "must be finite and > 0, found 0",
+        ),
+        (
+            format!("t_end = -1.0\n{flower}"),
+            "t_end",
+            1,
+            "-1.0",
+            "must be finite and > 0",
+        ),
+        (
+            t("lambda = 1.0\ntau = [1e-4, 2e-4]\n"),
+            "curves[0].tau",
+            5,
+            "tau",
+            "give either `lambda` or `tau`, not both",
+        ),
+        (
+            format!("t_end = [0.1, 0.2]\n{flower}"),
+            "t_end",
+            1,
+            "[",
+            "only keys inside a [[curves]] family are swept",
+        ),
+        (flower.to_string(), "t_end", 1, "[[", "missing"),
+        (
+            "t_end = 0.1\n[[curves]]\nnodes = 64\n".into(),
+            "curves[0].shape",
+            2,
+            "[[curves]]",
+            "missing: every family needs `shape",
+        ),
+        (
+            "t_end = 0.1\n[[curves]]\nshape = \"blob\"\n".into(),
+            "curves[0].shape",
+            3,
+            "\"blob\"",
+            "unknown shape `blob`",
+        ),
+        (
+            "t_end = 0.1\n[[curves]]\nshape = \"file\"\n".into(),
+            "curves[0].path",
+            2,
+            "[[curves]]",
+            "missing: shape `file` needs `path`",
+        ),
+        (
+            t("petals = { from = 3, to = 4, count = 3 }\n"),
+            "curves[0].petals",
+            4,
+            "{",
+            "range value 3.5 is not an integer",
+        ),
+        (
+            t("petals = { start = 3, count = 3 }\n"),
+            "curves[0].petals.start",
+            4,
+            "start",
+            "unknown range key `start`",
+        ),
+        (
+            "t_end = 0.1\nbackend = \"tpu\"\n".into(),
+            "backend",
+            2,
+            "\"tpu\"",
+            "unknown backend `tpu`",
+        ),
+        (
+            "t_end = 0.1\n".into(),
+            "curves",
+            2,
+            "",
+            "give at least one [[curves]]",
+        ),
+        (
+            t("amplitude = 0.1 0.2\n"),
+            "",
+            4,
+            "0.1 0.2",
+            "TOML syntax error",
+        ),
+    ];
+    for (text, key, line, anchor, message) in cases {
+        // The column of `anchor` in the line: where the error must point.
+        let in_line = text.split('\n').nth(line - 1).unwrap();
+        let at = in_line
+            .find(anchor)
+            .unwrap_or_else(|| panic!("{anchor} in {in_line}"));
+        let column = in_line[..at].chars().count() + 1;
+        let e = Sweep::parse(&text).expect_err(&text);
+        assert_eq!(
+            (e.key.as_str(), e.line, e.column),
+            (key, line, column),
+            "\n{text}\n-> {e}"
+        );
+        assert!(e.message.contains(message), "\n{text}\n-> {e}");
+        let shown = e.to_string();
+        assert!(
+            shown.contains(&format!("line {line}, column {column}")),
+            "{shown}"
+        );
+        if !key.is_empty() {
+            assert!(shown.contains(&format!("`{key}`")), "{shown}");
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// End to end
+
+/// Bound on the area-law error `E(t) = A(t) - (A_0 - 2 pi t)` of a BGN run, exact for a
+/// regular polygon (the discrete circle) and its leading order otherwise.
+///
+/// `A` is quadratic in the nodes, so one step changes it exactly by
+/// `Delta A = sum_j w_j . d_j + A(d)`, with `w_j = R(X_{j+1} - X_{j-1})/2 = dA/dX_j` and
+/// `A(d)` the signed area of the polygon of increments. With the curvature the step
+/// recovers, `kappa_j = -(d_j . w_j)/(tau l_j)` (SPEC §2), the linear part is
+/// `-tau sum_j l_j kappa_j`. Against the exact `-2 pi tau`:
+/// - space: at a node with exterior angle `theta_j` the lumped curvature of a polygon is
+///   `l_j kappa_j = 2 tan(theta_j / 2)`, against `sum_j theta_j = 2 pi`. `g(th) =
+///   2 tan(th/2) - th` has `g(th)/th` increasing, `|theta_j| <= theta_max = kappa_max
+///   h_max` and `sum_j |theta_j| <= kappa_max L`, so the rate error is at most
+///   `kappa_max L g(theta_max) / theta_max` (= `kappa L (theta^2/12 + ...)`, O(h^2));
+/// - time: on a circle of radius `r` the step is `r' = r / (1 + x)`, `x = tau / r^2`
+///   (BGN is implicit: `kappa^{m+1} = kappa^m r^{m+1}/r^m`), so one step removes
+///   `pi r^2 (1 - (1 + x)^-2) = 2 pi tau - pi r^2 x^2 (3 + 2x) / (1 + x)^2`: an error of at
+///   most `3 pi tau^2 kappa^2` per step, `3 pi tau kappa^2` per unit time, for every `tau`.
+///   Of this, `pi tau kappa^2` is `A(d)` and `2 pi tau kappa^2` the implicit curvature.
+///   For other curves we use `3 tau (kappa_max^2 L)^2 / (4 pi)`, which is the circle's
+///   value there (`kappa^2 L = 2 pi / r`) and, with `kappa_max^2 L >= int kappa^2 ds`, the
+///   same terms (`A(d) <= P(d)^2 / (4 pi)`, `P(d) ~ tau int kappa^2 ds`) elsewhere: O(h^2)
+///   with `tau = lambda h^2`.
+///
+/// `kappa_max`, `L` and `h_max <= L q / (J - 1 + q)` (mesh ratio `q`, since
+/// `L >= h_max + (J - 1) h_max / q`) are read from the time series; the bound is `t` times
+/// the largest rate seen at the output times.
+fn area_law_bound(rows: &[&BTreeMap<String, String>], nodes: usize, tau: f64, t: f64) -> f64 {
+    let j = nodes as f64;
+    let mut rate: f64 = 0.0;
+    // (At t = 0 the curvature is the polygon's own, `diagnostics::curvature`.)
+    for r in rows {
+        let (l, q, k) = (f(r, "length"), f(r, "mesh_ratio"), f(r, "max_curvature"));
+        let h_max = l * q / (j - 1.0 + q);
+        let th = (k * h_max).min(3.0);
+        let space = k * l * (2.0 * (th / 2.0).tan() - th) / th;
+        let time = 3.0 * tau * (k * k * l).powi(2) / (4.0 * PI);
+        rate = rate.max(space + time);
+    }
+    t * rate
+}
+
+#[test]
+fn reduced_default_sweep_end_to_end_on_the_cpu() {
+    let dir = tempfile::tempdir().unwrap();
+    let plan = plan_of(&reduced_default(), dir.path());
+    assert_eq!(plan.len(), 78);
+    let out = run_into(&mut cpu(), &plan, dir.path(), Shard::WHOLE, None, false);
+    assert!(out.interrupted_at.is_none());
+    let d = dir.path();
+
+    // Files and their columns.
+    let header = |name: &str| read(d, name).lines().next().unwrap().to_string();
+    assert_eq!(header("summary.csv"), output::SUMMARY_COLUMNS.join(","));
+    for col in [
+        "curve_id,family,name,shape",
+        "nodes,lambda,tau,t_end,steps,status",
+        "t,area0,area,length,mesh_ratio,max_mesh_ratio,max_curvature,area_law_error,\
+         extinction_time_estimate,a0_over_2pi",
+    ] {
+        assert!(header("summary.csv").contains(col), "{col}");
+    }
+    assert_eq!(
+        header("timeseries.csv"),
+        "curve_id,t,area,length,mesh_ratio,max_curvature"
+    );
+    assert_eq!(header("final_polygons.csv"), "curve_id,node,x,y");
+    for p in ["snapshots", "area", "area_law_error", "mesh_ratio"] {
+        let svg = read(d, &format!("plots/{p}.svg"));
+        assert!(svg.starts_with("<svg") && svg.contains("</svg>"), "{p}");
+    }
+    let leftovers: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    assert!(!d.join("state.csv").exists());
+
+    let manifest = output::read_manifest(d).unwrap();
+    assert_eq!(manifest["complete"], true);
+    assert_eq!(manifest["backend"], "cpu");
+    assert_eq!(manifest["precision"], "f64");
+    assert_eq!(manifest["curves"], 78);
+    assert_eq!(manifest["version"], env!("CARGO_PKG_VERSION"));
+    assert_eq!(
+        manifest["sweep"]["curves"][3]["seed"]
+            .as_array()
+            .unwrap()
+            .len(),
+        6
+    );
+    assert!(manifest["node_steps_per_s"].as_f64().unwrap() > 0.0);
+    assert!(manifest["wall_s"].is_number());
+
+    let summary = table(d, "summary.csv");
+    let series = table(d, "timeseries.csv");
+    let polygons = table(d, "final_polygons.csv");
+    assert_eq!(summary.len(), 78);
+    let counts = &manifest["counts"];
+    let total: u64 = counts
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(total, 78);
+
+    let mut extinct = 0;
+    for (id, row) in summary.iter().enumerate() {
+        assert_eq!(row["curve_id"], id.to_string());
+        let status = row["status"].as_str();
+        // The default sweep is all smooth, well-resolved curves: none may fail.
+        assert!(
+            status == "done" || status == "extinct",
+            "curve {id}: {status}"
+        );
+        let nodes: usize = row["nodes"].parse().unwrap();
+        let tau = f(row, "tau");
+        let t = f(row, "t");
+        // tau = lambda / J^2 with lambda = 1 and steps = ceil(t_end / tau).
+        assert_eq!(tau, 1.0 / (nodes * nodes) as f64);
+        let steps: u64 = row["steps"].parse().unwrap();
+        assert_eq!(steps, (0.1 / tau - 1e-9).ceil() as u64);
+        let mine: Vec<&BTreeMap<String, String>> = series
+            .iter()
+            .filter(|r| r["curve_id"] == row["curve_id"])
+            .collect();
+        assert_eq!(f(mine[0], "t"), 0.0);
+        assert_eq!(f(mine[0], "area"), f(row, "area0"));
+        assert_eq!(f(mine.last().unwrap(), "t"), t);
+        assert!(mine.windows(2).all(|w| f(w[0], "t") < f(w[1], "t")));
+        // BGN is unconditionally stable: the length never increases (SPEC §3), up to the
+        // rounding of a sum of J edge lengths, J eps L.
+        for w in mine.windows(2) {
+            let (l0, l1) = (f(w[0], "length"), f(w[1], "length"));
+            assert!(
+                l1 <= l0 * (1.0 + nodes as f64 * f64::EPSILON),
+                "curve {id}: {l0} -> {l1}"
+            );
+        }
+        assert_eq!(
+            polygons
+                .iter()
+                .filter(|r| r["curve_id"] == row["curve_id"])
+                .count(),
+            nodes
+        );
+        // The area law within its O(h^2) bound (derived at `area_law_bound`) for every
+        // curve, done or extinct.
+        let err = f(row, "area_law_error");
+        assert_eq!(err, f(row, "area") - (f(row, "area0") - 2.0 * PI * t));
+        let bound = area_law_bound(&mine, nodes, tau, t);
+        assert!(
+            err.abs() <= bound,
+            "curve {id} ({} J={nodes}): |A - (A0 - 2 pi t)| = {err:e} > bound {bound:e}",
+            row["shape"]
+        );
+        if status == "extinct" {
+            extinct += 1;
+            assert!(t < 0.1);
+            let (est, a0) = (f(row, "extinction_time_estimate"), f(row, "a0_over_2pi"));
+            assert_eq!(a0, f(row, "area0") / (2.0 * PI));
+            assert_eq!(est, t + f(row, "area") / (2.0 * PI));
+            // Extinct: the area fell below max(1e-3 A0, 4 pi tau) (cpu::update::classify).
+            assert!(f(row, "area") < (1e-3 * f(row, "area0")).max(4.0 * PI * tau));
+        } else {
+            assert_eq!(row["extinction_time_estimate"], "");
+            assert_eq!(row["a0_over_2pi"], "");
+            assert_eq!(row["steps"], row["status_step"]);
+        }
+    }
+    // The smallest circles (R^2 / 2 = 0.045 < 0.1) and the thinnest ellipses vanish.
+    assert!(extinct >= 4, "{extinct}");
+    assert_eq!(counts["extinct"], extinct);
+
+    // The final polygons round-trip exactly.
+    for r in &out.results {
+        let first = polygons
+            .iter()
+            .find(|p| p["curve_id"] == r.id.to_string())
+            .unwrap();
+        assert_eq!(f(first, "x").to_bits(), r.polygon[0][0].to_bits());
+        assert_eq!(f(first, "y").to_bits(), r.polygon[0][1].to_bits());
+    }
+}
+
+/// A circle's summary against the exact flow: `R(t) = sqrt(R_0^2 - 2t)`.
+#[test]
+fn circle_summary_follows_the_exact_flow() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = "t_end = 0.25\n[[curves]]\nshape = \"circle\"\nradius = 1.0\nnodes = 128\n";
+    let plan = plan_of(text, dir.path());
+    run_into(&mut cpu(), &plan, dir.path(), Shard::WHOLE, None, false);
+    let row = &table(dir.path(), "summary.csv")[0];
+    let t = f(row, "t");
+    let r = (1.0 - 2.0 * t).sqrt();
+    // The length of the regular J-gon of circumradius R(t), 2 J R sin(pi/J), is
+    // 2 pi R (1 - (pi/J)^2/6): a relative O(h^2) = 1e-4 difference; the polygon's own
+    // O(h^2 + tau) error is of the same size, so 1e-3 relative bounds both.
+    assert!(
+        (f(row, "length") - 2.0 * PI * r).abs() < 1e-3 * 2.0 * PI * r,
+        "{row:?}"
+    );
+    assert_eq!(row["status"], "done");
+    assert!(f(row, "max_mesh_ratio") < 1.0 + 1e-9);
+}
+
+// ---------------------------------------------------------------------------------------
+// No lost work, beyond one machine
+
+#[test]
+fn interrupt_and_resume_equal_an_uninterrupted_run() {
+    let whole = tempfile::tempdir().unwrap();
+    let parts = tempfile::tempdir().unwrap();
+    let text = reduced_default();
+    let plan = plan_of(&text, whole.path());
+    run_into(&mut cpu(), &plan, whole.path(), Shard::WHOLE, None, false);
+
+    // Stop after 3 output times, resume and stop again after 9, resume to the end.
+    let out = run_into(
+        &mut cpu(),
+        &plan,
+        parts.path(),
+        Shard::WHOLE,
+        Some(3),
+        false,
+    );
+    let t_stop = out.interrupted_at.expect("stopped early");
+    let m = output::read_manifest(parts.path()).unwrap();
+    assert_eq!(m["complete"], false);
+    assert_eq!(m["interrupted_at"], t_stop);
+    assert!(parts.path().join("state.csv").exists());
+    let s = table(parts.path(), "summary.csv");
+    let interrupted = s.iter().filter(|r| r["status"] == "interrupted").count();
+    assert!(interrupted > 60, "{interrupted}");
+    // Interrupted curves report their current time, before t_end.
+    assert!(
+        s.iter()
+            .filter(|r| r["status"] == "interrupted")
+            .all(|r| f(r, "t") <= t_stop && f(r, "t") < 0.1)
+    );
+    let again = run_into(&mut cpu(), &plan, parts.path(), Shard::WHOLE, Some(9), true);
+    assert!(again.interrupted_at.unwrap() > t_stop);
+    let done = run_into(&mut cpu(), &plan, parts.path(), Shard::WHOLE, None, true);
+    assert!(done.interrupted_at.is_none());
+    assert!(!parts.path().join("state.csv").exists());
+    for name in CSVS {
+        assert!(
+            read(whole.path(), name) == read(parts.path(), name),
+            "{name} differs after interrupt and resume"
+        );
+    }
+    // A complete run cannot be resumed.
+    assert!(output::read_saved(parts.path()).is_err());
+}
+
+#[test]
+fn shards_merged_equal_the_whole_run() {
+    let whole = tempfile::tempdir().unwrap();
+    let text = reduced_default();
+    let plan = plan_of(&text, whole.path());
+    run_into(&mut cpu(), &plan, whole.path(), Shard::WHOLE, None, false);
+
+    let n = 3;
+    let dirs: Vec<tempfile::TempDir> = (0..n).map(|_| tempfile::tempdir().unwrap()).collect();
+    let mut all: Vec<usize> = Vec::new();
+    let mut loads = Vec::new();
+    for (k, d) in dirs.iter().enumerate() {
+        let shard = Shard {
+            index: k + 1,
+            count: n,
+        };
+        let ids = plan.shard_ids(shard);
+        loads.push(plan.work(&ids));
+        all.extend(&ids);
+        run_into(&mut cpu(), &plan, d.path(), shard, None, false);
+    }
+    // Every curve in exactly one shard; the slices are balanced to within the costliest
+    // curve (the longest-processing-time rule guarantees that).
+    all.sort_unstable();
+    assert_eq!(all, (0..plan.len()).collect::<Vec<_>>());
+    let biggest = (0..plan.len())
+        .map(|i| plan.curves[i].cost())
+        .max()
+        .unwrap();
+    let (lo, hi) = (loads.iter().min().unwrap(), loads.iter().max().unwrap());
+    assert!(hi - lo <= biggest, "{loads:?}, biggest curve {biggest}");
+
+    let merged = tempfile::tempdir().unwrap();
+    // Shards may come in any order.
+    let paths: Vec<PathBuf> = dirs.iter().rev().map(|d| d.path().to_path_buf()).collect();
+    output::merge(&paths, merged.path()).unwrap();
+    for name in CSVS {
+        assert!(
+            read(whole.path(), name) == read(merged.path(), name),
+            "{name} of the merged shards differs from the whole run"
+        );
+    }
+    for p in ["snapshots", "area", "area_law_error", "mesh_ratio"] {
+        let name = format!("plots/{p}.svg");
+        assert_eq!(
+            read(whole.path(), &name),
+            read(merged.path(), &name),
+            "{name}"
+        );
+    }
+    let m = output::read_manifest(merged.path()).unwrap();
+    let w = output::read_manifest(whole.path()).unwrap();
+    assert_eq!(m["counts"], w["counts"]);
+    assert_eq!(m["node_steps"], w["node_steps"]);
+    assert_eq!(m["merged_from"].as_array().unwrap().len(), n);
+    // A missing shard is an error that says what is missing.
+    let e = output::merge(&paths[..2], &merged.path().join("x")).unwrap_err();
+    assert!(
+        e.to_string().contains("do not make up a whole sweep"),
+        "{e}"
+    );
+}
+
+// ---------------------------------------------------------------------------------------
+// Failing curves
+
+fn write_polygon(dir: &Path, name: &str, pts: &[[f64; 2]]) {
+    let text: String = pts.iter().map(|p| format!("{},{}\n", p[0], p[1])).collect();
+    std::fs::write(dir.join(name), format!("x,y\n{text}")).unwrap();
+}
+
+const FAILING_SWEEP: &str = r#"
+t_end = 0.05
+lambda = 1.0
+[[curves]]
+shape = "circle"
+nodes = 32
+[[curves]]
+shape = "file"
+path = ["spike.csv", "clockwise.csv", "bowtie.csv", "missing.csv"]
+[[curves]]
+shape = "file"
+path = "clockwise.csv"
+reverse = true
+[[curves]]
+shape = "ellipse"
+nodes = 32
+"#;
+
+fn failing_inputs(dir: &Path) {
+    // A square with two nodes 1e-9 apart: the stiffness 1/|h| of that edge ties them
+    // together and the edge collapses (below 1e-3 of the mean edge) in the first step.
+    write_polygon(
+        dir,
+        "spike.csv",
+        &[[0.0, 0.0], [1e-9, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
+    );
+    let square_cw: Vec<[f64; 2]> = (0..16)
+        .map(|j| {
+            let th = -2.0 * PI * j as f64 / 16.0;
+            [th.cos(), th.sin()]
+        })
+        .collect();
+    write_polygon(dir, "clockwise.csv", &square_cw);
+    write_polygon(
+        dir,
+        "bowtie.csv",
+        &[[0.0, 0.0], [1.0, 1.0], [1.0, 0.0], [0.0, 1.0]],
+    );
+}
+
+#[test]
+fn failing_curves_do_not_stop_the_sweep_and_say_why() {
+    let dir = tempfile::tempdir().unwrap();
+    failing_inputs(dir.path());
+    let plan = plan_of(FAILING_SWEEP, dir.path());
+    let out_dir = dir.path().join("out");
+    run_into(&mut cpu(), &plan, &out_dir, Shard::WHOLE, None, false);
+    let s = table(&out_dir, "summary.csv");
+    let status: Vec<&str> = s.iter().map(|r| r["status"].as_str()).collect();
+    assert_eq!(status[0], "done");
+    assert_eq!(status[1], "failed: edge collapsed");
+    assert_eq!(s[1]["status_step"], "1");
+    assert!(
+        status[2].starts_with("failed: invalid input: polygon is clockwise"),
+        "{}",
+        status[2]
+    );
+    assert!(status[2].contains("reverse = true"), "{}", status[2]);
+    assert!(
+        status[3].starts_with("failed: invalid input: polygon is self-intersecting"),
+        "{}",
+        status[3]
+    );
+    assert!(
+        status[4].starts_with("failed: invalid input: cannot read polygon file")
+            && status[4].contains("missing.csv"),
+        "{}",
+        status[4]
+    );
+    // The reversed file runs, and so does the curve after all the failures.
+    assert_eq!(status[5], "done");
+    assert_eq!(s[5]["reverse"], "true");
+    assert_eq!(status[6], "done");
+    // Invalid curves have no results; the collapsed one reports where it stopped.
+    for r in &s[2..5] {
+        assert_eq!(r["area"], "");
+        assert_eq!(r["t"], "");
+    }
+    assert_eq!(f(&s[1], "t"), f(&s[1], "tau"));
+    let m = output::read_manifest(&out_dir).unwrap();
+    assert_eq!(m["counts"]["failed: invalid input"], 3);
+    assert_eq!(m["counts"]["failed: edge collapsed"], 1);
+    assert_eq!(m["counts"]["done"], 3);
+    assert_eq!(m["complete"], true);
+}
+
+// ---------------------------------------------------------------------------------------
+// The command line
+
+fn bgn() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_bgn"))
+}
+
+#[test]
+fn cli_exit_status_errors_and_strict() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // example-sweep prints the default, which parses and has >= 2000 curves.
+    let ex = bgn().arg("example-sweep").output().unwrap();
+    assert!(ex.status.success());
+    let text = String::from_utf8(ex.stdout).unwrap();
+    assert_eq!(text, DEFAULT_SWEEP);
+    assert!(Sweep::parse(&text).unwrap().len() >= 2000);
+
+    // An invalid sweep: exit status 2, the message names the file, key, line and column.
+    std::fs::write(
+        d.join("bad.toml"),
+        "t_end = 0.1\n[[curves]]\nshape = \"flower\"\nnodes = 2\n",
+    )
+    .unwrap();
+    let o = bgn()
+        .args(["run", "bad.toml", "--backend", "cpu", "--quiet"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("bad.toml: line 4, column 9: key `curves[0].nodes`: must be at least 3"),
+        "{err}"
+    );
+    assert!(!d.join("bgn-out").exists());
+
+    // Failed curves: exit 0 (the run completed), 1 with --strict.
+    failing_inputs(d);
+    std::fs::write(d.join("failing.toml"), FAILING_SWEEP).unwrap();
+    let o = bgn()
+        .args(["run", "failing.toml", "--backend", "cpu", "--out", "plain"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let table_out = String::from_utf8_lossy(&o.stdout);
+    assert!(table_out.contains("failed: edge collapsed"), "{table_out}");
+    assert!(table_out.contains("node-steps/s"), "{table_out}");
+    let o = bgn()
+        .args([
+            "run",
+            "failing.toml",
+            "--backend",
+            "cpu",
+            "--strict",
+            "--quiet",
+            "--out",
+            "s",
+        ])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(o.stdout.is_empty(), "--quiet prints no table");
+    // The paths are relative to the sweep file, not to the working directory.
+    let o = bgn()
+        .args([
+            "run",
+            "failing.toml",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--out",
+            "elsewhere",
+        ])
+        .current_dir(d.join("plain"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "failing.toml is not in plain/");
+    let o = bgn()
+        .args([
+            "run",
+            "../failing.toml",
+            "--backend",
+            "cpu",
+            "--quiet",
+            "--out",
+            "x",
+        ])
+        .current_dir(d.join("plain"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    assert_eq!(
+        read(&d.join("plain/x"), "summary.csv"),
+        read(&d.join("plain"), "summary.csv")
+    );
+    // A bad shard is an input error.
+    let o = bgn()
+        .args(["run", "--shard", "4/3"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+}
+
+/// Ctrl-C (SIGINT) stops the run at the next output time with exit status 130, and
+/// `--resume` finishes it with the same files as an uninterrupted run.
+#[cfg(unix)]
+#[test]
+fn cli_sigint_then_resume_equals_an_uninterrupted_run() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // About 40 M node-steps over 64 output times: each output time is ~0.05 s of work or
+    // more, so the signal always arrives well before the end.
+    let text = "t_end = 0.1\noutput_every = 0.0015625\n[[curves]]\nshape = \"flower\"\n\
+                petals = [3, 5]\namplitude = { from = 0.05, to = 0.2, count = 6 }\nnodes = 128\n";
+    std::fs::write(d.join("s.toml"), text).unwrap();
+    let mut child = bgn()
+        .args(["run", "s.toml", "--backend", "cpu", "--out", "cut"])
+        .current_dir(d)
+        .stderr(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    // Wait for the first progress line (stderr is a pipe: plain lines).
+    for line in lines.by_ref() {
+        if line.unwrap().starts_with("progress:") {
+            break;
+        }
+    }
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let rest: Vec<String> = lines.map_while(Result::ok).collect();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "{rest:?}");
+    assert!(rest.iter().any(|l| l.contains("--resume")), "{rest:?}");
+    let m = output::read_manifest(&d.join("cut")).unwrap();
+    assert_eq!(m["complete"], false);
+    assert!(read(&d.join("cut"), "summary.csv").contains(",interrupted,"));
+    // Running into the interrupted directory without --resume is refused.
+    let o = bgn()
+        .args([
+            "run",
+            "s.toml",
+            "--backend",
+            "cpu",
+            "--out",
+            "cut",
+            "--quiet",
+        ])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
+    let o = bgn()
+        .args(["run", "--resume", "cut", "--quiet"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+
+    let whole = d.join("whole");
+    let plan = plan_of(text, d);
+    run_into(&mut cpu(), &plan, &whole, Shard::WHOLE, None, false);
+    for name in CSVS {
+        assert!(
+            read(&whole, name) == read(&d.join("cut"), name),
+            "{name} differs after SIGINT and --resume"
+        );
+    }
+    let m = output::read_manifest(&d.join("cut")).unwrap();
+    assert_eq!(m["runs"].as_array().unwrap().len(), 2);
+}
+
+// ---------------------------------------------------------------------------------------
+// GPU against CPU
+
+/// The GPU backend gives the same `summary.csv` as the CPU backend (statuses and step
+/// counts equal, numbers within the f32 bound). Runs wherever a GPU adapter exists
+/// (lavapipe in CI); under `CI=true` a missing GPU backend is a failure, not a skip.
+#[test]
+fn gpu_and_cpu_backends_give_the_same_summary() {
+    let gpu = match Solver::new(Backend::Gpu, Precision::F32) {
+        Ok(s) => s,
+        Err(e) => {
+            if std::env::var("CI").is_ok_and(|v| v == "true") {
+                panic!("CI=true but the GPU backend cannot start: {e}");
+            }
+            eprintln!("skipping the GPU comparison: {e}");
+            return;
+        }
+    };
+    let text = "t_end = 0.05\n[[curves]]\nshape = \"flower\"\npetals = [3, 5]\n\
+                amplitude = [0.1, 0.25]\nnodes = [32, 64]\n[[curves]]\nshape = \"star\"\n\
+                seed = { from = 0, count = 4 }\nnodes = 48\n[[curves]]\nshape = \"circle\"\n\
+                radius = 0.25\nnodes = 64\n";
+    let (g, c) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let plan = plan_of(text, g.path());
+    let mut gpu = gpu;
+    run_into(&mut gpu, &plan, g.path(), Shard::WHOLE, None, false);
+    run_into(&mut cpu(), &plan, c.path(), Shard::WHOLE, None, false);
+    let (sg, sc) = (
+        table(g.path(), "summary.csv"),
+        table(c.path(), "summary.csv"),
+    );
+    assert_eq!(sg.len(), sc.len());
+    for (a, b) in sg.iter().zip(&sc) {
+        let id = &a["curve_id"];
+        for k in ["status", "nodes", "tau", "steps"] {
+            assert_eq!(a[k], b[k], "curve {id}: {k}");
+        }
+        if a["status"] != "done" {
+            continue;
+        }
+        // f32 vs f64: the measured node deviation of the f32 BGN step is 8e-7 after 416
+        // steps at J = 64 (PLATFORM.md, growing faster than the step count); allow
+        // delta = 1e-5 (a 12x margin) per node. The area moves by at most L delta, the
+        // length by at most 2 J delta.
+        let delta = 1e-5;
+        let l = f(b, "length");
+        let j: f64 = b["nodes"].parse().unwrap();
+        assert_eq!(a["t"], b["t"], "curve {id}");
+        assert!(
+            (f(a, "area") - f(b, "area")).abs() <= l * delta,
+            "curve {id}: area"
+        );
+        assert!(
+            (f(a, "length") - l).abs() <= 2.0 * j * delta,
+            "curve {id}: length"
+        );
+        assert!(
+            (f(a, "area_law_error") - f(b, "area_law_error")).abs() <= l * delta,
+            "curve {id}: area law"
+        );
+    }
+}
