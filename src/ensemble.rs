@@ -390,7 +390,12 @@ pub fn run(
     let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
     let work_total = plan.work(&ids);
     let invalid = ids.len() - valid.len();
-    let t_end = plan.sweep.output_times().last().copied().unwrap_or(0.0);
+    // The last time any curve of the shard runs to (`steps * tau`, just past its t_end).
+    let t_end = if ens.is_empty() {
+        plan.sweep.output_times().last().copied().unwrap_or(0.0)
+    } else {
+        ens.t_end()
+    };
     let cfg = RunConfig {
         output_times: plan.sweep.output_times(),
         positions_at_outputs: snaps.iter().any(Option::is_some),

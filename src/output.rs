@@ -396,6 +396,11 @@ pub fn write_run(
     });
     let mut runs = info.earlier_runs.clone();
     runs.push(this_run);
+    // The sweep as run: its own settings with the defaults, and the backend and precision
+    // that actually ran (flags and defaults included).
+    let mut sweep_as_run = plan.sweep.to_json();
+    sweep_as_run["backend"] = json!(info.backend);
+    sweep_as_run["precision"] = json!(info.precision);
     let manifest = json!({
         "program": "bgn-ensemble",
         "version": env!("CARGO_PKG_VERSION"),
@@ -415,7 +420,7 @@ pub fn write_run(
         "runs": runs,
         "sweep_file": info.sweep_file,
         "sweep_dir": plan.base_dir.display().to_string(),
-        "sweep": plan.sweep.to_json(),
+        "sweep": sweep_as_run,
         "sweep_toml": plan.sweep.source,
     });
     let text = serde_json::to_string_pretty(&manifest).unwrap_or_default() + "\n";

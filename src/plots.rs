@@ -89,19 +89,25 @@ fn sig(x: f64, n: i32) -> f64 {
     (x * e).round() / e
 }
 
-/// Drops trailing zeros of a fixed-point number.
+/// Drops trailing zeros of a fixed-point number (and the sign of a zero).
 fn trim(s: &str) -> String {
-    if s.contains('.') {
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    let t = if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.')
     } else {
-        s.to_string()
-    }
+        s
+    };
+    if t == "-0" { "0".into() } else { t.to_string() }
+}
+
+/// An axis tick with two decimals, trailing zeros dropped.
+fn tick(x: &f64) -> String {
+    trim(&format!("{x:.2}"))
 }
 
 /// Line opacity for a family of `n` curves: many curves get fainter lines so that the
 /// density shows.
 fn alpha(n: usize) -> f64 {
-    (25.0 / n.max(1) as f64).clamp(0.08, 0.6)
+    (40.0 / n.max(1) as f64).clamp(0.15, 0.6)
 }
 
 type PlotResult<T> = Result<T, Box<dyn std::error::Error>>;
@@ -305,6 +311,8 @@ fn snapshots(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()
             .light_line_style(WHITE.mix(0.0))
             .x_labels(5)
             .y_labels(5)
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
             .label_style(("sans-serif", 10))
             .draw()?;
         for (t, p) in &c.snapshots {
@@ -367,7 +375,7 @@ fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
         .bold_line_style(BLACK.mix(0.15))
         .x_desc("time t")
         .y_desc("A(t) − A(0)")
-        .y_label_formatter(&|y| trim(&format!("{y:.2}")))
+        .y_label_formatter(&tick)
         .axis_desc_style(("sans-serif", 15))
         .draw()?;
     let fams = families(curves);
@@ -510,7 +518,7 @@ fn mesh_ratio(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<(
         .bold_line_style(BLACK.mix(0.15))
         .x_desc("time t")
         .y_desc("mesh ratio (log scale)")
-        .y_label_formatter(&|y| trim(&format!("{y:.2}")))
+        .y_label_formatter(&tick)
         .axis_desc_style(("sans-serif", 15))
         .draw()?;
     for (f, name) in &families(curves) {

@@ -27,7 +27,7 @@ fn reduced_default() -> String {
     for (from, to) in [
         ("count = 288", "count = 6"),
         ("count = 16", "count = 4"),
-        ("count = 8", "count = 3"),
+        ("count = 7", "count = 3"),
         ("nodes = [64, 128, 192]", "nodes = [32, 64]"),
     ] {
         assert!(s.contains(from), "the default sweep no longer has `{from}`");
