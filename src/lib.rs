@@ -12,18 +12,24 @@
 //! - [`scheme`]: one BGN step of one curve, built from those kernels;
 //! - [`solver`]: the [`solver::Solver`] API over all backends;
 //! - [`diagnostics`]: area, length, mesh ratio, curvature, manifold distance;
-//! - [`gpu`]: the wgpu backend (WGSL kernels in `shaders/`).
+//! - [`gpu`]: the wgpu backend (WGSL kernels in `shaders/`);
+//! - [`sweep`], [`ensemble`], [`output`], [`plots`]: sweep files, the ensemble runner, its
+//!   output files and SVG plots (`bgn run`).
 
 pub mod cpu;
 pub mod curve;
 pub mod diagnostics;
+pub mod ensemble;
 pub mod error;
 pub mod gpu;
+pub mod output;
+pub mod plots;
 pub mod real;
 pub mod scheme;
 pub mod shapes;
 pub mod solver;
 pub mod status;
+pub mod sweep;
 
 pub use curve::Batch;
 pub use error::{Error, Result};
