@@ -15,7 +15,7 @@
 use std::sync::Arc;
 
 use bgn_ensemble::cpu::update::{Limits, StepDiagnostics};
-use bgn_ensemble::cpu::{assemble, solve, update};
+use bgn_ensemble::cpu::{assemble, solve, step, update};
 use bgn_ensemble::curve::Batch;
 use bgn_ensemble::gpu::context::ErrorScope;
 use bgn_ensemble::gpu::shaders::Kernel;
@@ -322,6 +322,75 @@ fn kernels_match_cpu_ports_f64_on_a_random_ragged_batch() {
     );
 }
 
+/// The fused `step` kernel (the default) against its CPU port `cpu::step`, one step, f64.
+#[test]
+fn fused_step_kernel_matches_cpu_port_f64() {
+    let Some(ctx) = context(true) else { return };
+    let batch = random_batch(17, &mixed_nodes(13, 10));
+    let params = params_h2(&batch, 1e-3, 5);
+    let ens = ensemble(batch.clone(), params.clone());
+    let mut gpu = GpuEngine::<f64>::with_context(ctx.clone()).unwrap();
+    let mut states = ens.states.clone();
+    let mut after = batch.clone();
+    scoped(&ctx, "one fused step", || {
+        gpu.load(&ens, &Limits::default()).unwrap();
+        gpu.set_stops(&vec![1; ens.len()]).unwrap();
+        gpu.run_kernel(Kernel::Step).unwrap();
+        gpu.read_states(&mut states).unwrap();
+        gpu.positions(&mut after).unwrap();
+    });
+    let eps = f64::EPSILON;
+    let mut worst = 0.0f64;
+    for i in 0..batch.len() {
+        let n = batch.nodes(i);
+        let mut x = batch.curve(i).to_vec();
+        let (mut sinv, mut z, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+        let cd = step::step(&mut x, params[i].tau, &mut sinv, &mut z, &mut d).unwrap();
+        // The two increments agree to 2 cond * 4 J eps relative (as in the kernel-by-kernel
+        // test; cond of the CPU-assembled system); both are recovered from the positions
+        // here, which adds the rounding of x + d (eps |x| per node, twice).
+        let (mut diag, mut rhs) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+        assemble::assemble(batch.curve(i), params[i].tau, &mut diag, &mut rhs);
+        let (lmax, lmin) = extreme_eigenvalues(&diag);
+        let sub = |a: &[[f64; 2]], b: &[[f64; 2]]| -> Vec<[f64; 2]> {
+            a.iter()
+                .zip(b)
+                .map(|(p, q)| [p[0] - q[0], p[1] - q[1]])
+                .collect()
+        };
+        let inc = sub(&x, batch.curve(i));
+        let diff = sub(after.curve(i), &x);
+        let xscale = norm(batch.curve(i));
+        let e = norm(&diff) / norm(&inc);
+        let bound = 2.0 * lmax / lmin * 4.0 * n as f64 * eps + 4.0 * eps * xscale / norm(&inc);
+        worst = worst.max(e);
+        assert!(
+            e <= bound,
+            "curve {i} (J={n}): increment differs by {e:e} > {bound:e}"
+        );
+        let s = &states[i];
+        // The diagnostics of the new polygon inherit the increment's error (bounded above,
+        // <= 1e-13 for these systems) plus n eps of summation: 1e-12 relative.
+        let tol = 1e-12;
+        for (what, g, c) in [
+            ("area", s.area, cd.area),
+            ("length", s.length, cd.length),
+            ("min_edge", s.min_edge, cd.min_edge),
+            ("max_edge", s.max_edge, cd.max_edge),
+            ("max_curvature", s.max_curvature, cd.max_curvature),
+        ] {
+            assert!(
+                (g - c).abs() <= tol * c.abs(),
+                "curve {i}: {what} {g} vs {c}"
+            );
+        }
+        assert_eq!((s.step, s.status), (1, Status::Running), "curve {i}");
+    }
+    eprintln!(
+        "one fused step, f64 GPU vs cpu::step: worst increment difference {worst:.2e} (relative)"
+    );
+}
+
 /// Per-curve residual of the GPU solve against the GPU-assembled system.
 #[test]
 fn gpu_solve_residuals_are_at_roundoff() {
@@ -399,6 +468,7 @@ fn thousand_steps_f64_match_reference() {
     let gpu = scoped(&ctx, "1000 steps", || {
         run(Backend::Gpu, Precision::F64, ens.clone())
     });
+    let ens_copy = ens.clone();
     let cpu = run(Backend::Reference, Precision::F64, ens);
     let mut worst = 0.0f64;
     for i in 0..batch.len() {
@@ -417,6 +487,24 @@ fn thousand_steps_f64_match_reference() {
         "1000 steps f64: worst GPU vs reference relative deviation {worst:.2e} (flower: {:.2e})",
         max_rel_dev(gpu.batch.curve(0), cpu.batch.curve(0))
     );
+    // The unfused path (assemble, solve, update as three dispatches), same bound.
+    let mut e = GpuEngine::<f64>::with_context(ctx.clone()).unwrap();
+    e.fused = false;
+    let mut states = ens_copy.states.clone();
+    let mut b = ens_copy.batch.clone();
+    scoped(&ctx, "1000 unfused steps", || {
+        e.load(&ens_copy, &Limits::default()).unwrap();
+        e.advance(&vec![1000; b.len()], &mut states).unwrap();
+        e.positions(&mut b).unwrap();
+    });
+    let mut worst = 0.0f64;
+    for i in 0..b.len() {
+        assert_eq!(states[i].status, cpu.states[i].status, "curve {i}");
+        let e = max_rel_dev(b.curve(i), cpu.batch.curve(i));
+        worst = worst.max(e);
+        assert!(e <= 1e-9, "unfused curve {i}: {e:e}");
+    }
+    eprintln!("1000 steps f64, unfused kernels: worst relative deviation {worst:.2e}");
 }
 
 /// f32 on the GPU against f64 on the CPU, paper's flower at h = 2^-8, tau = h^2, to
@@ -738,17 +826,20 @@ fn profile_kernels() {
             wait();
             let s = t.elapsed().as_secs_f64() / reps as f64;
             let c = (cpu_seconds() - c0) / reps as f64;
-            total += s;
-            total_cpu += c;
+            if k != Kernel::Step {
+                total += s;
+                total_cpu += c;
+            }
             eprintln!(
-                "{precision} B={b} J={j} {:>8}: {:6.2} ms wall, {:6.2} ms CPU",
+                "{precision} B={b} J={j} {:>8}: {:6.2} ms wall, {:6.2} ms CPU; {:.1} M node/s wall",
                 k.name(),
                 s * 1e3,
-                c * 1e3
+                c * 1e3,
+                (b * j) as f64 / s / 1e6
             );
         }
         eprintln!(
-            "{precision} B={b} J={j}    step: {:.1} M node-steps/s wall, {:.1} M per CPU-second",
+            "{precision} B={b} J={j} unfused: {:.1} M node-steps/s wall, {:.1} M per CPU-second",
             (b * j) as f64 / total / 1e6,
             (b * j) as f64 / total_cpu / 1e6
         );

@@ -8,4 +8,5 @@
 
 pub mod assemble;
 pub mod solve;
+pub mod step;
 pub mod update;

@@ -62,13 +62,13 @@ pub fn inverse_spd<T: Real>(s: [T; 3]) -> Option<[T; 3]> {
 
 /// `S v` for symmetric `S = (xx, xy, yy)`.
 #[inline]
-fn sym_mul<T: Real>(s: [T; 3], v: [T; 2]) -> [T; 2] {
+pub fn sym_mul<T: Real>(s: [T; 3], v: [T; 2]) -> [T; 2] {
     [s[0] * v[0] + s[1] * v[1], s[1] * v[0] + s[2] * v[1]]
 }
 
 /// `S Z` for symmetric `S` and a row-major 2x2 `Z = (xx, xy, yx, yy)`.
 #[inline]
-fn sym_mul_mat<T: Real>(s: [T; 3], z: [T; 4]) -> [T; 4] {
+pub fn sym_mul_mat<T: Real>(s: [T; 3], z: [T; 4]) -> [T; 4] {
     [
         s[0] * z[0] + s[1] * z[2],
         s[0] * z[1] + s[1] * z[3],

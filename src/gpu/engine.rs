@@ -94,6 +94,9 @@ pub struct GpuEngine<T> {
     offsets: Vec<u32>,
     /// Time steps recorded per command buffer.
     pub steps_per_submit: u32,
+    /// Run each time step as the fused `step` kernel (default) rather than `assemble`,
+    /// `solve`, `update`.
+    pub fused: bool,
     /// Largest node count of one chunk (defaults to what the storage binding limit allows).
     pub max_chunk_nodes: usize,
     _real: PhantomData<T>,
@@ -124,6 +127,7 @@ impl<T: Real> GpuEngine<T> {
             states: Vec::new(),
             offsets: vec![0],
             steps_per_submit: 128,
+            fused: true,
             max_chunk_nodes,
             _real: PhantomData,
         })
@@ -324,8 +328,13 @@ impl<T: Real> GpuEngine<T> {
                     label: Some("bgn steps"),
                     timestamp_writes: None,
                 });
+                let kernels: &[Kernel] = if self.fused {
+                    &Kernel::FUSED
+                } else {
+                    &Kernel::UNFUSED
+                };
                 for _ in 0..m {
-                    for k in Kernel::ALL {
+                    for &k in kernels {
                         self.dispatch(&mut pass, k);
                     }
                 }

@@ -80,12 +80,14 @@ struct Diagnostics {
 }
 ";
 
-/// The three kernels of one time step, in the order they run.
+/// The kernels: `assemble`, `solve`, `update` make one time step in three dispatches;
+/// `step` is their fusion into one (the default, see `cpu::step`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
     Assemble,
     Solve,
     Update,
+    Step,
 }
 
 /// One entry of a bind group layout: the WGSL variable name and whether it is written.
@@ -110,13 +112,23 @@ const fn rw(name: &'static str) -> Binding {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 3] = [Kernel::Assemble, Kernel::Solve, Kernel::Update];
+    pub const ALL: [Kernel; 4] = [
+        Kernel::Assemble,
+        Kernel::Solve,
+        Kernel::Update,
+        Kernel::Step,
+    ];
+    /// One time step as three dispatches.
+    pub const UNFUSED: [Kernel; 3] = [Kernel::Assemble, Kernel::Solve, Kernel::Update];
+    /// One time step as one dispatch.
+    pub const FUSED: [Kernel; 1] = [Kernel::Step];
 
     pub fn name(self) -> &'static str {
         match self {
             Kernel::Assemble => "assemble",
             Kernel::Solve => "solve",
             Kernel::Update => "update",
+            Kernel::Step => "step",
         }
     }
 
@@ -126,6 +138,7 @@ impl Kernel {
             Kernel::Assemble => "shaders/assemble.wgsl",
             Kernel::Solve => "shaders/solve.wgsl",
             Kernel::Update => "shaders/update.wgsl",
+            Kernel::Step => "shaders/step.wgsl",
         }
     }
 
@@ -135,6 +148,7 @@ impl Kernel {
             Kernel::Assemble => include_str!("../../shaders/assemble.wgsl"),
             Kernel::Solve => include_str!("../../shaders/solve.wgsl"),
             Kernel::Update => include_str!("../../shaders/update.wgsl"),
+            Kernel::Step => include_str!("../../shaders/step.wgsl"),
         }
     }
 
@@ -167,10 +181,21 @@ impl Kernel {
             rw("x"),
             ro("d"),
         ];
+        const STEP: &[Binding] = &[
+            ro("curves"),
+            ro("curve_real"),
+            rw("state"),
+            rw("diagnostics"),
+            rw("x"),
+            rw("sinv"),
+            rw("z"),
+            rw("d"),
+        ];
         match self {
             Kernel::Assemble => ASSEMBLE,
             Kernel::Solve => SOLVE,
             Kernel::Update => UPDATE,
+            Kernel::Step => STEP,
         }
     }
 
