@@ -1,5 +1,6 @@
-//! Throughput of the BGN step in node-steps per second (SPEC §6): GPU f32, GPU f64, and
-//! the CPU reference (one thread) and CPU backend (all cores), for B curves of J nodes.
+//! Throughput of the BGN step in node-steps per second (SPEC §6): GPU f32, GPU f64 (fused
+//! `step` kernel; f32 also with the three unfused kernels at J = 256), the CPU reference
+//! (one thread) and the CPU backend (all cores), for B curves of J nodes.
 //!
 //! The data stay where the engine keeps them; one iteration is one `advance` by `k` steps,
 //! which ends after the queue has finished and the per-curve states are read back, so the
@@ -128,6 +129,20 @@ fn benches(c: &mut Criterion) {
     let unlimited = usize::MAX;
     bench_engine(c, "gpu-f32", &gpu32, &sizes, unlimited);
     bench_engine(c, "gpu-f64", &gpu64, &sizes, unlimited);
+    // The three-kernel path, to show what the fused `step` kernel gains.
+    let unfused = || match GpuEngine::<f32>::new() {
+        Ok(mut e) => {
+            e.fused = false;
+            Some(Box::new(e) as Box<dyn Engine>)
+        }
+        Err(_) => None,
+    };
+    let key: Vec<(usize, usize)> = sizes
+        .iter()
+        .copied()
+        .filter(|&(b, j)| j == 256 && b >= 1024)
+        .collect();
+    bench_engine(c, "gpu-f32-unfused", &unfused, &key, unlimited);
     if std::env::var("BGN_BENCH_CPU").is_ok_and(|v| v == "0") {
         return;
     }

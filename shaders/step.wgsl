@@ -8,18 +8,25 @@
 // status rules of update.wgsl. Only the forward scratch goes through memory:
 // sinv = (S_j^{-1}, a_j), z = c_j, g_j in d.
 // Bindings: the batch (0-3), then the arguments of `cpu::step::step` in order.
+// Positions are `pos` (= real, or f64 in the "f32, f64 positions" variant); every
+// difference of positions is formed in `pos` and then rounded to `real`.
 
 @group(0) @binding(0) var<storage, read> curves: array<Curve>;
 @group(0) @binding(1) var<storage, read> curve_real: array<CurveReal>;
 @group(0) @binding(2) var<storage, read_write> state: array<State>;
 @group(0) @binding(3) var<storage, read_write> diagnostics: array<Diagnostics>;
-@group(0) @binding(4) var<storage, read_write> x: array<real2>;
+@group(0) @binding(4) var<storage, read_write> x: array<pos2>;
 @group(0) @binding(5) var<storage, read_write> sinv: array<real4>;
 @group(0) @binding(6) var<storage, read_write> z: array<real4>;
 @group(0) @binding(7) var<storage, read_write> d: array<real2>;
 
-fn edge_length(a: real2, b: real2) -> real {
-    let e = b - a;
+// b - a of two positions, formed in `pos` and rounded to `real` (exact when pos = real).
+fn diff(a: pos2, b: pos2) -> real2 {
+    return real2(b - a);
+}
+
+fn edge_length(a: pos2, b: pos2) -> real {
+    let e = diff(a, b);
     return sqrt(e.x * e.x + e.y * e.y);
 }
 
@@ -38,15 +45,14 @@ fn sym_mul_mat(s: real4, m: real4) -> real4 {
     );
 }
 
-// assemble_node of the node `here` between `prev` and `next` (shaders/assemble.wgsl).
+// cpu::assemble::assemble_edges: the node between edges h0 = h_j and h1 = h_{j+1}
+// (the formulas of shaders/assemble.wgsl).
 struct Node {
     diag: real4,
     rhs: real2,
 }
 
-fn assemble_node(prev: real2, here: real2, next: real2, tau: real) -> Node {
-    let h0 = here - prev;
-    let h1 = next - here;
+fn assemble_edges(h0: real2, h1: real2, tau: real) -> Node {
     let len0 = sqrt(h0.x * h0.x + h0.y * h0.y);
     let len1 = sqrt(h1.x * h1.x + h1.y * h1.y);
     let a0 = real(1.0) / len0;
@@ -78,18 +84,19 @@ struct Measure {
 // kappa of one node (old neighbours prev, next) and the new edge from it to the next
 // node.
 fn measure_node(
-    acc: ptr<function, Measure>, prev: real2, next: real2, len_here: real,
-    len_next: real, dj: real2, new_here: real2, new_next: real2, tau: real,
+    acc: ptr<function, Measure>, prev: pos2, next: pos2, len_here: real,
+    len_next: real, dj: real2, new_here: pos2, new_next: pos2, tau: real,
 ) {
     let half = real(0.5);
-    let w = real2(half * (next.y - prev.y), -half * (next.x - prev.x));
+    let wn = diff(prev, next);
+    let w = real2(half * wn.y, -half * wn.x);
     let l = half * (len_here + len_next);
     let kappa = -(dj.x * w.x + dj.y * w.y) / (tau * l);
     // NaN-propagating maximum, so that a broken step is visible.
     if abs(kappa) > (*acc).max_curvature || is_nan(kappa) {
         (*acc).max_curvature = abs(kappa);
     }
-    (*acc).area += new_here.x * new_next.y - new_here.y * new_next.x;
+    (*acc).area += real(new_here.x * new_next.y - new_here.y * new_next.x);
     let e = edge_length(new_here, new_next);
     (*acc).length += e;
     if e < (*acc).min_edge || is_nan(e) {
@@ -120,7 +127,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
 
     let x0_old = x[o];
     let x_last_old = x[o + n - 1u];
-    let node0 = assemble_node(x_last_old, x0_old, x[o + 1u], tau);
+    let node0 = assemble_edges(diff(x_last_old, x0_old), diff(x0_old, x[o + 1u]), tau);
     let a0 = node0.diag.w;
 
     // Forward sweep: assemble and eliminate node j; g in d, c in z, Schur sums m, q.
@@ -133,7 +140,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var here = x[o + 1u];
     for (var j = 1u; j < n; j++) {
         let next = x[o + select(j + 1u, 0u, j + 1u == n)];
-        let nd = assemble_node(prev, here, next, tau);
+        let nd = assemble_edges(diff(prev, here), diff(here, next), tau);
         prev = here;
         here = next;
         let aj = nd.diag.w;
@@ -189,7 +196,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     // position, increment and a_{j+1}.
     var old_next = x0_old;
     var len_next = edge_length(x_last_old, x0_old);
-    let x0_new = x0_old + d0;
+    let x0_new = x0_old + pos2(d0);
     var new_next = x0_new;
     var d_next = real2(zero);
     var a_next = zero;
@@ -207,7 +214,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         let here_old = x[o + j];
         let prev_old = x[o + j - 1u];
         let len_here = edge_length(prev_old, here_old);
-        let new_here = here_old + dj;
+        let new_here = here_old + pos2(dj);
         measure_node(&acc, prev_old, old_next, len_here, len_next, dj, new_here, new_next, tau);
         x[o + j] = new_here;
         old_next = here_old;

@@ -391,6 +391,65 @@ fn fused_step_kernel_matches_cpu_port_f64() {
     );
 }
 
+/// The f32 kernel with f64 positions against its CPU port `cpu::step::<f32, f64>`.
+#[test]
+fn f64_positions_variant_matches_cpu_port() {
+    let Some(ctx) = context(true) else { return };
+    let batch = random_batch(23, &mixed_nodes(29, 4));
+    let params = params_h2(&batch, 1e-3, 5);
+    let ens = ensemble(batch.clone(), params.clone());
+    let mut gpu = GpuEngine::<f32, f64>::with_context(ctx.clone()).unwrap();
+    let mut states = ens.states.clone();
+    let mut after = batch.clone();
+    scoped(&ctx, "one mixed step", || {
+        gpu.load(&ens, &Limits::default()).unwrap();
+        gpu.set_stops(&vec![1; ens.len()]).unwrap();
+        gpu.run_kernel(Kernel::Step).unwrap();
+        gpu.read_states(&mut states).unwrap();
+        gpu.positions(&mut after).unwrap();
+    });
+    assert!(
+        gpu.run_kernel(Kernel::Solve).is_err(),
+        "no unfused kernels in this variant"
+    );
+    let eps = f32::EPSILON as f64;
+    let mut worst = 0.0f64;
+    for i in 0..batch.len() {
+        let n = batch.nodes(i);
+        let mut x = batch.curve(i).to_vec();
+        let (mut sinv, mut z, mut d) = (
+            vec![[0.0f32; 4]; n],
+            vec![[0.0f32; 4]; n],
+            vec![[0.0f32; 2]; n],
+        );
+        step::step::<f32, f64>(&mut x, params[i].tau as f32, &mut sinv, &mut z, &mut d).unwrap();
+        // Both increments are f32 solves of the same f32 system (edges from the same f64
+        // positions): they agree to 2 cond * 4 J eps_f32, cond of the system.
+        let (mut diag, mut rhs) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+        assemble::assemble(batch.curve(i), params[i].tau, &mut diag, &mut rhs);
+        let (lmax, lmin) = extreme_eigenvalues(&diag);
+        let sub = |a: &[[f64; 2]], b: &[[f64; 2]]| -> Vec<[f64; 2]> {
+            a.iter()
+                .zip(b)
+                .map(|(p, q)| [p[0] - q[0], p[1] - q[1]])
+                .collect()
+        };
+        let inc = sub(&x, batch.curve(i));
+        let e = norm(&sub(after.curve(i), &x)) / norm(&inc);
+        let bound = 2.0 * lmax / lmin * 4.0 * n as f64 * eps;
+        worst = worst.max(e);
+        assert!(e <= bound, "curve {i} (J={n}): {e:e} > {bound:e}");
+        assert_eq!(
+            (states[i].step, states[i].status),
+            (1, Status::Running),
+            "curve {i}"
+        );
+    }
+    eprintln!(
+        "one step, f32 with f64 positions, GPU vs cpu::step: worst increment difference {worst:.2e}"
+    );
+}
+
 /// Per-curve residual of the GPU solve against the GPU-assembled system.
 #[test]
 fn gpu_solve_residuals_are_at_roundoff() {
@@ -520,6 +579,7 @@ fn f32_gpu_error_on_the_paper_flower_at_h_2_pow_minus_8() {
     assert_eq!(p.steps, 6656);
     let one = ensemble(batch.clone(), vec![CurveParams { steps: 1, ..p }]);
     let full = ensemble(batch, vec![p]);
+    let gm_input = full.clone();
     let (g1, gm) = scoped(&ctx, "f32 flower", || {
         (
             run(Backend::Gpu, Precision::F32, one.clone()),
@@ -556,6 +616,37 @@ fn f32_gpu_error_on_the_paper_flower_at_h_2_pow_minus_8() {
     // that loses a digit.
     const MEASURED: f64 = 3.95e-5;
     assert!(em <= 2.0 * MEASURED, "6656 steps: {em:e}");
+
+    // The same with f64 positions and f32 arithmetic (GpuEngine<f32, f64>).
+    if !ctx.has_f64 {
+        return;
+    }
+    let mut mixed = GpuEngine::<f32, f64>::with_context(ctx.clone()).unwrap();
+    let mm = scoped(&ctx, "f32 with f64 positions", || {
+        run_engine(&mut mixed, gm_input)
+    });
+    let ex = max_rel_dev(mm.batch.curve(0), cm.batch.curve(0));
+    let ex_l2 = l2(mm.batch.curve(0), cm.batch.curve(0));
+    eprintln!(
+        "f32 with f64 positions vs f64 CPU, flower J=256, 6656 steps: max node deviation {ex:.2e}; L2(I) {ex_l2:.2e}"
+    );
+    assert_eq!(mm.states[0].status, Status::Done);
+    // Measured 1.58e-6 on lavapipe (25x below plain f32: the rounding of X + d to f32 is
+    // gone; what is left is the f32 solve of each increment). Factor 2 as above.
+    const MEASURED_MIXED: f64 = 1.58e-6;
+    assert!(
+        ex <= 2.0 * MEASURED_MIXED,
+        "f64 positions, 6656 steps: {ex:e}"
+    );
+}
+
+/// Loads `ens` into `engine`, runs every curve to its end and reads the polygons back.
+fn run_engine(engine: &mut dyn Engine, mut ens: Ensemble) -> Ensemble {
+    engine.load(&ens, &Limits::default()).unwrap();
+    let stop: Vec<u64> = ens.params.iter().map(|p| p.steps).collect();
+    engine.advance(&stop, &mut ens.states).unwrap();
+    engine.positions(&mut ens.batch).unwrap();
+    ens
 }
 
 // ---------------------------------------------------------------------------------------
@@ -873,5 +964,77 @@ impl<T: Real> ProfiledEngine for GpuEngine<T> {
     }
     fn kernel(&mut self, k: Kernel) {
         self.run_kernel(k).unwrap();
+    }
+}
+
+/// How much plain f32 moves the paper's L2 error column (a measurement, not a test:
+/// `cargo test --test gpu -- --ignored --nocapture f32_effect`). The exact flow is not
+/// available here, so the f64 solution at h/2 stands in for it: the L2(I) distance of the
+/// piecewise-linear X_h to X_{h/2} is 3/4 of the L2 error of X_h (rate 2), and the f32
+/// change of that distance estimates the f32 change of the L2 column to about 30%.
+#[test]
+#[ignore]
+fn f32_effect_on_the_l2_column() {
+    let Some(ctx) = context(true) else { return };
+    let t_end = 13.0 / 128.0;
+    let flower = |n: usize, precision: Precision, backend: Backend| {
+        let h = 1.0 / n as f64;
+        let mut b = Batch::new();
+        b.push(&Shape::paper_flower().sample(n)).unwrap();
+        let ens = Ensemble::uniform(b, h * h, t_end).unwrap();
+        run(backend, precision, ens).batch.curve(0).to_vec()
+    };
+    // L2(I) distance of two piecewise-linear curves, coarse (n nodes) against fine (2n):
+    // the coarse one is linear on each fine interval, so the integral of |e|^2 over an
+    // interval of length k is exact: k/3 (|e_a|^2 + e_a . e_b + |e_b|^2).
+    let dist = |coarse: &[[f64; 2]], fine: &[[f64; 2]]| {
+        let n = coarse.len();
+        let at = |i: usize| {
+            let (a, b) = (coarse[(i / 2) % n], coarse[(i / 2 + 1) % n]);
+            if i.is_multiple_of(2) {
+                a
+            } else {
+                [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0]
+            }
+        };
+        let k = 1.0 / (2 * n) as f64;
+        let e = |i: usize| {
+            let (p, q) = (at(i), fine[i % (2 * n)]);
+            [p[0] - q[0], p[1] - q[1]]
+        };
+        let mut s = 0.0;
+        for i in 0..2 * n {
+            let (a, b) = (e(i), e(i + 1));
+            s += k / 3.0
+                * (a[0] * a[0]
+                    + a[1] * a[1]
+                    + a[0] * b[0]
+                    + a[1] * b[1]
+                    + b[0] * b[0]
+                    + b[1] * b[1]);
+        }
+        s.sqrt()
+    };
+    for n in [64usize, 128, 256] {
+        let fine = flower(2 * n, Precision::F64, Backend::Reference);
+        let x64 = flower(n, Precision::F64, Backend::Reference);
+        let x32 = flower(n, Precision::F32, Backend::Gpu);
+        let (d64, d32) = (dist(&x64, &fine), dist(&x32, &fine));
+        let h = 1.0 / n as f64;
+        let mut b = Batch::new();
+        b.push(&Shape::paper_flower().sample(n)).unwrap();
+        let ens = Ensemble::uniform(b, h * h, t_end).unwrap();
+        let mut mixed = GpuEngine::<f32, f64>::with_context(ctx.clone()).unwrap();
+        let xm = run_engine(&mut mixed, ens).batch.curve(0).to_vec();
+        let dm = dist(&xm, &fine);
+        eprintln!(
+            "h = 1/{n}: L2 error estimate {:.4e} (f64), {:.4e} (f32 GPU), {:.4e} (f32 GPU, f64 positions): \
+             relative change {:+.2e} (f32), {:+.2e} (f64 positions)",
+            4.0 / 3.0 * d64,
+            4.0 / 3.0 * d32,
+            4.0 / 3.0 * dm,
+            (d32 - d64) / d64,
+            (dm - d64) / d64
+        );
     }
 }

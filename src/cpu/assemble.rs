@@ -26,6 +26,12 @@ pub fn assemble_node<T: Real>(x: &[[T; 2]], j: usize, tau: T) -> ([T; 4], [T; 2]
     // Edges h_j = X_j - X_{j-1} and h_{j+1} = X_{j+1} - X_j.
     let h0 = [here[0] - prev[0], here[1] - prev[1]];
     let h1 = [next[0] - here[0], next[1] - here[1]];
+    assemble_edges(h0, h1, tau)
+}
+
+/// The entries of the node between the edges `h0 = h_j` and `h1 = h_{j+1}`.
+#[inline]
+pub fn assemble_edges<T: Real>(h0: [T; 2], h1: [T; 2], tau: T) -> ([T; 4], [T; 2]) {
     let len0 = h0[0].hypot(h0[1]);
     let len1 = h1[0].hypot(h1[1]);
     let a0 = len0.recip();

@@ -18,19 +18,34 @@
 
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
 
-use crate::cpu::assemble::assemble_node;
+use crate::cpu::assemble::assemble_edges;
 use crate::cpu::solve::{SINGULAR_FACTOR, SolveFailure, inverse_spd, sym_mul, sym_mul_mat};
 use crate::cpu::update::StepDiagnostics;
 use crate::real::Real;
 
-fn edge_length<T: Real>(a: [T; 2], b: [T; 2]) -> T {
-    (b[0] - a[0]).hypot(b[1] - a[1])
+/// `b - a` of two positions, formed in the position precision `P` and rounded to the
+/// compute precision `T` (exact when `P = T`).
+#[inline]
+fn diff<T: Real, P: Real>(a: [P; 2], b: [P; 2]) -> [T; 2] {
+    [T::of((b[0] - a[0]).f64()), T::of((b[1] - a[1]).f64())]
+}
+
+#[inline]
+fn edge_length<T: Real, P: Real>(a: [P; 2], b: [P; 2]) -> T {
+    let e = diff::<T, P>(a, b);
+    e[0].hypot(e[1])
 }
 
 /// One step of one curve: `x <- x + d`; returns the diagnostics of the new polygon. On
 /// failure `x` is unchanged. `sinv`, `z`, `d` are scratch of one entry per node.
-pub fn step<T: Real>(
-    x: &mut [[T; 2]],
+///
+/// Positions are kept in `P`, everything else is computed in `T`: with `P = T` this is
+/// the plain f32 or f64 step; with `T = f32, P = f64` the increment is solved in f32 from
+/// edges formed in f64 and accumulated into f64 positions (the "f32, f64 positions"
+/// variant, which removes the rounding of `X + d` to f32 that dominates plain f32's error
+/// after thousands of steps).
+pub fn step<T: Real, P: Real>(
+    x: &mut [[P; 2]],
     tau: T,
     sinv: &mut [[T; 4]],
     z: &mut [[T; 4]],
@@ -39,7 +54,7 @@ pub fn step<T: Real>(
     let n = x.len();
     let zero = T::zero();
     let half = T::of(0.5);
-    let (diag0, rhs0) = assemble_node(x, 0, tau);
+    let (diag0, rhs0) = assemble_edges(diff(x[n - 1], x[0]), diff(x[0], x[1 % n]), tau);
     let a0 = diag0[3];
 
     // Forward sweep: assemble and eliminate node j; g in d, c in z, the Schur sums
@@ -50,7 +65,7 @@ pub fn step<T: Real>(
     let mut pg = [zero; 2];
     let mut pc = [zero; 4];
     for j in 1..n {
-        let (dj, bj) = assemble_node(x, j, tau);
+        let (dj, bj) = assemble_edges(diff(x[j - 1], x[j]), diff(x[j], x[(j + 1) % n]), tau);
         let aj = dj[3];
         let mut s = [dj[0], dj[1], dj[2]];
         let mut g = bj;
@@ -107,8 +122,11 @@ pub fn step<T: Real>(
     let x0_old = x[0];
     let x_last_old = x[n - 1];
     let mut old_next = x0_old;
-    let mut len_next = edge_length(x[n - 1], x0_old);
-    let x0_new = [x0_old[0] + d0[0], x0_old[1] + d0[1]];
+    let mut len_next: T = edge_length(x[n - 1], x0_old);
+    let x0_new = [
+        x0_old[0] + P::of(d0[0].f64()),
+        x0_old[1] + P::of(d0[1].f64()),
+    ];
     let mut new_next = x0_new;
     let mut d_next = [zero; 2];
     let mut a_next = zero;
@@ -118,22 +136,23 @@ pub fn step<T: Real>(
     let mut min_edge = T::infinity();
     let mut max_edge = zero;
     // kappa of one node and the new edge ending at the next: shared by nodes j and 0.
-    let mut node = |prev: [T; 2],
-                    next: [T; 2],
+    let mut node = |prev: [P; 2],
+                    next: [P; 2],
                     len_here: T,
                     len_next: T,
                     dj: [T; 2],
-                    new_here: [T; 2],
-                    new_next: [T; 2]| {
-        let w = [half * (next[1] - prev[1]), -half * (next[0] - prev[0])];
+                    new_here: [P; 2],
+                    new_next: [P; 2]| {
+        let wn = diff::<T, P>(prev, next);
+        let w = [half * wn[1], -half * wn[0]];
         let l = half * (len_here + len_next);
         let kappa = -(dj[0] * w[0] + dj[1] * w[1]) / (tau * l);
         // NaN-propagating maximum, so that a broken step is visible.
         if kappa.abs() > max_curvature || kappa.is_nan() {
             max_curvature = kappa.abs();
         }
-        area += new_here[0] * new_next[1] - new_here[1] * new_next[0];
-        let e = edge_length(new_here, new_next);
+        area += T::of((new_here[0] * new_next[1] - new_here[1] * new_next[0]).f64());
+        let e: T = edge_length(new_here, new_next);
         length += e;
         if e < min_edge || e.is_nan() {
             min_edge = e;
@@ -155,8 +174,8 @@ pub fn step<T: Real>(
         let dj = sym_mul([p[0], p[1], p[2]], u);
         let here = x[j];
         let prev = x[j - 1];
-        let len_here = edge_length(prev, here);
-        let new_here = [here[0] + dj[0], here[1] + dj[1]];
+        let len_here: T = edge_length(prev, here);
+        let new_here = [here[0] + P::of(dj[0].f64()), here[1] + P::of(dj[1].f64())];
         node(prev, old_next, len_here, len_next, dj, new_here, new_next);
         x[j] = new_here;
         old_next = here;
@@ -165,7 +184,7 @@ pub fn step<T: Real>(
         d_next = dj;
         a_next = p[3];
     }
-    let len0 = edge_length(x_last_old, x0_old);
+    let len0: T = edge_length(x_last_old, x0_old);
     node(x_last_old, old_next, len0, len_next, d0, x0_new, new_next);
     x[0] = x0_new;
     d[0] = d0;

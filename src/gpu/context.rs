@@ -13,24 +13,25 @@
 use std::sync::{Arc, Mutex, OnceLock};
 
 use crate::error::{Error, Result};
-use crate::gpu::shaders::{self, Kernel};
+use crate::gpu::shaders::{self, Kernel, Variant};
 use crate::real::Precision;
 
-/// One bind group layout and compute pipeline per kernel, for one precision.
+/// One bind group layout and compute pipeline per kernel, for one variant (`None` for a
+/// kernel that the variant does not have, see [`Kernel::supports`]).
 pub struct Pipelines {
-    pub precision: Precision,
+    pub variant: Variant,
     /// Indexed like [`Kernel::ALL`].
-    pub layouts: Vec<wgpu::BindGroupLayout>,
-    pub pipelines: Vec<wgpu::ComputePipeline>,
+    pub layouts: Vec<Option<wgpu::BindGroupLayout>>,
+    pub pipelines: Vec<Option<wgpu::ComputePipeline>>,
 }
 
 impl Pipelines {
-    pub fn layout(&self, k: Kernel) -> &wgpu::BindGroupLayout {
-        &self.layouts[k as usize]
+    pub fn layout(&self, k: Kernel) -> Option<&wgpu::BindGroupLayout> {
+        self.layouts[k as usize].as_ref()
     }
 
-    pub fn pipeline(&self, k: Kernel) -> &wgpu::ComputePipeline {
-        &self.pipelines[k as usize]
+    pub fn pipeline(&self, k: Kernel) -> Option<&wgpu::ComputePipeline> {
+        self.pipelines[k as usize].as_ref()
     }
 }
 
@@ -42,8 +43,8 @@ pub struct GpuContext {
     /// The device was created with `SHADER_F64` (and `SHADER_INT64`).
     pub has_f64: bool,
     pub limits: wgpu::Limits,
-    /// Compiled on first use, one set per precision.
-    pipelines: [Mutex<Option<Arc<Pipelines>>>; 2],
+    /// Compiled on first use, one set per variant (indexed like [`Variant::ALL`]).
+    pipelines: [Mutex<Option<Arc<Pipelines>>>; 3],
 }
 
 fn no_adapter(why: &str) -> Error {
@@ -137,7 +138,7 @@ impl GpuContext {
             info,
             has_f64,
             limits,
-            pipelines: [Mutex::new(None), Mutex::new(None)],
+            pipelines: [Mutex::new(None), Mutex::new(None), Mutex::new(None)],
         })
     }
 
@@ -163,41 +164,47 @@ impl GpuContext {
         format!("{} ({:?})", self.info.name, self.info.backend)
     }
 
-    /// Fails with a clear message when `precision` cannot run on this adapter.
-    pub fn check_precision(&self, precision: Precision) -> Result<()> {
-        if precision == Precision::F64 && !self.has_f64 {
+    /// Fails with a clear message when `variant` cannot run on this adapter.
+    pub fn check_variant(&self, variant: Variant) -> Result<()> {
+        if variant.needs_f64() && !self.has_f64 {
             return Err(Error::Unsupported(format!(
-                "f64 was requested but the GPU adapter {} has no SHADER_F64 + SHADER_INT64; use \
-                 --precision f32, another adapter (WGPU_ADAPTER_NAME), or --backend cpu",
+                "{variant} needs f64, but the GPU adapter {} has no SHADER_F64 + SHADER_INT64; \
+                 use --precision f32, another adapter (WGPU_ADAPTER_NAME), or --backend cpu",
                 self.adapter_name()
             )));
         }
         Ok(())
     }
 
-    /// The pipelines of one precision, compiled on first use.
-    pub fn pipelines(&self, precision: Precision) -> Result<Arc<Pipelines>> {
-        self.check_precision(precision)?;
-        let idx = match precision {
-            Precision::F32 => 0,
-            Precision::F64 => 1,
-        };
-        let mut slot = self.pipelines[idx]
+    /// Fails with a clear message when `precision` cannot run on this adapter.
+    pub fn check_precision(&self, precision: Precision) -> Result<()> {
+        self.check_variant(Variant::new(precision, precision).unwrap_or(Variant::F32))
+    }
+
+    /// The pipelines of one variant, compiled on first use.
+    pub fn pipelines(&self, variant: Variant) -> Result<Arc<Pipelines>> {
+        self.check_variant(variant)?;
+        let mut slot = self.pipelines[variant.index()]
             .lock()
             .map_err(|_| Error::Gpu("pipeline cache lock poisoned".into()))?;
         if let Some(p) = slot.as_ref() {
             return Ok(p.clone());
         }
-        let p = Arc::new(self.build_pipelines(precision)?);
+        let p = Arc::new(self.build_pipelines(variant)?);
         *slot = Some(p.clone());
         Ok(p)
     }
 
-    fn build_pipelines(&self, precision: Precision) -> Result<Pipelines> {
+    fn build_pipelines(&self, variant: Variant) -> Result<Pipelines> {
         let scope = ErrorScope::push(&self.device);
         let mut layouts = Vec::new();
         let mut pipelines = Vec::new();
         for k in Kernel::ALL {
+            if !k.supports(variant) {
+                layouts.push(None);
+                pipelines.push(None);
+                continue;
+            }
             let entries: Vec<wgpu::BindGroupLayoutEntry> = k
                 .bindings()
                 .iter()
@@ -215,7 +222,7 @@ impl GpuContext {
                     count: None,
                 })
                 .collect();
-            let label = format!("{} {precision}", k.name());
+            let label = format!("{} {variant}", k.name());
             let layout = self
                 .device
                 .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -229,7 +236,7 @@ impl GpuContext {
                         bind_group_layouts: &[Some(&layout)],
                         immediate_size: 0,
                     });
-            let src = shaders::source(k, precision);
+            let src = shaders::source(k, variant);
             let module = self
                 .device
                 .create_shader_module(wgpu::ShaderModuleDescriptor {
@@ -246,12 +253,12 @@ impl GpuContext {
                     compilation_options: wgpu::PipelineCompilationOptions::default(),
                     cache: None,
                 });
-            layouts.push(layout);
-            pipelines.push(pipeline);
+            layouts.push(Some(layout));
+            pipelines.push(Some(pipeline));
         }
-        scope.pop(&format!("building the {precision} pipelines"))?;
+        scope.pop(&format!("building the {variant} pipelines"))?;
         Ok(Pipelines {
-            precision,
+            variant,
             layouts,
             pipelines,
         })

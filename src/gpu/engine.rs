@@ -18,7 +18,7 @@ use crate::cpu::update::Limits;
 use crate::curve::Batch;
 use crate::error::{CurveProblem, Error, Result};
 use crate::gpu::context::{ErrorScope, GpuContext, Pipelines};
-use crate::gpu::shaders::{GpuCurve, GpuState, Kernel, WORKGROUP_SIZE, curve_real, diag};
+use crate::gpu::shaders::{GpuCurve, GpuState, Kernel, Variant, WORKGROUP_SIZE, curve_real, diag};
 use crate::real::Real;
 use crate::solver::{CurveParams, CurveState, Engine, Ensemble};
 use crate::status::Status;
@@ -42,8 +42,8 @@ struct Chunk {
     sinv: wgpu::Buffer,
     z: wgpu::Buffer,
     d: wgpu::Buffer,
-    /// Indexed like [`Kernel::ALL`].
-    bind_groups: Vec<wgpu::BindGroup>,
+    /// Indexed like [`Kernel::ALL`]; `None` for kernels the variant does not have.
+    bind_groups: Vec<Option<wgpu::BindGroup>>,
 }
 
 impl Chunk {
@@ -75,8 +75,8 @@ impl Chunk {
 
 /// The per-node scratch of the last step, read back for tests and diagnosis.
 #[derive(Clone, Debug, Default)]
-pub struct Scratch<T> {
-    pub x: Vec<[T; 2]>,
+pub struct Scratch<T, P = T> {
+    pub x: Vec<[P; 2]>,
     pub diag: Vec<[T; 4]>,
     pub rhs: Vec<[T; 2]>,
     pub sinv: Vec<[T; 4]>,
@@ -84,8 +84,10 @@ pub struct Scratch<T> {
     pub d: Vec<[T; 2]>,
 }
 
-/// The wgpu backend in precision `T` (`f32` or `f64`).
-pub struct GpuEngine<T> {
+/// The wgpu backend computing in precision `T` (`f32` or `f64`) with positions stored in
+/// `P` (by default `T`; `GpuEngine<f32, f64>` is f32 arithmetic on f64 positions, see
+/// `cpu::step`).
+pub struct GpuEngine<T, P = T> {
     ctx: Arc<GpuContext>,
     pipes: Arc<Pipelines>,
     chunks: Vec<Chunk>,
@@ -99,27 +101,39 @@ pub struct GpuEngine<T> {
     pub fused: bool,
     /// Largest node count of one chunk (defaults to what the storage binding limit allows).
     pub max_chunk_nodes: usize,
-    _real: PhantomData<T>,
+    _real: PhantomData<(T, P)>,
 }
 
 fn real_size<T>() -> u64 {
     std::mem::size_of::<T>() as u64
 }
 
-impl<T: Real> GpuEngine<T> {
+impl<T: Real, P: Real> GpuEngine<T, P> {
+    /// The kernel variant of `(T, P)`.
+    pub fn variant() -> Result<Variant> {
+        Variant::new(T::PRECISION, P::PRECISION).ok_or_else(|| {
+            Error::Unsupported(format!(
+                "the GPU has no {} kernels with {} positions",
+                T::PRECISION,
+                P::PRECISION
+            ))
+        })
+    }
+
     /// An engine on the process-wide shared context.
     pub fn new() -> Result<Self> {
         Self::with_context(GpuContext::shared()?)
     }
 
     pub fn with_context(ctx: Arc<GpuContext>) -> Result<Self> {
-        let pipes = ctx.pipelines(T::PRECISION)?;
-        // The largest per-node buffers hold 4 reals per node.
+        let pipes = ctx.pipelines(Self::variant()?)?;
+        // The largest per-node buffers hold 4 reals or 2 positions per node.
         let binding = ctx
             .limits
             .max_storage_buffer_binding_size
             .min(ctx.limits.max_buffer_size);
-        let max_chunk_nodes = (binding / (4 * real_size::<T>())).min(u32::MAX as u64) as usize;
+        let per_node = (4 * real_size::<T>()).max(2 * real_size::<P>());
+        let max_chunk_nodes = (binding / per_node).min(u32::MAX as u64) as usize;
         Ok(GpuEngine {
             ctx,
             pipes,
@@ -230,9 +244,9 @@ impl<T: Real> GpuEngine<T> {
             dg[diag::MAX_MESH_RATIO] = T::of(s.max_mesh_ratio);
             diags.extend_from_slice(&dg);
         }
-        let x: Vec<[T; 2]> = ens.batch.points()[first_node..first_node + nodes]
+        let x: Vec<[P; 2]> = ens.batch.points()[first_node..first_node + nodes]
             .iter()
-            .map(|p| [T::of(p[0]), T::of(p[1])])
+            .map(|p| [P::of(p[0]), P::of(p[1])])
             .collect();
         let none = wgpu::BufferUsages::empty();
         let mut chunk = Chunk {
@@ -254,6 +268,10 @@ impl<T: Real> GpuEngine<T> {
             bind_groups: Vec::new(),
         };
         for k in Kernel::ALL {
+            let Some(layout) = self.pipes.layout(k) else {
+                chunk.bind_groups.push(None);
+                continue;
+            };
             let entries: Vec<wgpu::BindGroupEntry> = k
                 .bindings()
                 .iter()
@@ -268,10 +286,10 @@ impl<T: Real> GpuEngine<T> {
                 .device
                 .create_bind_group(&wgpu::BindGroupDescriptor {
                     label: Some(k.name()),
-                    layout: self.pipes.layout(k),
+                    layout,
                     entries: &entries,
                 });
-            chunk.bind_groups.push(bg);
+            chunk.bind_groups.push(Some(bg));
         }
         Ok(chunk)
     }
@@ -297,8 +315,24 @@ impl<T: Real> GpuEngine<T> {
         Ok(())
     }
 
+    /// Fails unless this engine's variant has kernel `k`.
+    fn check_kernel(&self, k: Kernel) -> Result<()> {
+        if self.pipes.pipeline(k).is_none() {
+            return Err(Error::Unsupported(format!(
+                "the {} variant has no `{}` kernel (only the fused `step`)",
+                self.pipes.variant,
+                k.name()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Records kernel `k` over every chunk (checked by [`Self::check_kernel`]).
     fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>, k: Kernel) {
-        pass.set_pipeline(self.pipes.pipeline(k));
+        let Some(pipeline) = self.pipes.pipeline(k) else {
+            return;
+        };
+        pass.set_pipeline(pipeline);
         for chunk in &self.chunks {
             let n = chunk.invocations(k) as u32;
             if n == 0 {
@@ -307,13 +341,21 @@ impl<T: Real> GpuEngine<T> {
             let groups = n.div_ceil(WORKGROUP_SIZE);
             let gx = groups.min(self.ctx.limits.max_compute_workgroups_per_dimension);
             let gy = groups.div_ceil(gx);
-            pass.set_bind_group(0, &chunk.bind_groups[k as usize], &[]);
+            pass.set_bind_group(0, chunk.bind_groups[k as usize].as_ref(), &[]);
             pass.dispatch_workgroups(gx, gy, 1);
         }
     }
 
     /// Records and submits `steps` time steps (no waiting).
-    fn submit_steps(&self, steps: u64) {
+    fn submit_steps(&self, steps: u64) -> Result<()> {
+        let kernels: &[Kernel] = if self.fused {
+            &Kernel::FUSED
+        } else {
+            &Kernel::UNFUSED
+        };
+        for &k in kernels {
+            self.check_kernel(k)?;
+        }
         let mut left = steps;
         while left > 0 {
             let m = left.min(self.steps_per_submit.max(1) as u64);
@@ -328,11 +370,6 @@ impl<T: Real> GpuEngine<T> {
                     label: Some("bgn steps"),
                     timestamp_writes: None,
                 });
-                let kernels: &[Kernel] = if self.fused {
-                    &Kernel::FUSED
-                } else {
-                    &Kernel::UNFUSED
-                };
                 for _ in 0..m {
                     for &k in kernels {
                         self.dispatch(&mut pass, k);
@@ -342,11 +379,13 @@ impl<T: Real> GpuEngine<T> {
             self.ctx.queue.submit([enc.finish()]);
             left -= m;
         }
+        Ok(())
     }
 
     /// Runs one kernel once over the batch (for the per-kernel cross-checks). The stop
     /// steps of [`Self::set_stops`] decide which curves are active.
     pub fn run_kernel(&mut self, k: Kernel) -> Result<()> {
+        self.check_kernel(k)?;
         let scope = ErrorScope::push(&self.ctx.device);
         let mut enc = self
             .ctx
@@ -454,12 +493,12 @@ impl<T: Real> GpuEngine<T> {
     }
 
     /// The per-node scratch and positions of the whole batch.
-    pub fn scratch(&mut self) -> Result<Scratch<T>> {
+    pub fn scratch(&mut self) -> Result<Scratch<T, P>> {
         let data = self.read(&["x", "diag", "rhs", "sinv", "z", "d"])?;
         let mut s = Scratch::default();
         for (chunk, bufs) in self.chunks.iter().zip(&data) {
             let n = chunk.nodes;
-            s.x.extend_from_slice(&bytemuck::cast_slice::<u8, [T; 2]>(&bufs[0])[..n]);
+            s.x.extend_from_slice(&bytemuck::cast_slice::<u8, [P; 2]>(&bufs[0])[..n]);
             s.diag
                 .extend_from_slice(&bytemuck::cast_slice::<u8, [T; 4]>(&bufs[1])[..n]);
             s.rhs
@@ -478,7 +517,7 @@ impl<T: Real> GpuEngine<T> {
     }
 }
 
-impl<T: Real> Engine for GpuEngine<T> {
+impl<T: Real, P: Real> Engine for GpuEngine<T, P> {
     fn load(&mut self, ens: &Ensemble, limits: &Limits) -> Result<()> {
         for i in 0..ens.len() {
             let nodes = ens.batch.nodes(i);
@@ -538,8 +577,9 @@ impl<T: Real> Engine for GpuEngine<T> {
                 }
             }
         }
-        self.submit_steps(k);
+        let submitted = self.submit_steps(k);
         scope.pop("advancing the batch")?;
+        submitted?;
         self.read_states(states)?;
         // As in solver::advance_curve: a running curve at its end time is done (only
         // reachable for curves with 0 steps; the update kernel handles all others).
@@ -573,7 +613,7 @@ impl<T: Real> Engine for GpuEngine<T> {
         let data = self.read(&["x"])?;
         let points = batch.points_mut();
         for (chunk, bufs) in self.chunks.iter().zip(&data) {
-            let x: &[[T; 2]] = bytemuck::cast_slice(&bufs[0]);
+            let x: &[[P; 2]] = bytemuck::cast_slice(&bufs[0]);
             for (dst, src) in points[chunk.first_node..chunk.first_node + chunk.nodes]
                 .iter_mut()
                 .zip(x)
