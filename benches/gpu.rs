@@ -1,5 +1,6 @@
 //! Throughput of the BGN step in node-steps per second (SPEC §6): GPU f32, GPU f64 (fused
-//! `step` kernel; f32 also with the three unfused kernels at J = 256), the CPU reference
+//! `step` kernel; f32 also with the three unfused kernels and with f64 positions at
+//! J = 256), the CPU reference
 //! (one thread) and the CPU backend (all cores), for B curves of J nodes.
 //!
 //! The data stay where the engine keeps them; one iteration is one `advance` by `k` steps,
@@ -143,6 +144,15 @@ fn benches(c: &mut Criterion) {
         .filter(|&(b, j)| j == 256 && b >= 1024)
         .collect();
     bench_engine(c, "gpu-f32-unfused", &unfused, &key, unlimited);
+    // f32 arithmetic on f64 positions (the accuracy fix for plain f32, see tests/gpu.rs).
+    let mixed = || match GpuEngine::<f32, f64>::new() {
+        Ok(e) => Some(Box::new(e) as Box<dyn Engine>),
+        Err(e) => {
+            eprintln!("GPU f32 with f64 positions skipped: {e}");
+            None
+        }
+    };
+    bench_engine(c, "gpu-f32-f64pos", &mixed, &key, unlimited);
     if std::env::var("BGN_BENCH_CPU").is_ok_and(|v| v == "0") {
         return;
     }

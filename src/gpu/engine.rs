@@ -357,6 +357,7 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
             self.check_kernel(k)?;
         }
         let mut left = steps;
+        let mut submissions = 0u64;
         while left > 0 {
             let m = left.min(self.steps_per_submit.max(1) as u64);
             let mut enc = self
@@ -378,6 +379,15 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
             }
             self.ctx.queue.submit([enc.finish()]);
             left -= m;
+            submissions += 1;
+            // Bound the queue of a very long advance: every 16 submissions, let the
+            // device catch up (it is busy anyway; the host only waits).
+            if submissions.is_multiple_of(16) && left > 0 {
+                self.ctx
+                    .device
+                    .poll(wgpu::PollType::wait_indefinitely())
+                    .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
+            }
         }
         Ok(())
     }

@@ -6,7 +6,10 @@
 //! - [`engine`]: [`GpuEngine`], the `solver::Engine` that runs the kernels.
 //!
 //! Every kernel has a CPU port of the same name in `src/cpu/` (same bindings, same loops);
-//! `tests/gpu.rs` checks one against the other.
+//! `tests/gpu.rs` checks one against the other. A time step is one dispatch of the fused
+//! `step` kernel (`cpu::step`), or, with `GpuEngine::fused = false`, the three dispatches
+//! `assemble`, `solve`, `update`. Kernels are built in the variants of
+//! [`shaders::Variant`]: f32, f64, and f32 arithmetic on f64 positions (`step` only).
 
 pub mod context;
 pub mod engine;
@@ -14,3 +17,4 @@ pub mod shaders;
 
 pub use context::GpuContext;
 pub use engine::{GpuEngine, Scratch};
+pub use shaders::{Kernel, Variant};

@@ -1,7 +1,8 @@
 //! The WGSL kernels of `shaders/`, their bind group layouts and the f32/f64 preprocessing.
 //!
-//! Each kernel is one file written against `real`, `real2`, `real4`; [`source`] appends a
-//! generated preamble that defines those aliases for one precision, the structs shared
+//! Each kernel is one file written against `real`, `real2`, `real4` (arithmetic) and
+//! `pos`, `pos2` (stored positions); [`source`] appends a generated preamble that defines
+//! those aliases for one [`Variant`], the structs shared
 //! with Rust ([`GpuCurve`], [`GpuState`], the real-valued [`curve_real`] and [`diag`]
 //! records), the status codes of [`Status`] and the few helpers WGSL lacks (`is_finite`,
 //! `is_nan`, `real_infinity`). WGSL declarations may come in any order, so appending keeps
