@@ -1,7 +1,8 @@
 //! The WGSL kernels of `shaders/`, their bind group layouts and the f32/f64 preprocessing.
 //!
-//! Each kernel is one file written against `real`, `real2`, `real4`; [`source`] appends a
-//! generated preamble that defines those aliases for one precision, the structs shared
+//! Each kernel is one file written against `real`, `real2`, `real4` (arithmetic) and
+//! `pos`, `pos2` (stored positions); [`source`] appends a generated preamble that defines
+//! those aliases for one [`Variant`], the structs shared
 //! with Rust ([`GpuCurve`], [`GpuState`], the real-valued [`curve_real`] and [`diag`]
 //! records), the status codes of [`Status`] and the few helpers WGSL lacks (`is_finite`,
 //! `is_nan`, `real_infinity`). WGSL declarations may come in any order, so appending keeps
@@ -80,12 +81,14 @@ struct Diagnostics {
 }
 ";
 
-/// The three kernels of one time step, in the order they run.
+/// The kernels: `assemble`, `solve`, `update` make one time step in three dispatches;
+/// `step` is their fusion into one (the default, see `cpu::step`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
     Assemble,
     Solve,
     Update,
+    Step,
 }
 
 /// One entry of a bind group layout: the WGSL variable name and whether it is written.
@@ -110,13 +113,23 @@ const fn rw(name: &'static str) -> Binding {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 3] = [Kernel::Assemble, Kernel::Solve, Kernel::Update];
+    pub const ALL: [Kernel; 4] = [
+        Kernel::Assemble,
+        Kernel::Solve,
+        Kernel::Update,
+        Kernel::Step,
+    ];
+    /// One time step as three dispatches.
+    pub const UNFUSED: [Kernel; 3] = [Kernel::Assemble, Kernel::Solve, Kernel::Update];
+    /// One time step as one dispatch.
+    pub const FUSED: [Kernel; 1] = [Kernel::Step];
 
     pub fn name(self) -> &'static str {
         match self {
             Kernel::Assemble => "assemble",
             Kernel::Solve => "solve",
             Kernel::Update => "update",
+            Kernel::Step => "step",
         }
     }
 
@@ -126,6 +139,7 @@ impl Kernel {
             Kernel::Assemble => "shaders/assemble.wgsl",
             Kernel::Solve => "shaders/solve.wgsl",
             Kernel::Update => "shaders/update.wgsl",
+            Kernel::Step => "shaders/step.wgsl",
         }
     }
 
@@ -135,6 +149,7 @@ impl Kernel {
             Kernel::Assemble => include_str!("../../shaders/assemble.wgsl"),
             Kernel::Solve => include_str!("../../shaders/solve.wgsl"),
             Kernel::Update => include_str!("../../shaders/update.wgsl"),
+            Kernel::Step => include_str!("../../shaders/step.wgsl"),
         }
     }
 
@@ -167,11 +182,28 @@ impl Kernel {
             rw("x"),
             ro("d"),
         ];
+        const STEP: &[Binding] = &[
+            ro("curves"),
+            ro("curve_real"),
+            rw("state"),
+            rw("diagnostics"),
+            rw("x"),
+            rw("sinv"),
+            rw("z"),
+            rw("d"),
+        ];
         match self {
             Kernel::Assemble => ASSEMBLE,
             Kernel::Solve => SOLVE,
             Kernel::Update => UPDATE,
+            Kernel::Step => STEP,
         }
+    }
+
+    /// Whether the kernel is built for `variant`: the unfused kernels store positions in
+    /// the arithmetic precision, only `step` has the f64-positions variant.
+    pub fn supports(self, variant: Variant) -> bool {
+        self == Kernel::Step || variant.real == variant.positions
     }
 
     /// Whether the kernel runs one invocation per node (else one per curve).
@@ -180,9 +212,65 @@ impl Kernel {
     }
 }
 
-/// The preamble for one precision (see the module docs).
-pub fn preamble(precision: Precision) -> String {
+/// The precisions a kernel is built for: `real` for all arithmetic, `pos` for the stored
+/// positions (the same, or f64 positions with f32 arithmetic).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Variant {
+    pub real: Precision,
+    pub positions: Precision,
+}
+
+impl Variant {
+    pub const F32: Variant = Variant {
+        real: Precision::F32,
+        positions: Precision::F32,
+    };
+    pub const F64: Variant = Variant {
+        real: Precision::F64,
+        positions: Precision::F64,
+    };
+    /// f32 arithmetic, f64 positions (only the fused `step` kernel).
+    pub const F32_F64_POSITIONS: Variant = Variant {
+        real: Precision::F32,
+        positions: Precision::F64,
+    };
+    pub const ALL: [Variant; 3] = [Variant::F32, Variant::F64, Variant::F32_F64_POSITIONS];
+
+    pub fn new(real: Precision, positions: Precision) -> Option<Variant> {
+        Variant::ALL
+            .into_iter()
+            .find(|v| v.real == real && v.positions == positions)
+    }
+
+    /// Index in [`Variant::ALL`].
+    pub fn index(self) -> usize {
+        Variant::ALL.iter().position(|v| *v == self).unwrap_or(0)
+    }
+
+    pub fn needs_f64(self) -> bool {
+        self.real == Precision::F64 || self.positions == Precision::F64
+    }
+
+    pub fn name(self) -> String {
+        if self.real == self.positions {
+            self.real.name().to_string()
+        } else {
+            format!("{} with {} positions", self.real, self.positions)
+        }
+    }
+}
+
+impl std::fmt::Display for Variant {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.name())
+    }
+}
+
+/// The preamble for one variant (see the module docs).
+pub fn preamble(variant: Variant) -> String {
+    let precision = variant.real;
     let ty = precision.name();
+    let pos = variant.positions.name();
     // 64 eps of the precision, printed exactly (Rust prints the shortest round-trip
     // decimal, and naga converts the abstract literal to the nearest `real`).
     let singular = match precision {
@@ -214,10 +302,12 @@ fn real_infinity() -> real { return bitcast<f64>(0x7ff0000000000000lu); }"
     }
     format!(
         "
-// ---- preamble generated by src/gpu/shaders.rs for {ty} ----
+// ---- preamble generated by src/gpu/shaders.rs for {variant} ----
 alias real = {ty};
 alias real2 = vec2<{ty}>;
 alias real4 = vec4<{ty}>;
+alias pos = {pos};
+alias pos2 = vec2<{pos}>;
 const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;
 {statuses}{STRUCTS}
 {bits}
@@ -239,21 +329,22 @@ fn status_const_name(s: Status) -> &'static str {
     }
 }
 
-/// The full WGSL of `kernel` in `precision`: the file, then the preamble.
-pub fn source(kernel: Kernel, precision: Precision) -> String {
-    format!("{}\n{}", kernel.text(), preamble(precision))
+/// The full WGSL of `kernel` in `variant`: the file, then the preamble.
+pub fn source(kernel: Kernel, variant: Variant) -> String {
+    format!("{}\n{}", kernel.text(), preamble(variant))
 }
 
 /// Parses and validates one kernel with naga; the error names the file and line.
-pub fn validate(kernel: Kernel, precision: Precision) -> Result<naga::Module, String> {
+pub fn validate(kernel: Kernel, variant: Variant) -> Result<naga::Module, String> {
     use naga::valid::{Capabilities, ValidationFlags, Validator};
-    let src = source(kernel, precision);
-    let path = format!("{} ({precision})", kernel.file());
+    let src = source(kernel, variant);
+    let path = format!("{} ({variant})", kernel.file());
     let module =
         naga::front::wgsl::parse_str(&src).map_err(|e| e.emit_to_string_with_path(&src, &path))?;
-    let caps = match precision {
-        Precision::F32 => Capabilities::empty(),
-        Precision::F64 => Capabilities::FLOAT64 | Capabilities::SHADER_INT64,
+    let caps = if variant.needs_f64() {
+        Capabilities::FLOAT64 | Capabilities::SHADER_INT64
+    } else {
+        Capabilities::empty()
     };
     Validator::new(ValidationFlags::all(), caps)
         .validate(&module)
@@ -269,8 +360,8 @@ mod tests {
     fn every_kernel_validates_in_both_precisions() {
         let mut failures = Vec::new();
         for k in Kernel::ALL {
-            for p in [Precision::F32, Precision::F64] {
-                if let Err(e) = validate(k, p) {
+            for v in Variant::ALL.into_iter().filter(|v| k.supports(*v)) {
+                if let Err(e) = validate(k, v) {
                     failures.push(e);
                 }
             }
@@ -280,10 +371,12 @@ mod tests {
 
     #[test]
     fn preamble_defines_real_per_precision() {
-        let f32_src = source(Kernel::Solve, Precision::F32);
-        let f64_src = source(Kernel::Solve, Precision::F64);
-        assert!(f32_src.contains("alias real = f32;"));
-        assert!(f64_src.contains("alias real = f64;"));
+        let f32_src = source(Kernel::Solve, Variant::F32);
+        let f64_src = source(Kernel::Solve, Variant::F64);
+        let mixed = source(Kernel::Step, Variant::F32_F64_POSITIONS);
+        assert!(f32_src.contains("alias real = f32;") && f32_src.contains("alias pos = f32;"));
+        assert!(f64_src.contains("alias real = f64;") && f64_src.contains("alias pos = f64;"));
+        assert!(mixed.contains("alias real = f32;") && mixed.contains("alias pos = f64;"));
         // The kernel file itself names no precision: one source for both.
         for k in Kernel::ALL {
             for (i, line) in k.text().lines().enumerate() {
@@ -304,7 +397,7 @@ mod tests {
     fn broken_shader_error_names_file_and_line() {
         let src = format!(
             "fn f() -> real {{ return 1.0 +; }}\n{}",
-            preamble(Precision::F32)
+            preamble(Variant::F32)
         );
         let err = naga::front::wgsl::parse_str(&src)
             .map(|_| ())
@@ -316,7 +409,7 @@ mod tests {
     #[test]
     fn bindings_match_the_declared_lists() {
         for k in Kernel::ALL {
-            let module = validate(k, Precision::F64).unwrap();
+            let module = validate(k, Variant::F64).unwrap();
             let mut found: Vec<(u32, String, bool)> = module
                 .global_variables
                 .iter()
@@ -353,7 +446,8 @@ mod tests {
     #[test]
     fn struct_layouts_match_rust() {
         for p in [Precision::F32, Precision::F64] {
-            let module = validate(Kernel::Update, p).unwrap();
+            let v = Variant::new(p, p).unwrap();
+            let module = validate(Kernel::Update, v).unwrap();
             let real = match p {
                 Precision::F32 => 4u32,
                 Precision::F64 => 8,
