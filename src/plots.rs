@@ -184,8 +184,13 @@ fn load(dir: &Path) -> Result<BTreeMap<usize, Curve>, OutputError> {
                 .and_then(|s| s.parse::<f64>().ok())
                 .unwrap_or(f64::NAN)
         };
-        if let Some(c) = r[0].parse().ok().and_then(|id: usize| curves.get_mut(&id)) {
-            c.series.push((f(1), f(2), f(4)));
+        // A failed curve may end in NaN or infinity: such rows are not drawn.
+        let row = (f(1), f(2), f(4));
+        let finite = row.0.is_finite() && row.1.is_finite() && row.2.is_finite();
+        if let Some(c) = r[0].parse().ok().and_then(|id: usize| curves.get_mut(&id))
+            && finite
+        {
+            c.series.push(row);
         }
     }
     let (_, rows) = read_table(dir, SNAPSHOTS)?;
@@ -197,11 +202,12 @@ fn load(dir: &Path) -> Result<BTreeMap<usize, Curve>, OutputError> {
         };
         if let Some(c) = r[0].parse().ok().and_then(|id: usize| curves.get_mut(&id)) {
             let t = f(1);
+            let p = (f(3), f(4));
             match c.snapshots.last_mut() {
                 Some((t0, pts)) if *t0 == t && r.get(2).map(String::as_str) != Some("0") => {
-                    pts.push((f(3), f(4)))
+                    pts.push(p)
                 }
-                _ => c.snapshots.push((t, vec![(f(3), f(4))])),
+                _ => c.snapshots.push((t, vec![p])),
             }
         }
     }
@@ -316,6 +322,9 @@ fn snapshots(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()
             .label_style(("sans-serif", 10))
             .draw()?;
         for (t, p) in &c.snapshots {
+            if p.iter().any(|q| !(q.0.is_finite() && q.1.is_finite())) {
+                continue;
+            }
             let closed = p.iter().chain(p.first()).copied();
             let width = if *t == 0.0 { 2 } else { 1 };
             chart.draw_series(LineSeries::new(

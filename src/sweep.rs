@@ -588,9 +588,14 @@ impl Ctx<'_> {
         let mut step = None;
         for (k, v) in sorted(t) {
             let sub = format!("{path}.{}", k.get_ref());
-            let num = Kind::Float.max_kind(spec.kind);
+            // Bounds of an integer key are integers, of a float key any number.
+            let num = if spec.kind == Kind::Int {
+                Kind::Int
+            } else {
+                Kind::Float
+            };
             match k.get_ref().as_ref() {
-                "from" => from = Some((self.scalar(&sub, v, num)?, v.span())),
+                "from" => from = Some(self.scalar(&sub, v, num)?),
                 "to" => to = Some((self.scalar(&sub, v, num)?, v.span())),
                 "step" => step = Some((self.scalar(&sub, v, num)?, v.span())),
                 "count" => {
@@ -613,7 +618,7 @@ impl Ctx<'_> {
                 }
             }
         }
-        let Some((from, from_span)) = from else {
+        let Some(from) = from else {
             return Err(self.err(path, span, "a range needs `from`"));
         };
         let int = spec.kind == Kind::Int;
@@ -677,7 +682,6 @@ impl Ctx<'_> {
                 return Err(self.err(path, span, "a range needs `to` or `count` next to `from`"));
             }
         };
-        let _ = from_span;
         raw.into_iter()
             .map(|x| {
                 let value = if int {
@@ -706,17 +710,6 @@ impl Ctx<'_> {
 /// a few units in the last place.
 fn tidy(x: f64) -> f64 {
     format!("{x:.14e}").parse().unwrap_or(x)
-}
-
-impl Kind {
-    /// The kind range bounds are read as: integers for integer keys, numbers otherwise.
-    fn max_kind(self, key_kind: Kind) -> Kind {
-        if key_kind == Kind::Int {
-            Kind::Int
-        } else {
-            self
-        }
-    }
 }
 
 /// Table entries in the order they are written (the parser keeps them sorted by name).

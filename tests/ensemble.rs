@@ -683,6 +683,19 @@ fn shards_merged_equal_the_whole_run() {
     let (lo, hi) = (loads.iter().min().unwrap(), loads.iter().max().unwrap());
     assert!(hi - lo <= biggest, "{loads:?}, biggest curve {biggest}");
 
+    // A shard interrupted and resumed equals the uninterrupted shard.
+    let cut = tempfile::tempdir().unwrap();
+    let two = Shard { index: 2, count: n };
+    run_into(&mut cpu(), &plan, cut.path(), two, Some(4), false);
+    assert_eq!(output::read_manifest(cut.path()).unwrap()["shard"], "2/3");
+    run_into(&mut cpu(), &plan, cut.path(), two, None, true);
+    for name in CSVS {
+        assert!(
+            read(cut.path(), name) == read(dirs[1].path(), name),
+            "shard 2/3: {name}"
+        );
+    }
+
     let merged = tempfile::tempdir().unwrap();
     // Shards may come in any order.
     let paths: Vec<PathBuf> = dirs.iter().rev().map(|d| d.path().to_path_buf()).collect();

@@ -169,7 +169,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     let ids = plan.shard_ids(shard);
     if !args.quiet {
         eprintln!(
-            "bgn run: {} curves{} of {}, {:.3} G node-steps planned; backend {} ({}), {} -> {}",
+            "bgn run: {} curves{} of {}, {} node-steps planned; backend {} ({}), {} -> {}",
             ids.len(),
             if shard.count > 1 {
                 format!(" (shard {shard})")
@@ -177,7 +177,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
                 String::new()
             },
             sweep_file,
-            plan.work(&ids) as f64 / 1e9,
+            si(plan.work(&ids) as f64),
             solver.backend(),
             solver.device(),
             solver.precision(),
@@ -260,6 +260,16 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// A count with an SI prefix: `640.0 M`, `1.280 G`.
+fn si(x: f64) -> String {
+    match x {
+        x if x >= 1e9 => format!("{:.3} G", x / 1e9),
+        x if x >= 1e6 => format!("{:.1} M", x / 1e6),
+        x if x >= 1e3 => format!("{:.1} k", x / 1e3),
+        x => format!("{x}"),
+    }
+}
+
 fn read_sweep(path: &Path) -> anyhow::Result<Sweep> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading the sweep file {}", path.display()))?;
@@ -338,7 +348,11 @@ impl Reporter {
                 .last_line
                 .is_none_or(|l| now - l >= Duration::from_secs(2) || p.t >= p.t_end)
             {
-                let frac = p.work_done as f64 / p.work_total.max(1) as f64;
+                let frac = if p.work_total == 0 {
+                    1.0
+                } else {
+                    p.work_done as f64 / p.work_total as f64
+                };
                 let el = self.start.elapsed().as_secs_f64();
                 let eta = if frac > 0.0 {
                     el * (1.0 - frac) / frac
