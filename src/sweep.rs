@@ -554,10 +554,14 @@ impl Ctx<'_> {
                 path,
                 &span,
                 format!(
-                    "expected a single value ({}), found {}; only keys inside a [[curves]] \
-                     family are swept",
+                    "expected a single value ({}), found {}; {}",
                     spec.kind.name(),
-                    type_name(v.get_ref())
+                    type_name(v.get_ref()),
+                    if path.starts_with("curves[") {
+                        "this key is not swept"
+                    } else {
+                        "only keys inside a [[curves]] family are swept"
+                    }
                 ),
             )),
             _ => Ok(vec![self.checked(path, v, spec)?]),

@@ -392,35 +392,54 @@ fn sweep_errors_name_key_line_and_column() {
     }
 }
 
+/// The built-in default has the size the README promises: at least 2,000 curves and
+/// 0.5 - 0.8 G node-steps (sized for under a minute at ~25 M node-steps/s on 2 cores).
+#[test]
+fn default_sweep_size() {
+    let plan = Plan::new(Sweep::default_sweep(), Path::new("."));
+    assert_eq!(plan.len(), 2037);
+    assert!(plan.curves.iter().all(|c| c.is_valid()));
+    let ids: Vec<usize> = (0..plan.len()).collect();
+    let work = plan.work(&ids) as f64;
+    assert!((0.5e9..0.8e9).contains(&work), "{work}");
+    let families: Vec<&str> = plan
+        .sweep
+        .families
+        .iter()
+        .map(|f| f.shape.as_str())
+        .collect();
+    assert_eq!(families, ["circle", "flower", "ellipse", "star"]);
+}
+
 // ---------------------------------------------------------------------------------------
 // End to end
 
-/// Bound on the area-law error `E(t) = A(t) - (A_0 - 2 pi t)` of a BGN run, exact for a
-/// regular polygon (the discrete circle) and its leading order otherwise.
+/// Bound on the area-law error `E(t) = A(t) - (A_0 - 2 pi t)` of a BGN run: the leading
+/// terms in space and time, each attained by the discrete circle.
 ///
-/// `A` is quadratic in the nodes, so one step changes it exactly by
-/// `Delta A = sum_j w_j . d_j + A(d)`, with `w_j = R(X_{j+1} - X_{j-1})/2 = dA/dX_j` and
-/// `A(d)` the signed area of the polygon of increments. With the curvature the step
-/// recovers, `kappa_j = -(d_j . w_j)/(tau l_j)` (SPEC §2), the linear part is
-/// `-tau sum_j l_j kappa_j`. Against the exact `-2 pi tau`:
-/// - space: at a node with exterior angle `theta_j` the lumped curvature of a polygon is
-///   `l_j kappa_j = 2 tan(theta_j / 2)`, against `sum_j theta_j = 2 pi`. `g(th) =
-///   2 tan(th/2) - th` has `g(th)/th` increasing, `|theta_j| <= theta_max = kappa_max
-///   h_max` and `sum_j |theta_j| <= kappa_max L`, so the rate error is at most
-///   `kappa_max L g(theta_max) / theta_max` (= `kappa L (theta^2/12 + ...)`, O(h^2));
-/// - time: on a circle of radius `r` the step is `r' = r / (1 + x)`, `x = tau / r^2`
-///   (BGN is implicit: `kappa^{m+1} = kappa^m r^{m+1}/r^m`), so one step removes
-///   `pi r^2 (1 - (1 + x)^-2) = 2 pi tau - pi r^2 x^2 (3 + 2x) / (1 + x)^2`: an error of at
-///   most `3 pi tau^2 kappa^2` per step, `3 pi tau kappa^2` per unit time, for every `tau`.
-///   Of this, `pi tau kappa^2` is `A(d)` and `2 pi tau kappa^2` the implicit curvature.
-///   For other curves we use `3 tau (kappa_max^2 L)^2 / (4 pi)`, which is the circle's
-///   value there (`kappa^2 L = 2 pi / r`) and, with `kappa_max^2 L >= int kappa^2 ds`, the
-///   same terms (`A(d) <= P(d)^2 / (4 pi)`, `P(d) ~ tau int kappa^2 ds`) elsewhere: O(h^2)
-///   with `tau = lambda h^2`.
+/// The regular J-gon of circumradius `r` (exterior angles `theta = 2 pi / J`) stays
+/// regular, and solving the BGN system for its radial increment gives
+/// `r' = r / (1 + x)`, `x = tau / (r cos(theta/2))^2`, so one step changes its area
+/// `A = J r^2 sin(theta) / 2` by `A ((1 + x)^-2 - 1) = -2 x A + A x^2 (3 + 2x)/(1 + x)^2`,
+/// with `2 x A = 2 tau J tan(theta/2)`. Against the exact `-2 pi tau`:
+/// - space: `J 2 tan(theta/2) - 2 pi`, i.e. at every node the lumped curvature
+///   `l_j kappa_j = 2 tan(theta_j/2)` against the turning angle `theta_j`. In general
+///   `g(th) = 2 tan(th/2) - th` has `g(th)/th` increasing, `|theta_j| <= theta_max ~
+///   kappa_max h_max` and `sum_j |theta_j| <= kappa_max L`: a rate error of at most
+///   `kappa_max L g(theta_max) / theta_max` (= `kappa L theta^2 / 12 + ...`, O(h^2));
+/// - time: `A x^2 (3 + 2x)/(1 + x)^2 <= 3 A x^2 ~ 3 pi tau^2 kappa^2` per step (for every
+///   `tau`; `pi tau^2 kappa^2` is the area of the polygon of increments, the rest the
+///   implicit curvature `kappa^{m+1}`), `3 pi tau kappa^2` per unit time. In general we
+///   use `3 tau (kappa_max^2 L)^2 / (4 pi)`: the circle's value (`kappa^2 L = 2 pi / r`),
+///   and elsewhere the same terms (`|A(d)| <= P(d)^2 / (4 pi)` by the isoperimetric
+///   inequality, `P(d) ~ tau int kappa^2 ds <= tau kappa_max^2 L`). O(h^2) for
+///   `tau = lambda h^2`.
 ///
 /// `kappa_max`, `L` and `h_max <= L q / (J - 1 + q)` (mesh ratio `q`, since
 /// `L >= h_max + (J - 1) h_max / q`) are read from the time series; the bound is `t` times
-/// the largest rate seen at the output times.
+/// the largest rate seen at the output times. Of the two terms only the larger one applies
+/// to a circle (they have opposite signs there), which leaves the margin that the
+/// curvature's variation between output times needs.
 fn area_law_bound(rows: &[&BTreeMap<String, String>], nodes: usize, tau: f64, t: f64) -> f64 {
     let j = nodes as f64;
     let mut rate: f64 = 0.0;

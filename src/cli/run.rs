@@ -16,10 +16,15 @@ use bgn_ensemble::sweep::{DEFAULT_SWEEP, Sweep};
 use bgn_ensemble::{Backend, Precision, Solver};
 
 #[derive(clap::Args)]
+#[command(
+    after_help = "Exit status: 0 when the run completed (whatever the curves' statuses), \
+1 with --strict when a curve failed, 2 for invalid input or another error, 130 when \
+interrupted (continue with --resume DIR). Outputs and sweep keys: README.md, `## bgn run`."
+)]
 pub struct RunArgs {
     /// Sweep file (TOML). Without it, the built-in default sweep (see `bgn example-sweep`).
     sweep: Option<PathBuf>,
-    /// Output directory.
+    /// Output directory [default: bgn-out].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Backend: gpu or cpu [default: gpu if an adapter exists, else cpu].
