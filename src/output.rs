@@ -57,11 +57,12 @@ pub const MANIFEST: &str = "manifest.json";
 /// Exact per-curve states of an interrupted run (removed once a run completes).
 pub const STATE: &str = "state.csv";
 
+/// The columns of `summary.csv`: those of the issue in its order, then extras.
 pub const SUMMARY_COLUMNS: &[&str] = &[
     "curve_id",
     "family",
-    "name",
     "shape",
+    // Shape parameters (empty where a shape has none).
     "radius",
     "centre_x",
     "centre_y",
@@ -74,22 +75,23 @@ pub const SUMMARY_COLUMNS: &[&str] = &[
     "path",
     "reverse",
     "nodes",
-    "lambda",
     "tau",
-    "t_end",
     "steps",
     "status",
-    "status_step",
     "t",
-    "area0",
     "area",
     "length",
     "mesh_ratio",
     "max_mesh_ratio",
-    "max_curvature",
     "area_law_error",
     "extinction_time_estimate",
     "a0_over_2pi",
+    "name",
+    "lambda",
+    "t_end",
+    "status_step",
+    "area0",
+    "max_curvature",
 ];
 pub const TIMESERIES_COLUMNS: &[&str] = &[
     "curve_id",
@@ -171,97 +173,87 @@ fn header(cols: &[&str]) -> String {
     s
 }
 
-fn opt(x: Option<f64>) -> String {
-    x.map_or_else(String::new, num)
-}
-
 /// `summary.csv`: one row per curve.
 pub fn summary_csv(plan: &Plan, outcome: &Outcome) -> String {
     let interrupted = outcome.interrupted_at.is_some();
+    let two_pi = 2.0 * std::f64::consts::PI;
     let mut out = header(SUMMARY_COLUMNS);
     for r in &outcome.results {
         let c = &plan.curves[r.id];
         let spec = &c.spec;
-        let mut cols: Vec<String> = vec![
-            r.id.to_string(),
-            spec.family.to_string(),
-            field(&spec.name),
-            spec.shape.kind().to_string(),
-        ];
-        // Shape parameters: radius, centre_x, centre_y, a, b, petals, amplitude, seed,
-        // modes, path, reverse (empty where the shape has no such parameter).
-        let mut p: [String; 11] = Default::default();
+        let mut v: BTreeMap<&str, String> = BTreeMap::new();
+        v.insert("curve_id", r.id.to_string());
+        v.insert("family", spec.family.to_string());
+        v.insert("name", field(&spec.name));
+        v.insert("shape", spec.shape.kind().to_string());
         match &spec.shape {
             ShapeSpec::Smooth { shape, .. } => match *shape {
                 Shape::Circle { radius, centre } => {
-                    p[0] = num(radius);
-                    p[1] = num(centre[0]);
-                    p[2] = num(centre[1]);
+                    v.insert("radius", num(radius));
+                    v.insert("centre_x", num(centre[0]));
+                    v.insert("centre_y", num(centre[1]));
                 }
                 Shape::Ellipse { a, b } => {
-                    p[3] = num(a);
-                    p[4] = num(b);
+                    v.insert("a", num(a));
+                    v.insert("b", num(b));
                 }
                 Shape::Flower {
                     radius,
                     amplitude,
                     petals,
                 } => {
-                    p[0] = num(radius);
-                    p[5] = petals.to_string();
-                    p[6] = num(amplitude);
+                    v.insert("radius", num(radius));
+                    v.insert("petals", petals.to_string());
+                    v.insert("amplitude", num(amplitude));
                 }
                 Shape::Star {
                     seed,
                     modes,
                     amplitude,
                 } => {
-                    p[6] = num(amplitude);
-                    p[7] = seed.to_string();
-                    p[8] = modes.to_string();
+                    v.insert("amplitude", num(amplitude));
+                    v.insert("seed", seed.to_string());
+                    v.insert("modes", modes.to_string());
                 }
             },
             ShapeSpec::File { path, reverse } => {
-                p[9] = field(path);
-                p[10] = reverse.to_string();
+                v.insert("path", field(path));
+                v.insert("reverse", reverse.to_string());
             }
         }
-        cols.extend(p);
-        cols.push(c.nodes.to_string());
-        cols.push(opt(match spec.step {
-            StepRule::Lambda(l) => Some(l),
-            StepRule::Tau(_) => None,
-        }));
-        cols.push(opt(c.params.map(|p| p.tau)));
-        cols.push(num(spec.t_end));
-        cols.push(c.params.map_or_else(String::new, |p| p.steps.to_string()));
-        cols.push(field(&status_label(plan, r, interrupted)));
-        match (&r.state, c.params) {
-            (Some(s), Some(p)) => {
-                let t = s.t(&p);
-                let two_pi = 2.0 * std::f64::consts::PI;
-                cols.push(s.status_step.to_string());
-                cols.push(num(t));
-                cols.push(num(s.area0));
-                cols.push(num(s.area));
-                cols.push(num(s.length));
-                cols.push(num(s.mesh_ratio()));
-                cols.push(num(s.max_mesh_ratio));
-                cols.push(num(s.max_curvature));
-                // SPEC §3: dA/dt = -2 pi exactly for the smooth flow.
-                cols.push(num(s.area - (s.area0 - two_pi * t)));
-                if s.status == Status::Extinct {
-                    // The flow removes area at rate 2 pi: what is left vanishes A / 2 pi later.
-                    cols.push(num(t + s.area / two_pi));
-                    cols.push(num(s.area0 / two_pi));
-                } else {
-                    cols.push(String::new());
-                    cols.push(String::new());
-                }
-            }
-            _ => cols.extend(std::iter::repeat_n(String::new(), 11)),
+        v.insert("nodes", c.nodes.to_string());
+        if let StepRule::Lambda(l) = spec.step {
+            v.insert("lambda", num(l));
         }
-        out.push_str(&cols.join(","));
+        v.insert("t_end", num(spec.t_end));
+        if let Some(p) = c.params {
+            v.insert("tau", num(p.tau));
+            v.insert("steps", p.steps.to_string());
+        }
+        v.insert("status", field(&status_label(plan, r, interrupted)));
+        if let (Some(s), Some(p)) = (&r.state, c.params) {
+            let t = s.t(&p);
+            v.insert("status_step", s.status_step.to_string());
+            v.insert("t", num(t));
+            v.insert("area0", num(s.area0));
+            v.insert("area", num(s.area));
+            v.insert("length", num(s.length));
+            v.insert("mesh_ratio", num(s.mesh_ratio()));
+            v.insert("max_mesh_ratio", num(s.max_mesh_ratio));
+            v.insert("max_curvature", num(s.max_curvature));
+            // SPEC §3: dA/dt = -2 pi exactly for the smooth flow.
+            v.insert("area_law_error", num(s.area - (s.area0 - two_pi * t)));
+            if s.status == Status::Extinct {
+                // The flow removes area at rate 2 pi: what is left vanishes A / 2 pi later.
+                v.insert("extinction_time_estimate", num(t + s.area / two_pi));
+                v.insert("a0_over_2pi", num(s.area0 / two_pi));
+            }
+        }
+        let row: Vec<&str> = SUMMARY_COLUMNS
+            .iter()
+            .map(|k| v.get(k).map_or("", String::as_str))
+            .collect();
+        out.push_str(&row.join(","));
         out.push('\n');
     }
     out

@@ -467,14 +467,12 @@ fn reduced_default_sweep_end_to_end_on_the_cpu() {
     // Files and their columns.
     let header = |name: &str| read(d, name).lines().next().unwrap().to_string();
     assert_eq!(header("summary.csv"), output::SUMMARY_COLUMNS.join(","));
-    for col in [
-        "curve_id,family,name,shape",
-        "nodes,lambda,tau,t_end,steps,status",
-        "t,area0,area,length,mesh_ratio,max_mesh_ratio,max_curvature,area_law_error,\
-         extinction_time_estimate,a0_over_2pi",
-    ] {
-        assert!(header("summary.csv").contains(col), "{col}");
-    }
+    // The columns the issue names, in its order.
+    assert!(header("summary.csv").starts_with(
+        "curve_id,family,shape,radius,centre_x,centre_y,a,b,petals,amplitude,seed,modes,path,\
+         reverse,nodes,tau,steps,status,t,area,length,mesh_ratio,max_mesh_ratio,\
+         area_law_error,extinction_time_estimate,a0_over_2pi,"
+    ));
     assert_eq!(
         header("timeseries.csv"),
         "curve_id,t,area,length,mesh_ratio,max_curvature"
