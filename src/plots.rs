@@ -235,6 +235,22 @@ pub fn write_plots(dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
     Ok(files)
 }
 
+/// At most this many curves are drawn per plot (an SVG of millions of lines helps nobody).
+const MAX_DRAWN: usize = 3000;
+
+/// Every k-th curve (by `curve_id`) when there are more than [`MAX_DRAWN`], with a note
+/// for the title saying so.
+fn thin(all: Vec<&Curve>) -> (Vec<&Curve>, String) {
+    if all.len() <= MAX_DRAWN {
+        return (all, String::new());
+    }
+    let k = all.len().div_ceil(MAX_DRAWN);
+    let n = all.len();
+    let some: Vec<&Curve> = all.into_iter().step_by(k).collect();
+    let note = format!(" (1 in {k} of {n} drawn)");
+    (some, note)
+}
+
 fn t_max(curves: &BTreeMap<usize, Curve>) -> f64 {
     curves
         .values()
@@ -354,7 +370,7 @@ where
 }
 
 fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
-    let ran: Vec<&Curve> = curves.values().filter(|c| !c.series.is_empty()).collect();
+    let (ran, note) = thin(curves.values().filter(|c| !c.series.is_empty()).collect());
     if ran.is_empty() {
         return empty_note(svg, "Area");
     }
@@ -369,7 +385,7 @@ fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
     let mut chart = ChartBuilder::on(&root)
         .caption(
             format!(
-                "Area lost by {} curves against the exact law dA/dt = −2π (dashed)",
+                "Area lost by {} curves{note} against the exact law dA/dt = −2π (dashed)",
                 ran.len()
             ),
             ("sans-serif", 20),
@@ -422,7 +438,7 @@ fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
 }
 
 fn area_law_error(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
-    let ran: Vec<&Curve> = curves.values().filter(|c| c.series.len() > 1).collect();
+    let (ran, note) = thin(curves.values().filter(|c| c.series.len() > 1).collect());
     if ran.is_empty() {
         return empty_note(svg, "Area-law error");
     }
@@ -434,7 +450,10 @@ fn area_law_error(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResu
     let root = SVGBackend::with_string(svg, (1200, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(
-        "Area-law error A(t) − (A(0) − 2π t) by node count J: raw (left), times J² (right)",
+        &format!(
+            "Area-law error A(t) − (A(0) − 2π t) by node count J{note}: raw (left), times J² \
+             (right)"
+        ),
         ("sans-serif", 19),
     )?;
     let panels = root.split_evenly((1, 2));
@@ -500,7 +519,7 @@ fn area_law_error(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResu
 }
 
 fn mesh_ratio(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
-    let ran: Vec<&Curve> = curves.values().filter(|c| !c.series.is_empty()).collect();
+    let (ran, note) = thin(curves.values().filter(|c| !c.series.is_empty()).collect());
     if ran.is_empty() {
         return empty_note(svg, "Mesh ratio");
     }
@@ -514,7 +533,7 @@ fn mesh_ratio(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<(
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            "Mesh ratio max|h_j| / min|h_j|: BGN moves nodes towards equal edges",
+            format!("Mesh ratio max|h_j| / min|h_j|{note}: BGN moves nodes towards equal edges"),
             ("sans-serif", 20),
         )
         .margin(12)

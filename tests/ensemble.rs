@@ -941,6 +941,38 @@ fn cli_exit_status_errors_and_strict() {
         read(&d.join("plain/x"), "summary.csv"),
         read(&d.join("plain"), "summary.csv")
     );
+    // Shards through the command line, merged by `bgn merge`, equal the single run.
+    for k in 1..=2 {
+        let o = bgn()
+            .args(["run", "failing.toml", "--backend", "cpu", "--quiet"])
+            .args(["--shard", &format!("{k}/2"), "--out", &format!("shard{k}")])
+            .current_dir(d)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(0));
+    }
+    let o = bgn()
+        .args(["merge", "shard2", "shard1", "--out", "merged"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for name in CSVS {
+        assert!(
+            read(&d.join("merged"), name) == read(&d.join("plain"), name),
+            "{name}"
+        );
+    }
+    let o = bgn()
+        .args(["merge", "shard1", "--out", "m1"])
+        .current_dir(d)
+        .output()
+        .unwrap();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "one shard of two is not a whole sweep"
+    );
     // A bad shard is an input error.
     let o = bgn()
         .args(["run", "--shard", "4/3"])
