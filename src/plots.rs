@@ -64,6 +64,7 @@ struct Curve {
     family_name: String,
     nodes: usize,
     label: String,
+    extinct: bool,
     area0: f64,
     /// `(t, area, mesh_ratio)` at the output times.
     series: Vec<(f64, f64, f64)>,
@@ -171,6 +172,7 @@ fn load(dir: &Path) -> Result<BTreeMap<usize, Curve>, OutputError> {
                 family_name: r[c_name].clone(),
                 nodes: r[c_nodes].parse().unwrap_or(0),
                 label,
+                extinct: r[c_status] == "extinct",
                 area0: r[c_area0].parse().unwrap_or(f64::NAN),
                 series: Vec::new(),
                 snapshots: Vec::new(),
@@ -375,64 +377,107 @@ fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
         return empty_note(svg, "Area");
     }
     let t1 = t_max(curves);
+    let a_max = ran
+        .iter()
+        .map(|c| c.area0)
+        .filter(|a| a.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-12);
     let y_min = ran
         .iter()
         .flat_map(|c| c.series.iter().map(move |s| s.1 - c.area0))
         .filter(|y| y.is_finite())
         .fold(-2.0 * PI * t1, f64::min);
-    let root = SVGBackend::with_string(svg, (900, 600)).into_drawing_area();
+    let root = SVGBackend::with_string(svg, (1300, 600)).into_drawing_area();
     root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!(
-                "Area lost by {} curves{note} against the exact law dA/dt = −2π (dashed)",
-                ran.len()
-            ),
-            ("sans-serif", 20),
-        )
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..t1 * 1.02, y_min * 1.05..0.02 * -y_min)?;
-    chart
-        .configure_mesh()
-        .light_line_style(BLACK.mix(0.04))
-        .bold_line_style(BLACK.mix(0.15))
-        .x_desc("time t")
-        .y_desc("A(t) − A(0)")
-        .y_label_formatter(&tick)
-        .axis_desc_style(("sans-serif", 15))
-        .draw()?;
+    let root = root.titled(
+        &format!(
+            "Area of {} curves{note}: A(t) (left) and A(t) − A(0) against the exact law −2π t \
+             (right)",
+            ran.len()
+        ),
+        ("sans-serif", 19),
+    )?;
+    let panels = root.split_evenly((1, 2));
     let fams = families(curves);
-    for (f, name) in &fams {
-        let mut first = true;
-        let a = alpha(ran.iter().filter(|c| c.family == *f).count());
-        for c in ran.iter().filter(|c| c.family == *f) {
-            let s = chart.draw_series(LineSeries::new(
-                c.series.iter().map(|s| (s.0, s.1 - c.area0)),
-                palette(*f).mix(a).stroke_width(1),
-            ))?;
-            if first {
-                let n = ran.iter().filter(|c| c.family == *f).count();
-                let col = palette(*f);
-                s.label(format!("{name} ({n} curves)"))
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3))
-                    });
-                first = false;
+    for (k, panel) in panels.iter().enumerate() {
+        let y = |c: &Curve, a: f64| if k == 0 { a } else { a - c.area0 };
+        let range = if k == 0 {
+            -0.02 * a_max..a_max * 1.4
+        } else {
+            y_min * 1.05..0.02 * -y_min
+        };
+        let mut chart = ChartBuilder::on(panel)
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t1 * 1.02, range)?;
+        chart
+            .configure_mesh()
+            .light_line_style(BLACK.mix(0.04))
+            .bold_line_style(BLACK.mix(0.15))
+            .x_desc("time t")
+            .y_desc(if k == 0 { "A(t)" } else { "A(t) − A(0)" })
+            .y_label_formatter(&tick)
+            .axis_desc_style(("sans-serif", 15))
+            .draw()?;
+        for (f, name) in &fams {
+            let mut first = true;
+            let n = ran.iter().filter(|c| c.family == *f).count();
+            let a = alpha(n);
+            for c in ran.iter().filter(|c| c.family == *f) {
+                let s = chart.draw_series(LineSeries::new(
+                    c.series.iter().map(|s| (s.0, y(c, s.1))),
+                    palette(*f).mix(a).stroke_width(1),
+                ))?;
+                if first {
+                    let col = palette(*f);
+                    s.label(format!("{name} ({n} curves)"))
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3))
+                        });
+                    first = false;
+                }
             }
         }
+        if k == 0 {
+            // Where the exact flow of each vanished curve's initial area ends: A0 / (2 pi).
+            let ends: Vec<(f64, f64)> = ran
+                .iter()
+                .filter(|c| c.extinct)
+                .map(|c| (c.area0 / (2.0 * PI), 0.0))
+                .collect();
+            if !ends.is_empty() {
+                chart
+                    .draw_series(
+                        ends.iter()
+                            .map(|p| Cross::new(*p, 5, BLACK.stroke_width(2))),
+                    )?
+                    .label("exact extinction time A(0)/2π")
+                    .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .border_style(BLACK.mix(0.4))
+                .background_style(WHITE.mix(0.85))
+                .label_font(("sans-serif", 13))
+                .draw()?;
+        } else {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(0.0, 0.0), (t1, -2.0 * PI * t1)],
+                    8,
+                    5,
+                    BLACK.stroke_width(2),
+                ))?
+                .label("exact law  −2π t")
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2))
+                });
+            legend(&mut chart)?;
+        }
     }
-    chart
-        .draw_series(DashedLineSeries::new(
-            [(0.0, 0.0), (t1, -2.0 * PI * t1)],
-            8,
-            5,
-            BLACK.stroke_width(2),
-        ))?
-        .label("exact law  −2π t")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-    legend(&mut chart)?;
     root.present()?;
     Ok(())
 }
