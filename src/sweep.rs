@@ -611,6 +611,13 @@ impl Ctx<'_> {
                             format!("empty range: count = {c} must be at least 1"),
                         ));
                     }
+                    if c as u64 > MAX_CURVES as u64 {
+                        return Err(self.err(
+                            &sub,
+                            &v.span(),
+                            format!("count = {c} is more than the {MAX_CURVES} curves of a sweep"),
+                        ));
+                    }
                     count = Some(c as u64);
                 }
                 other => {
