@@ -64,6 +64,7 @@ struct Curve {
     family_name: String,
     nodes: usize,
     label: String,
+    extinct: bool,
     area0: f64,
     /// `(t, area, mesh_ratio)` at the output times.
     series: Vec<(f64, f64, f64)>,
@@ -171,6 +172,7 @@ fn load(dir: &Path) -> Result<BTreeMap<usize, Curve>, OutputError> {
                 family_name: r[c_name].clone(),
                 nodes: r[c_nodes].parse().unwrap_or(0),
                 label,
+                extinct: r[c_status] == "extinct",
                 area0: r[c_area0].parse().unwrap_or(f64::NAN),
                 series: Vec::new(),
                 snapshots: Vec::new(),
@@ -184,8 +186,13 @@ fn load(dir: &Path) -> Result<BTreeMap<usize, Curve>, OutputError> {
                 .and_then(|s| s.parse::<f64>().ok())
                 .unwrap_or(f64::NAN)
         };
-        if let Some(c) = r[0].parse().ok().and_then(|id: usize| curves.get_mut(&id)) {
-            c.series.push((f(1), f(2), f(4)));
+        // A failed curve may end in NaN or infinity: such rows are not drawn.
+        let row = (f(1), f(2), f(4));
+        let finite = row.0.is_finite() && row.1.is_finite() && row.2.is_finite();
+        if let Some(c) = r[0].parse().ok().and_then(|id: usize| curves.get_mut(&id))
+            && finite
+        {
+            c.series.push(row);
         }
     }
     let (_, rows) = read_table(dir, SNAPSHOTS)?;
@@ -197,11 +204,12 @@ fn load(dir: &Path) -> Result<BTreeMap<usize, Curve>, OutputError> {
         };
         if let Some(c) = r[0].parse().ok().and_then(|id: usize| curves.get_mut(&id)) {
             let t = f(1);
+            let p = (f(3), f(4));
             match c.snapshots.last_mut() {
                 Some((t0, pts)) if *t0 == t && r.get(2).map(String::as_str) != Some("0") => {
-                    pts.push((f(3), f(4)))
+                    pts.push(p)
                 }
-                _ => c.snapshots.push((t, vec![(f(3), f(4))])),
+                _ => c.snapshots.push((t, vec![p])),
             }
         }
     }
@@ -227,6 +235,22 @@ pub fn write_plots(dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
         files.push(write_atomic(dir, name, svg.as_bytes())?);
     }
     Ok(files)
+}
+
+/// At most this many curves are drawn per plot (an SVG of millions of lines helps nobody).
+const MAX_DRAWN: usize = 3000;
+
+/// Every k-th curve (by `curve_id`) when there are more than [`MAX_DRAWN`], with a note
+/// for the title saying so.
+fn thin(all: Vec<&Curve>) -> (Vec<&Curve>, String) {
+    if all.len() <= MAX_DRAWN {
+        return (all, String::new());
+    }
+    let k = all.len().div_ceil(MAX_DRAWN);
+    let n = all.len();
+    let some: Vec<&Curve> = all.into_iter().step_by(k).collect();
+    let note = format!(" (1 in {k} of {n} drawn)");
+    (some, note)
 }
 
 fn t_max(curves: &BTreeMap<usize, Curve>) -> f64 {
@@ -316,6 +340,9 @@ fn snapshots(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()
             .label_style(("sans-serif", 10))
             .draw()?;
         for (t, p) in &c.snapshots {
+            if p.iter().any(|q| !(q.0.is_finite() && q.1.is_finite())) {
+                continue;
+            }
             let closed = p.iter().chain(p.first()).copied();
             let width = if *t == 0.0 { 2 } else { 1 };
             chart.draw_series(LineSeries::new(
@@ -345,75 +372,118 @@ where
 }
 
 fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
-    let ran: Vec<&Curve> = curves.values().filter(|c| !c.series.is_empty()).collect();
+    let (ran, note) = thin(curves.values().filter(|c| !c.series.is_empty()).collect());
     if ran.is_empty() {
         return empty_note(svg, "Area");
     }
     let t1 = t_max(curves);
+    let a_max = ran
+        .iter()
+        .map(|c| c.area0)
+        .filter(|a| a.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-12);
     let y_min = ran
         .iter()
         .flat_map(|c| c.series.iter().map(move |s| s.1 - c.area0))
         .filter(|y| y.is_finite())
         .fold(-2.0 * PI * t1, f64::min);
-    let root = SVGBackend::with_string(svg, (900, 600)).into_drawing_area();
+    let root = SVGBackend::with_string(svg, (1300, 600)).into_drawing_area();
     root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(
-            format!(
-                "Area lost by {} curves against the exact law dA/dt = −2π (dashed)",
-                ran.len()
-            ),
-            ("sans-serif", 20),
-        )
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(70)
-        .build_cartesian_2d(0.0..t1 * 1.02, y_min * 1.05..0.02 * -y_min)?;
-    chart
-        .configure_mesh()
-        .light_line_style(BLACK.mix(0.04))
-        .bold_line_style(BLACK.mix(0.15))
-        .x_desc("time t")
-        .y_desc("A(t) − A(0)")
-        .y_label_formatter(&tick)
-        .axis_desc_style(("sans-serif", 15))
-        .draw()?;
+    let root = root.titled(
+        &format!(
+            "Area of {} curves{note}: A(t) (left) and A(t) − A(0) against the exact law −2π t \
+             (right)",
+            ran.len()
+        ),
+        ("sans-serif", 19),
+    )?;
+    let panels = root.split_evenly((1, 2));
     let fams = families(curves);
-    for (f, name) in &fams {
-        let mut first = true;
-        let a = alpha(ran.iter().filter(|c| c.family == *f).count());
-        for c in ran.iter().filter(|c| c.family == *f) {
-            let s = chart.draw_series(LineSeries::new(
-                c.series.iter().map(|s| (s.0, s.1 - c.area0)),
-                palette(*f).mix(a).stroke_width(1),
-            ))?;
-            if first {
-                let n = ran.iter().filter(|c| c.family == *f).count();
-                let col = palette(*f);
-                s.label(format!("{name} ({n} curves)"))
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3))
-                    });
-                first = false;
+    for (k, panel) in panels.iter().enumerate() {
+        let y = |c: &Curve, a: f64| if k == 0 { a } else { a - c.area0 };
+        let range = if k == 0 {
+            -0.02 * a_max..a_max * 1.4
+        } else {
+            y_min * 1.05..0.02 * -y_min
+        };
+        let mut chart = ChartBuilder::on(panel)
+            .margin(12)
+            .x_label_area_size(45)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t1 * 1.02, range)?;
+        chart
+            .configure_mesh()
+            .light_line_style(BLACK.mix(0.04))
+            .bold_line_style(BLACK.mix(0.15))
+            .x_desc("time t")
+            .y_desc(if k == 0 { "A(t)" } else { "A(t) − A(0)" })
+            .y_label_formatter(&tick)
+            .axis_desc_style(("sans-serif", 15))
+            .draw()?;
+        for (f, name) in &fams {
+            let mut first = true;
+            let n = ran.iter().filter(|c| c.family == *f).count();
+            let a = alpha(n);
+            for c in ran.iter().filter(|c| c.family == *f) {
+                let s = chart.draw_series(LineSeries::new(
+                    c.series.iter().map(|s| (s.0, y(c, s.1))),
+                    palette(*f).mix(a).stroke_width(1),
+                ))?;
+                if first {
+                    let col = palette(*f);
+                    s.label(format!("{name} ({n} curves)"))
+                        .legend(move |(x, y)| {
+                            PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3))
+                        });
+                    first = false;
+                }
             }
         }
+        if k == 0 {
+            // Where the exact flow of each vanished curve's initial area ends: A0 / (2 pi).
+            let ends: Vec<(f64, f64)> = ran
+                .iter()
+                .filter(|c| c.extinct)
+                .map(|c| (c.area0 / (2.0 * PI), 0.0))
+                .collect();
+            if !ends.is_empty() {
+                chart
+                    .draw_series(
+                        ends.iter()
+                            .map(|p| Cross::new(*p, 5, BLACK.stroke_width(2))),
+                    )?
+                    .label("exact extinction time A(0)/2π")
+                    .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .border_style(BLACK.mix(0.4))
+                .background_style(WHITE.mix(0.85))
+                .label_font(("sans-serif", 13))
+                .draw()?;
+        } else {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(0.0, 0.0), (t1, -2.0 * PI * t1)],
+                    8,
+                    5,
+                    BLACK.stroke_width(2),
+                ))?
+                .label("exact law  −2π t")
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2))
+                });
+            legend(&mut chart)?;
+        }
     }
-    chart
-        .draw_series(DashedLineSeries::new(
-            [(0.0, 0.0), (t1, -2.0 * PI * t1)],
-            8,
-            5,
-            BLACK.stroke_width(2),
-        ))?
-        .label("exact law  −2π t")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
-    legend(&mut chart)?;
     root.present()?;
     Ok(())
 }
 
 fn area_law_error(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
-    let ran: Vec<&Curve> = curves.values().filter(|c| c.series.len() > 1).collect();
+    let (ran, note) = thin(curves.values().filter(|c| c.series.len() > 1).collect());
     if ran.is_empty() {
         return empty_note(svg, "Area-law error");
     }
@@ -425,7 +495,10 @@ fn area_law_error(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResu
     let root = SVGBackend::with_string(svg, (1200, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(
-        "Area-law error A(t) − (A(0) − 2π t) by node count J: raw (left), times J² (right)",
+        &format!(
+            "Area-law error A(t) − (A(0) − 2π t) by node count J{note}: raw (left), times J² \
+             (right)"
+        ),
         ("sans-serif", 19),
     )?;
     let panels = root.split_evenly((1, 2));
@@ -491,7 +564,7 @@ fn area_law_error(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResu
 }
 
 fn mesh_ratio(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
-    let ran: Vec<&Curve> = curves.values().filter(|c| !c.series.is_empty()).collect();
+    let (ran, note) = thin(curves.values().filter(|c| !c.series.is_empty()).collect());
     if ran.is_empty() {
         return empty_note(svg, "Mesh ratio");
     }
@@ -505,7 +578,7 @@ fn mesh_ratio(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<(
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(
-            "Mesh ratio max|h_j| / min|h_j|: BGN moves nodes towards equal edges",
+            format!("Mesh ratio max|h_j| / min|h_j|{note}: BGN moves nodes towards equal edges"),
             ("sans-serif", 20),
         )
         .margin(12)

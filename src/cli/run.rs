@@ -16,10 +16,15 @@ use bgn_ensemble::sweep::{DEFAULT_SWEEP, Sweep};
 use bgn_ensemble::{Backend, Precision, Solver};
 
 #[derive(clap::Args)]
+#[command(
+    after_help = "Exit status: 0 when the run completed (whatever the curves' statuses), \
+1 with --strict when a curve failed, 2 for invalid input or another error, 130 when \
+interrupted (continue with --resume DIR). Outputs and sweep keys: README.md, `## bgn run`."
+)]
 pub struct RunArgs {
     /// Sweep file (TOML). Without it, the built-in default sweep (see `bgn example-sweep`).
     sweep: Option<PathBuf>,
-    /// Output directory.
+    /// Output directory [default: bgn-out].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Backend: gpu or cpu [default: gpu if an adapter exists, else cpu].
@@ -169,7 +174,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     let ids = plan.shard_ids(shard);
     if !args.quiet {
         eprintln!(
-            "bgn run: {} curves{} of {}, {:.3} G node-steps planned; backend {} ({}), {} -> {}",
+            "bgn run: {} curves{} of {}, {} node-steps planned; backend {} ({}), {} -> {}",
             ids.len(),
             if shard.count > 1 {
                 format!(" (shard {shard})")
@@ -177,7 +182,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
                 String::new()
             },
             sweep_file,
-            plan.work(&ids) as f64 / 1e9,
+            si(plan.work(&ids) as f64),
             solver.backend(),
             solver.device(),
             solver.precision(),
@@ -260,6 +265,16 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// A count with an SI prefix: `640.0 M`, `1.280 G`.
+fn si(x: f64) -> String {
+    match x {
+        x if x >= 1e9 => format!("{:.3} G", x / 1e9),
+        x if x >= 1e6 => format!("{:.1} M", x / 1e6),
+        x if x >= 1e3 => format!("{:.1} k", x / 1e3),
+        x => format!("{x}"),
+    }
+}
+
 fn read_sweep(path: &Path) -> anyhow::Result<Sweep> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading the sweep file {}", path.display()))?;
@@ -338,7 +353,11 @@ impl Reporter {
                 .last_line
                 .is_none_or(|l| now - l >= Duration::from_secs(2) || p.t >= p.t_end)
             {
-                let frac = p.work_done as f64 / p.work_total.max(1) as f64;
+                let frac = if p.work_total == 0 {
+                    1.0
+                } else {
+                    p.work_done as f64 / p.work_total as f64
+                };
                 let el = self.start.elapsed().as_secs_f64();
                 let eta = if frac > 0.0 {
                     el * (1.0 - frac) / frac
