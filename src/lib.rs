@@ -10,9 +10,12 @@
 //! - [`curve`], [`shapes`]: ragged batches of polygons and the initial curve families;
 //! - [`cpu`]: CPU ports of the WGSL kernels (`assemble`, `solve`, `update`), the reference;
 //! - [`scheme`]: one BGN step of one curve, built from those kernels;
+//! - [`batched`]: the fast CPU backend, the same step across interleaved chunks of curves;
 //! - [`solver`]: the [`solver::Solver`] API over all backends;
 //! - [`diagnostics`]: area, length, mesh ratio, curvature, manifold distance.
 
+pub mod batched;
+pub mod bench;
 pub mod cpu;
 pub mod curve;
 pub mod diagnostics;

@@ -331,8 +331,12 @@ impl Solver {
         let engine: Box<dyn Engine> = match (backend, precision) {
             (Backend::Reference, Precision::F64) => Box::new(ReferenceEngine::<f64>::new(false)),
             (Backend::Reference, Precision::F32) => Box::new(ReferenceEngine::<f32>::new(false)),
-            (Backend::Cpu, Precision::F64) => Box::new(ReferenceEngine::<f64>::new(true)),
-            (Backend::Cpu, Precision::F32) => Box::new(ReferenceEngine::<f32>::new(true)),
+            (Backend::Cpu, Precision::F64) => {
+                Box::new(crate::batched::BatchedEngine::<f64, 16>::new())
+            }
+            (Backend::Cpu, Precision::F32) => {
+                Box::new(crate::batched::BatchedEngine::<f32, 16>::new())
+            }
             (Backend::Gpu, _) => {
                 return Err(Error::Unsupported(
                     "the GPU backend is not built yet; use --backend cpu".into(),

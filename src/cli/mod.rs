@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod run;
 
 /// The BGN parametric finite element method for curve-shortening flow, for ensembles of
@@ -19,6 +20,8 @@ struct Cli {
 enum Command {
     /// Run an ensemble sweep (a built-in default without a file).
     Run(run::RunArgs),
+    /// Measure node-steps/s of every backend and precision (SPEC §6).
+    Bench(bench::BenchArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -26,6 +29,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => run::main(args),
+        Command::Bench(args) => bench::main(args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,83 @@
+//! `bgn bench`: node-steps per second of the full BGN step (SPEC §6) for every backend
+//! and precision over a grid of batch sizes `B` and node counts `J` (see `bench.rs`).
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+use bgn_ensemble::bench::{self, BenchConfig};
+use bgn_ensemble::{Backend, Precision};
+
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    /// Short repeats and a tight time box per point (under 2 minutes in all).
+    #[arg(long)]
+    quick: bool,
+    /// Also write the results as JSON (`records`, `skipped`, `machine`, `adapter`,
+    /// `threads`).
+    #[arg(long, value_name = "FILE")]
+    json: Option<std::path::PathBuf>,
+    /// Only these backends (comma-separated: reference, cpu, gpu).
+    #[arg(long, value_delimiter = ',')]
+    backend: Vec<Backend>,
+    /// Only these precisions (comma-separated: f32, f64).
+    #[arg(long, value_delimiter = ',')]
+    precision: Vec<Precision>,
+    /// Batch sizes B instead of the default grid (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    curves: Vec<usize>,
+    /// Node counts J instead of the default grid (comma-separated).
+    #[arg(long, value_delimiter = ',')]
+    nodes: Vec<usize>,
+}
+
+pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
+    let mut cfg = if args.quick {
+        BenchConfig::quick()
+    } else {
+        BenchConfig::full()
+    };
+    if !args.backend.is_empty() {
+        cfg.backends = args.backend;
+    }
+    if !args.precision.is_empty() {
+        cfg.precisions = args.precision;
+    }
+    if !args.curves.is_empty() {
+        cfg.curves = args.curves;
+    }
+    if !args.nodes.is_empty() {
+        cfg.nodes = args.nodes;
+    }
+    if let Some(&j) = cfg.nodes.iter().find(|&&j| j < 3) {
+        anyhow::bail!("--nodes {j}: a closed polygon needs at least 3 nodes");
+    }
+    println!("machine: {}", bench::machine());
+    println!(
+        "threads: {} (fast CPU backend; the reference runs on 1)",
+        rayon::current_num_threads()
+    );
+    println!(
+        "mode: {} (repeats of ~{} s, median of {}; tau = h^2, t <= {} from the initial curves)",
+        if args.quick { "quick" } else { "full" },
+        cfg.repeat_s,
+        cfg.repeats,
+        bench::T_BUDGET
+    );
+    println!("{}", bench::table_header());
+    let started = std::time::Instant::now();
+    let mut report = bench::run(&cfg, &mut |row| println!("{}", bench::table_row(&row)));
+    report.quick = args.quick;
+    println!("adapter: {}", report.adapter);
+    println!(
+        "{} points measured, {} skipped, {:.1} s",
+        report.records.len(),
+        report.skipped.len(),
+        started.elapsed().as_secs_f64()
+    );
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
