@@ -272,13 +272,18 @@ fn back_node<T: Real, const W: usize, const LAST: bool>(r: &mut Rows<'_, T, W>, 
     r.z[j] = zj;
 }
 
-/// Running diagnostics of the new polygon, per lane.
+/// Running diagnostics of the new polygon, per lane. The extremes are taken with
+/// `min`/`max` and a NaN seen is remembered apart, which gives the reference's
+/// NaN-propagating extremes without a conditional update (that LLVM would turn into a
+/// masked store, which stalls the next iteration's load).
 struct Acc<T, const W: usize> {
     max_k: Row<T, W>,
+    nan_k: [bool; W],
     area: Row<T, W>,
     length: Row<T, W>,
     min_edge: Row<T, W>,
     max_edge: Row<T, W>,
+    nan_e: [bool; W],
 }
 
 /// Last sweep at node `j` (cpu::update): `d_j = y_j + Z_j d_0` (`d_0` itself at `j = 0`),
@@ -318,10 +323,8 @@ fn final_node<T: Real, const W: usize, const FIRST: bool>(
             -half * (next_old[0][l] - prev_old[0][l]),
         ];
         let kappa = -(d[0] * w[0] + d[1] * w[1]) * m[l];
-        let ka = kappa.abs();
-        // NaN-propagating maximum, as in cpu::update.
-        let mk = acc.max_k[l];
-        acc.max_k[l] = if ka > mk || kappa.is_nan() { ka } else { mk };
+        acc.max_k[l] = acc.max_k[l].max(kappa.abs());
+        acc.nan_k[l] |= kappa.is_nan();
         let nx = if apply[l] { hx + d[0] } else { hx };
         let ny = if apply[l] { hy + d[1] } else { hy };
         if !FIRST {
@@ -331,10 +334,9 @@ fn final_node<T: Real, const W: usize, const FIRST: bool>(
             aj[l] = T::one() / e;
             acc.area[l] += px * ny - py * nx;
             acc.length[l] += e;
-            let (lo, hi) = (acc.min_edge[l], acc.max_edge[l]);
-            let nan = e.is_nan();
-            acc.min_edge[l] = if e < lo || nan { e } else { lo };
-            acc.max_edge[l] = if e > hi || nan { e } else { hi };
+            acc.min_edge[l] = acc.min_edge[l].min(e);
+            acc.max_edge[l] = acc.max_edge[l].max(e);
+            acc.nan_e[l] |= e.is_nan();
         }
         prev_old[0][l] = hx;
         prev_old[1][l] = hy;
@@ -434,10 +436,12 @@ pub fn step<T: Real, const W: usize>(
     let mut prev_new = x0_old;
     let mut acc = Acc {
         max_k: [zero; W],
+        nan_k: [false; W],
         area: [zero; W],
         length: [zero; W],
         min_edge: [T::infinity(); W],
         max_edge: [zero; W],
+        nan_e: [false; W],
     };
     let next = [x[1], y[1]];
     final_node::<T, W, true>(
@@ -489,10 +493,12 @@ pub fn step<T: Real, const W: usize>(
         a0[l] = T::one() / e;
         area[l] = (acc.area[l] + (px * ny - py * nx)) * half;
         acc.length[l] += e;
-        let (lo, hi) = (acc.min_edge[l], acc.max_edge[l]);
-        let nan = e.is_nan();
-        acc.min_edge[l] = if e < lo || nan { e } else { lo };
-        acc.max_edge[l] = if e > hi || nan { e } else { hi };
+        // NaN-propagating extremes, as in cpu::update.
+        let nan_e = acc.nan_e[l] || e.is_nan();
+        let nan = T::nan();
+        acc.min_edge[l] = if nan_e { nan } else { acc.min_edge[l].min(e) };
+        acc.max_edge[l] = if nan_e { nan } else { acc.max_edge[l].max(e) };
+        acc.max_k[l] = if acc.nan_k[l] { nan } else { acc.max_k[l] };
     }
     r.len[0] = len0;
     r.a[0] = a0;
