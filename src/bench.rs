@@ -62,9 +62,9 @@ impl BenchConfig {
     /// The same grid with short repeats and a tight time box (`bgn bench --quick`).
     pub fn quick() -> Self {
         BenchConfig {
-            repeat_s: 0.04,
+            repeat_s: 0.1,
             repeats: 3,
-            max_step_s: 0.25,
+            max_step_s: 0.6,
             max_total_nodes: 1 << 24,
             ..Self::full()
         }

@@ -25,6 +25,8 @@
 
 pub mod step;
 
+use std::sync::Mutex;
+
 use rayon::prelude::*;
 
 use crate::cpu::solve::SolveFailure;
@@ -107,6 +109,8 @@ struct Lane {
 pub struct BatchedEngine<T, const W: usize> {
     isa: Isa,
     chunks: Vec<Chunk<T, W>>,
+    /// One scratch per rayon thread, kept across calls (allocated and zeroed once).
+    scratch: Vec<Mutex<Scratch<T, W>>>,
     params: Vec<CurveParams>,
     offsets: Vec<u32>,
     limits: Limits,
@@ -136,6 +140,7 @@ impl<T: Real, const W: usize> BatchedEngine<T, W> {
         Ok(BatchedEngine {
             isa,
             chunks: Vec::new(),
+            scratch: Vec::new(),
             params: Vec::new(),
             offsets: vec![0],
             limits: Limits::default(),
@@ -209,11 +214,21 @@ impl<T: Real, const W: usize> Engine for BatchedEngine<T, W> {
             }
         }
         let (isa, limits) = (self.isa, self.limits);
+        let threads = rayon::current_num_threads();
+        if self.scratch.len() < threads {
+            self.scratch
+                .resize_with(threads, || Mutex::new(Scratch::default()));
+        }
+        let pool = &self.scratch;
         self.chunks
             .par_iter_mut()
             .zip(lanes.par_chunks_mut(W))
-            .for_each_init(Scratch::<T, W>::default, |scratch, (chunk, lanes)| {
-                advance_chunk(isa, chunk, scratch, lanes, &limits);
+            .for_each(|(chunk, lanes)| {
+                // Each thread has its own entry, so the lock is never contended; a poisoned
+                // lock only means another chunk panicked, and scratch holds no invariant.
+                let i = rayon::current_thread_index().unwrap_or(0) % pool.len();
+                let mut scratch = pool[i].lock().unwrap_or_else(|e| e.into_inner());
+                advance_chunk(isa, chunk, &mut scratch, lanes, &limits);
             });
         for (c, l) in self.chunks.iter().zip(lanes.chunks(W)) {
             for (curve, lane) in c.curves.iter().zip(l) {
