@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 mod example_sweep;
 mod merge;
+mod bench;
 mod run;
 
 /// The BGN parametric finite element method for curve-shortening flow, for ensembles of
@@ -25,6 +26,8 @@ enum Command {
     ExampleSweep(example_sweep::ExampleSweepArgs),
     /// Merge the outputs of `bgn run --shard K/N` into one set.
     Merge(merge::MergeArgs),
+    /// Measure node-steps/s of every backend and precision (SPEC §6).
+    Bench(bench::BenchArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -34,6 +37,7 @@ pub fn main() -> ExitCode {
         Command::Run(args) => run::main(args),
         Command::ExampleSweep(args) => example_sweep::main(args),
         Command::Merge(args) => merge::main(args),
+        Command::Bench(args) => bench::main(args),
     };
     match result {
         Ok(code) => code,
