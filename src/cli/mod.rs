@@ -4,6 +4,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod paper;
 mod run;
 
 /// The BGN parametric finite element method for curve-shortening flow, for ensembles of
@@ -19,6 +20,8 @@ struct Cli {
 enum Command {
     /// Run an ensemble sweep (a built-in default without a file).
     Run(run::RunArgs),
+    /// The paper's experiment: BGN against the spectral reference flow Y^[0] (Tables 1, 2).
+    Paper(paper::PaperArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -26,6 +29,7 @@ pub fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => run::main(args),
+        Command::Paper(args) => paper::main(args),
     };
     match result {
         Ok(code) => code,

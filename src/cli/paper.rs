@@ -1,0 +1,85 @@
+//! `bgn paper`: the paper's experiment (Tables 1 and 2 and the extra columns of SPEC §5),
+//! BGN against the spectral reference flow `Y^[0]`.
+
+use std::process::ExitCode;
+
+use anyhow::Context;
+use bgn_ensemble::paper::{self, Case, PaperConfig};
+use bgn_ensemble::{Backend, Precision};
+
+#[derive(clap::Args)]
+pub struct PaperArgs {
+    /// Test case.
+    #[arg(long, value_parser = ["flower", "ellipse", "circle"])]
+    case: String,
+    /// BGN time step tau = lambda h^2 (the reference uses the 1/(4 lambda) of Remark rem:lambda).
+    #[arg(long, default_value_t = 1.0)]
+    lambda: f64,
+    /// Levels k of h = 2^-k, as `first..last` (inclusive).
+    #[arg(long, default_value = "4..8", value_parser = parse_levels)]
+    levels: (u32, u32),
+    /// BGN backend.
+    #[arg(long, default_value = "cpu", value_parser = ["cpu", "gpu", "reference"])]
+    backend: String,
+    /// BGN precision.
+    #[arg(long, default_value = "f64", value_parser = ["f64", "f32"])]
+    precision: String,
+    /// Output format on stdout.
+    #[arg(long, default_value = "table", value_parser = ["table", "csv", "json"])]
+    format: String,
+    /// Also write `<case>.svg` (log-log plot), `<case>.csv` and `<case>.json` into DIR.
+    #[arg(long, value_name = "DIR")]
+    out: Option<std::path::PathBuf>,
+}
+
+fn parse_levels(s: &str) -> Result<(u32, u32), String> {
+    let (a, b) = s
+        .split_once("..")
+        .ok_or_else(|| format!("`{s}`: expected `first..last`, e.g. 4..8"))?;
+    let p = |x: &str| {
+        x.trim()
+            .parse::<u32>()
+            .map_err(|e| format!("`{s}`: `{x}` is not a level ({e})"))
+    };
+    let (a, b) = (p(a)?, p(b.trim_start_matches('='))?);
+    if a > b {
+        return Err(format!("`{s}`: the first level must not exceed the last"));
+    }
+    Ok((a, b))
+}
+
+pub fn main(args: PaperArgs) -> anyhow::Result<ExitCode> {
+    let case: Case = args.case.parse().map_err(anyhow::Error::msg)?;
+    let mut cfg = PaperConfig::paper(case);
+    cfg.lambda = args.lambda;
+    cfg.levels = args.levels;
+    cfg.backend = args
+        .backend
+        .parse::<Backend>()
+        .map_err(anyhow::Error::msg)?;
+    cfg.precision = args
+        .precision
+        .parse::<Precision>()
+        .map_err(anyhow::Error::msg)?;
+    let result = paper::run(&cfg).with_context(|| format!("bgn paper --case {}", case.name()))?;
+    match args.format.as_str() {
+        "csv" => print!("{}", result.csv()),
+        "json" => println!("{}", serde_json::to_string_pretty(&result.json())?),
+        _ => print!("{}", result.table()),
+    }
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let base = dir.join(case.name());
+        let svg = base.with_extension("svg");
+        result.plot_svg(&svg)?;
+        std::fs::write(base.with_extension("csv"), result.csv())
+            .with_context(|| format!("writing {}", base.with_extension("csv").display()))?;
+        std::fs::write(
+            base.with_extension("json"),
+            serde_json::to_string_pretty(&result.json())?,
+        )
+        .with_context(|| format!("writing {}", base.with_extension("json").display()))?;
+        eprintln!("wrote {}, .csv and .json", svg.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
