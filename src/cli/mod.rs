@@ -4,9 +4,10 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod example_sweep;
 mod merge;
-mod bench;
+mod paper;
 mod run;
 
 /// The BGN parametric finite element method for curve-shortening flow, for ensembles of
@@ -28,6 +29,8 @@ enum Command {
     Merge(merge::MergeArgs),
     /// Measure node-steps/s of every backend and precision (SPEC §6).
     Bench(bench::BenchArgs),
+    /// The paper's experiment: BGN against the spectral reference flow Y^[0] (Tables 1, 2).
+    Paper(paper::PaperArgs),
 }
 
 pub fn main() -> ExitCode {
@@ -38,6 +41,7 @@ pub fn main() -> ExitCode {
         Command::ExampleSweep(args) => example_sweep::main(args),
         Command::Merge(args) => merge::main(args),
         Command::Bench(args) => bench::main(args),
+        Command::Paper(args) => paper::main(args),
     };
     match result {
         Ok(code) => code,
