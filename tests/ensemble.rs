@@ -666,6 +666,20 @@ fn interrupt_and_resume_equal_an_uninterrupted_run() {
     }
     // A complete run cannot be resumed.
     assert!(output::read_saved(parts.path()).is_err());
+
+    // In f32 too: the f32 positions and states pass through f64 files exactly.
+    let f32 = || Solver::new(Backend::Cpu, Precision::F32).unwrap();
+    let (w32, p32) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    run_into(&mut f32(), &plan, w32.path(), Shard::WHOLE, None, false);
+    run_into(&mut f32(), &plan, p32.path(), Shard::WHOLE, Some(6), false);
+    run_into(&mut f32(), &plan, p32.path(), Shard::WHOLE, None, true);
+    for name in CSVS {
+        assert!(
+            read(w32.path(), name) == read(p32.path(), name),
+            "f32: {name}"
+        );
+    }
+    assert!(read(w32.path(), "summary.csv") != read(whole.path(), "summary.csv"));
 }
 
 #[test]
