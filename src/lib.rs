@@ -17,6 +17,7 @@ pub mod cpu;
 pub mod curve;
 pub mod diagnostics;
 pub mod error;
+pub mod expansions;
 pub mod real;
 pub mod scheme;
 pub mod shapes;
