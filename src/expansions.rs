@@ -76,6 +76,7 @@ pub struct Grid {
     n: usize,
     fwd: Arc<dyn Fft<f64>>,
     inv: Arc<dyn Fft<f64>>,
+    floor: f64,
 }
 
 impl std::fmt::Debug for Grid {
@@ -94,7 +95,16 @@ impl Grid {
             n,
             fwd: planner.plan_fft_forward(n),
             inv: planner.plan_fft_inverse(n),
+            floor: NOISE_FLOOR,
         }
+    }
+
+    /// The same grid whose derivatives keep every coefficient (no noise floor): linear
+    /// derivative operators, as a time integrator needs (a threshold would make the
+    /// velocity jump by rounding-sized amounts as coefficients cross it).
+    pub fn linear(mut self) -> Self {
+        self.floor = 0.0;
+        self
     }
 
     /// Number of grid points.
@@ -171,12 +181,13 @@ impl Grid {
         x.into_iter().zip(y).map(|(a, b)| [a, b]).collect()
     }
 
-    /// The spectral derivative `d^order f / d rho^order` (noise plateau dropped).
+    /// The spectral derivative `d^order f / d rho^order` (noise plateau dropped unless
+    /// the grid is [`Grid::linear`]).
     pub fn d(&self, f: &[f64], order: u32) -> Vec<f64> {
         self.apply_filtered(
             f,
             |k| Complex64::new(0.0, 2.0 * PI * k).powu(order),
-            NOISE_FLOOR,
+            self.floor,
         )
     }
 
@@ -185,7 +196,7 @@ impl Grid {
         self.apply_v_filtered(
             u,
             |k| Complex64::new(0.0, 2.0 * PI * k).powu(order),
-            NOISE_FLOOR,
+            self.floor,
         )
     }
 
@@ -1058,8 +1069,8 @@ pub enum SolveError {
 /// (real and antisymmetric once the Nyquist mode is dropped) it is symmetric, and positive
 /// definite because `kappa` does not vanish identically on a closed curve. So it is solved
 /// by conjugate gradients, preconditioned by the constant-coefficient operator
-/// `mean(1/L) (2 pi k)^2 + mean(L kappa^2)`, to a relative residual of `1e-13` (the rounding floor of the collocation operator
-/// for the grid sizes used is a few `1e-14`).
+/// `mean(1/L) (2 pi k)^2 + mean(L kappa^2)`, to a relative preconditioned residual of
+/// `1e-13`.
 pub fn solve_tangential(c: &SmoothCurve, f: &[f64]) -> Result<Vec<f64>, SolveError> {
     let (g, fl) = (&c.grid, &c.f);
     let m = fl.len();
@@ -1087,16 +1098,23 @@ pub fn solve_tangential(c: &SmoothCurve, f: &[f64]) -> Result<Vec<f64>, SolveErr
         })
     };
     let b: Vec<f64> = (0..m).map(|i| fl.l[i] * f[i]).collect();
-    let bnorm = b.iter().map(|x| x * x).sum::<f64>().sqrt();
     let mut x = vec![0.0; m];
-    if bnorm == 0.0 {
-        return Ok(x);
-    }
     let mut r = b.clone();
     let mut z = precond(&r);
     let mut p = z.clone();
     let mut rz: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+    // Convergence in the preconditioned norm `(r . M^{-1} r)^{1/2}`: the plain residual of
+    // a collocation operator has a rounding floor of eps * cond(A) (~1e-10 at N = 256 for
+    // right sides with high-mode content), the preconditioned one of eps * cond(M^{-1} A).
+    let bnorm = rz.sqrt();
+    if bnorm == 0.0 {
+        return Ok(x);
+    }
     let max_iter = 10 * m.max(50);
+    // Stop at 1e-13, or when rounding stalls the residual (no halving of the best residual
+    // for 30 iterations) below 1e-10: the floor of the collocation operator is a few 1e-14
+    // times its condition number.
+    let (mut best, mut best_x, mut since) = (f64::INFINITY, x.clone(), 0usize);
     let mut res = 1.0;
     for _ in 0..max_iter {
         let ap = op(&p);
@@ -1105,12 +1123,25 @@ pub fn solve_tangential(c: &SmoothCurve, f: &[f64]) -> Result<Vec<f64>, SolveErr
             x[i] += alpha * p[i];
             r[i] -= alpha * ap[i];
         }
-        res = r.iter().map(|x| x * x).sum::<f64>().sqrt() / bnorm;
+        z = precond(&r);
+        let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+        res = rz_new.max(0.0).sqrt() / bnorm;
         if res < 1e-13 {
             return Ok(x);
         }
-        z = precond(&r);
-        let rz_new: f64 = r.iter().zip(&z).map(|(a, b)| a * b).sum();
+        if res < 0.5 * best {
+            best = res;
+            best_x.clone_from(&x);
+            since = 0;
+        } else {
+            since += 1;
+            if since >= 30 {
+                if best < 1e-10 {
+                    return Ok(best_x);
+                }
+                break;
+            }
+        }
         let beta = rz_new / rz;
         rz = rz_new;
         for i in 0..m {

@@ -19,6 +19,7 @@ pub mod diagnostics;
 pub mod error;
 pub mod expansions;
 pub mod real;
+pub mod reference_flow_y2;
 pub mod scheme;
 pub mod shapes;
 pub mod solver;

@@ -1,0 +1,94 @@
+//! The second approximation flow `Y^[2]` (issue 6): its defect `O(h^4)`, tangential defect
+//! `O(h^6)` and the superconvergence `max_m ||X_h^m - I_h Y^[2](t_m)||_{1,h} = O(h^4)`
+//! (`thm:comparison-flow-defects`, eq. `error bound h4`), against `Y^[0]` at `2 / 4 / 2`;
+//! and `Y^[0] + h^2 Z` against a direct integration of the truncated flow.
+//!
+//! The paper's cases (flower and ellipse, `T = 13/128`, `tau = h^2`), `h = 2^-4 .. 2^-7`,
+//! reference on `N = 256` collocation points (N = 384 reproduces the flower table to the
+//! four printed digits, so the reference errors are far below the tabulated ones).
+//! Thresholds are the issue's: finest-pair rates above 3.7 / 5.4 / 3.7 for `Y^[2]`
+//! (claimed 4 / 6 / 4; the pre-asymptotic drift at `h = 2^-7` is ~0.1-0.3 on the flower),
+//! and `Y^[0]` within 0.3 of its orders 2 / 4 / 2 — a `Y^[2]` with a wrong coefficient
+//! falls back to those.
+
+use bgn_ensemble::Shape;
+use bgn_ensemble::reference_flow_y2::*;
+
+const LEVELS: [usize; 4] = [16, 32, 64, 128];
+const T: f64 = 13.0 / 128.0;
+
+fn check_case(name: &str, shape: &Shape) {
+    let levels = table(shape, SpectralConfig::default(), &LEVELS, T).unwrap();
+    let rows = rows(&levels);
+    println!("{}", text_table(name, &rows));
+    let last = rows[rows.len() - 1];
+    let msg = |what: &str, v: f64| format!("{name}: {what} rate {v:.3}\n{}", csv(&rows));
+    assert!(
+        last.defect_rate > 3.7,
+        "{}",
+        msg("Y2 defect", last.defect_rate)
+    );
+    assert!(
+        last.tangential_defect_rate > 5.4,
+        "{}",
+        msg("Y2 tangential defect", last.tangential_defect_rate)
+    );
+    assert!(
+        last.superconvergence_rate > 3.7,
+        "{}",
+        msg("Y2 superconvergence", last.superconvergence_rate)
+    );
+    for (what, v, p) in [
+        ("Y0 defect", last.y0_defect_rate, 2.0),
+        ("Y0 tangential defect", last.y0_tangential_defect_rate, 4.0),
+        ("Y0 superconvergence", last.y0_superconvergence_rate, 2.0),
+    ] {
+        assert!((v - p).abs() <= 0.3, "{}", msg(what, v));
+    }
+    // The O(h^4) defect of Y^[2] is orders of magnitude below the O(h^2) one of Y^[0].
+    assert!(last.defect < 0.02 * last.y0_defect, "{}", msg("ratio", 0.0));
+}
+
+#[test]
+fn y2_orders_on_the_flower() {
+    check_case("flower", &Shape::paper_flower());
+}
+
+#[test]
+fn y2_orders_on_the_ellipse() {
+    check_case("ellipse", &Shape::paper_ellipse());
+}
+
+/// `Y^[0] + h^2 Z` equals the truncated flow `Y_t = V_0 + h^2 V_2` up to `O(h^4)`: on a
+/// coarse grid (N = 48, modes |k| <= 16), where the backward-parabolic part of `alpha_2`
+/// (`~ h^2 (1/2 + L^2/12) k^4` against `k^2`) is still dominated for `h <= 2^-5`, both are
+/// integrated with the same RK4 steps to `t = 0.01`, and their largest difference falls by
+/// 16 per halving of `h` (measured 4.04 / 4.01 / 4.00 on the ellipse, 4.08 / 4.02 / 4.00 on
+/// the flower: the next term is `O(h^6)`, a relative `h^2` correction to the rate). At
+/// `h = 2^-4` the direct flower run blows up: the ill-posedness the expansion avoids.
+#[test]
+fn expansion_agrees_with_direct_y2_to_h4() {
+    for shape in [Shape::paper_ellipse(), Shape::paper_flower()] {
+        let d: Vec<f64> = (6..10)
+            .map(|e| direct_y2(&shape, 48, 2f64.powi(-e), 1e-4, 100).unwrap())
+            .collect();
+        let rates: Vec<f64> = d.windows(2).map(|w| (w[0] / w[1]).log2()).collect();
+        println!("{}: differences {d:?} rates {rates:?}", shape.kind());
+        for r in &rates {
+            assert!((r - 4.0).abs() <= 0.3, "{}: rates {rates:?}", shape.kind());
+        }
+    }
+    let blow = direct_y2(&Shape::paper_flower(), 48, 2f64.powi(-4), 1e-4, 100);
+    assert!(
+        matches!(blow, Err(FlowError::BlowUp { .. })),
+        "the direct truncated flow at h = 1/16 should blow up: {blow:?}"
+    );
+}
+
+#[test]
+fn csv_columns_start_as_the_issue_says() {
+    let first = "h,J,defect,defect_rate,tangential_defect,tangential_defect_rate,\
+                 superconvergence_error,superconvergence_rate";
+    assert!(Y2_CSV_HEADER.starts_with(first));
+    assert_eq!(Y2_CSV_HEADER.split(',').count(), 26);
+}
