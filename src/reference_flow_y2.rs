@@ -303,6 +303,11 @@ pub struct FlowErrors {
     /// The literal defects maximised over `t_m <= T - tau`.
     pub defect_max: f64,
     pub tangential_defect_max: f64,
+    /// The defects at `t = T - tau` with the exact velocity `Y_t` in place of the
+    /// difference quotient: the `(tau/2) Y_tt` term is then not cancelled, and for `Y^[2]`
+    /// the orders fall back to 2 and 4.
+    pub defect_exact_velocity: f64,
+    pub tangential_defect_exact_velocity: f64,
 }
 
 /// The `Y^[2]` and `Y^[0]` errors at one level.
@@ -350,7 +355,10 @@ pub fn level(reference: &Y2Reference, nodes: usize) -> Result<Y2Level, FlowError
         superconvergence_error_0h: 0.0,
         defect_max: 0.0,
         tangential_defect_max: 0.0,
+        defect_exact_velocity: 0.0,
+        tangential_defect_exact_velocity: 0.0,
     }; 2];
+    let vel = Velocities::new(n);
     let weights = [tau, 0.0]; // Y^[2], Y^[0]
     for m in 0..=steps {
         for (k, &w) in weights.iter().enumerate() {
@@ -381,6 +389,16 @@ pub fn level(reference: &Y2Reference, nodes: usize) -> Result<Y2Level, FlowError
                 if m + 1 == steps {
                     o.defect = d;
                     o.tangential_defect = dt;
+                    let t = (m * q) as f64 * reference.tau_f;
+                    let wrap = |source| FlowError::Solve { t, source };
+                    let y0 = &reference.y0[m * q];
+                    let (v0, v2) = vel.v0_v2(y0).map_err(wrap)?;
+                    let dz = vel.dv0(y0, &reference.z[m * q]).map_err(wrap)?;
+                    // Y_t = V_0[Y^[0]] + h^2 (DV_0[Y^[0]] Z + V_2[Y^[0]]) (w = h^2), V_0 (w = 0).
+                    let exact = lin(&[(1.0, &v0), (w, &dz), (w, &v2)]);
+                    let (de, dte) = literal_defect(&grid, &y, &exact, tau, nodes);
+                    o.defect_exact_velocity = de;
+                    o.tangential_defect_exact_velocity = dte;
                 }
             }
         }
@@ -501,6 +519,14 @@ pub struct Y2Row {
     pub y0_defect_max_rate: f64,
     pub y0_tangential_defect_max: f64,
     pub y0_tangential_defect_max_rate: f64,
+    pub defect_exact_velocity: f64,
+    pub defect_exact_velocity_rate: f64,
+    pub tangential_defect_exact_velocity: f64,
+    pub tangential_defect_exact_velocity_rate: f64,
+    pub y0_defect_exact_velocity: f64,
+    pub y0_defect_exact_velocity_rate: f64,
+    pub y0_tangential_defect_exact_velocity: f64,
+    pub y0_tangential_defect_exact_velocity_rate: f64,
 }
 
 /// The CSV header of [`Y2Row`].
@@ -510,11 +536,15 @@ superconvergence_error_0h,superconvergence_0h_rate,defect_max,defect_max_rate,\
 tangential_defect_max,tangential_defect_max_rate,y0_defect,y0_defect_rate,\
 y0_tangential_defect,y0_tangential_defect_rate,y0_superconvergence_error,\
 y0_superconvergence_rate,y0_superconvergence_error_0h,y0_superconvergence_0h_rate,\
-y0_defect_max,y0_defect_max_rate,y0_tangential_defect_max,y0_tangential_defect_max_rate";
+y0_defect_max,y0_defect_max_rate,y0_tangential_defect_max,y0_tangential_defect_max_rate,\
+defect_exact_velocity,defect_exact_velocity_rate,tangential_defect_exact_velocity,\
+tangential_defect_exact_velocity_rate,y0_defect_exact_velocity,\
+y0_defect_exact_velocity_rate,y0_tangential_defect_exact_velocity,\
+y0_tangential_defect_exact_velocity_rate";
 
 impl Y2Row {
     /// The row's values in [`Y2_CSV_HEADER`] order (`J` as a number).
-    pub fn values(&self) -> [f64; 26] {
+    pub fn values(&self) -> [f64; 34] {
         [
             self.h,
             self.nodes as f64,
@@ -542,6 +572,14 @@ impl Y2Row {
             self.y0_defect_max_rate,
             self.y0_tangential_defect_max,
             self.y0_tangential_defect_max_rate,
+            self.defect_exact_velocity,
+            self.defect_exact_velocity_rate,
+            self.tangential_defect_exact_velocity,
+            self.tangential_defect_exact_velocity_rate,
+            self.y0_defect_exact_velocity,
+            self.y0_defect_exact_velocity_rate,
+            self.y0_tangential_defect_exact_velocity,
+            self.y0_tangential_defect_exact_velocity_rate,
         ]
     }
 
@@ -583,6 +621,13 @@ pub fn rows(levels: &[Y2Level]) -> Vec<Y2Row> {
         let (y0_defect_max, y0_defect_max_rate) = r(|x| x.y0.defect_max);
         let (y0_tangential_defect_max, y0_tangential_defect_max_rate) =
             r(|x| x.y0.tangential_defect_max);
+        let (defect_exact_velocity, defect_exact_velocity_rate) = r(|x| x.y2.defect_exact_velocity);
+        let (tangential_defect_exact_velocity, tangential_defect_exact_velocity_rate) =
+            r(|x| x.y2.tangential_defect_exact_velocity);
+        let (y0_defect_exact_velocity, y0_defect_exact_velocity_rate) =
+            r(|x| x.y0.defect_exact_velocity);
+        let (y0_tangential_defect_exact_velocity, y0_tangential_defect_exact_velocity_rate) =
+            r(|x| x.y0.tangential_defect_exact_velocity);
         out.push(Y2Row {
             h: l.h,
             nodes: l.nodes,
@@ -610,6 +655,14 @@ pub fn rows(levels: &[Y2Level]) -> Vec<Y2Row> {
             y0_defect_max_rate,
             y0_tangential_defect_max,
             y0_tangential_defect_max_rate,
+            defect_exact_velocity,
+            defect_exact_velocity_rate,
+            tangential_defect_exact_velocity,
+            tangential_defect_exact_velocity_rate,
+            y0_defect_exact_velocity,
+            y0_defect_exact_velocity_rate,
+            y0_tangential_defect_exact_velocity,
+            y0_tangential_defect_exact_velocity_rate,
         });
     }
     out
@@ -684,14 +737,12 @@ pub struct Y2Config {
 }
 
 impl Y2Config {
-    /// The paper's setting for a case: `T = 13/128`, `h = 2^-4 .. 2^-7` (at `h = 2^-8` the
-    /// `O(h^6)` tangential defect, ~1e-14, is at the rounding level of the nodal residuals),
-    /// `N = 256`.
+    /// The paper's setting for a case: `T = 13/128`, `h = 2^-4 .. 2^-8`, `N = 256`.
     pub fn paper(case: &str, shape: Shape) -> Self {
         Y2Config {
             case: case.to_string(),
             shape,
-            levels: (4, 7),
+            levels: (4, 8),
             t_end: 13.0 / 128.0,
             n: 256,
             substeps: 1,
@@ -755,7 +806,7 @@ impl Y2Result {
         s.push_str(
             "defects: literal (difference quotient v = (Y(t+tau)-Y(t))/tau at t = T - tau, \
              dual norm of ||.||_{0,h}); superconvergence: max_m ||X_h^m - I_h Y(t_m)||_{1,h}; \
-             the CSV adds the 0,h part and the maxima over t_m\n",
+             the CSV adds the 0,h part, the maxima over t_m and the defects with the exact velocity Y_t\n",
         );
         s
     }

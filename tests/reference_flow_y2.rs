@@ -90,5 +90,5 @@ fn csv_columns_start_as_the_issue_says() {
     let first = "h,J,defect,defect_rate,tangential_defect,tangential_defect_rate,\
                  superconvergence_error,superconvergence_rate";
     assert!(Y2_CSV_HEADER.starts_with(first));
-    assert_eq!(Y2_CSV_HEADER.split(',').count(), 26);
+    assert_eq!(Y2_CSV_HEADER.split(',').count(), 34);
 }
