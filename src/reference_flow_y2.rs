@@ -62,11 +62,11 @@ fn lin(terms: &[(f64, &[V2])]) -> Vec<V2> {
 /// Why a reference run failed.
 #[derive(Debug, thiserror::Error)]
 pub enum FlowError {
-    #[error("reference flow at t = {t:.6}: {source}")]
+    #[error("reference flow at t = {t:.6}")]
     Solve { t: f64, source: SolveError },
     #[error("reference flow blew up at t = {t:.6} (max |Y| = {size:.3e})")]
     BlowUp { t: f64, size: f64 },
-    #[error("BGN at J = {nodes}, step {step}: {source}")]
+    #[error("BGN at J = {nodes}, step {step}")]
     Bgn {
         nodes: usize,
         step: usize,
@@ -81,7 +81,7 @@ pub enum FlowError {
 pub struct SpectralConfig {
     /// Collocation points `N` (even; must be a multiple of every `J` used).
     pub n: usize,
-    /// RK4 steps per finest BGN step.
+    /// RK4 steps per finest BGN step (at least; raised to what stability needs).
     pub substeps: usize,
 }
 
@@ -189,7 +189,22 @@ impl Y2Reference {
         let vel = Velocities::new(config.n);
         let mut y = vel.dealias(&shape.sample(config.n));
         let mut z = vec![[0.0; 2]; config.n];
-        let dt = tau_f / config.substeps as f64;
+        // Explicit RK4 is stable for dt |lambda| <= 2.78; the stiffest mode of the
+        // de-aliased flow has lambda ~ -(2 pi N/3)^2 / min|Y_rho|^2 (V_0 ~ Y_ss). A safety
+        // factor 0.3 covers the shrinking of the curve (|Y_rho| falls as it does).
+        let lmin = vel
+            .grid()
+            .d(&y.iter().map(|p| p[0]).collect::<Vec<_>>(), 1)
+            .iter()
+            .zip(vel.grid().d(&y.iter().map(|p| p[1]).collect::<Vec<_>>(), 1))
+            .map(|(a, b)| a.hypot(b))
+            .fold(f64::INFINITY, f64::min);
+        let stiff = (2.0 * std::f64::consts::PI * (config.n / 3) as f64 / lmin).powi(2);
+        let substeps = config
+            .substeps
+            .max((tau_f * stiff / (0.3 * 2.78)).ceil() as usize);
+        let config = SpectralConfig { substeps, ..config };
+        let dt = tau_f / substeps as f64;
         let rhs = |y: &[V2], z: &[V2], t: f64| -> Result<(Vec<V2>, Vec<V2>), FlowError> {
             let wrap = |source| FlowError::Solve { t, source };
             let (v0, v2) = vel.v0_v2(y).map_err(wrap)?;
