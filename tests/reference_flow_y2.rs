@@ -92,3 +92,29 @@ fn csv_columns_start_as_the_issue_says() {
     assert!(Y2_CSV_HEADER.starts_with(first));
     assert_eq!(Y2_CSV_HEADER.split(',').count(), 34);
 }
+
+/// My `Y^[0]` (the base of `Y^[2]`) against the independent spectral `Y^[0]` of
+/// `reference_flow` (another collocation code: complex coefficients, its own CG and
+/// de-aliasing), both on N = 256 with RK4 steps of 2^-14, flower to t = 328 * 2^-14 ~ 0.02:
+/// the nodes agree to rounding (measured 8.3e-15; the bound 1e-12 leaves room for the
+/// different rounding of two codes over 328 steps, while a wrong term in `V_0` or a
+/// non-converged time step would show at 1e-6 and above).
+#[test]
+fn y0_agrees_with_the_paper_reference_flow() {
+    use bgn_ensemble::reference_flow::{ReferenceConfig, ReferenceFlow};
+    let shape = Shape::paper_flower();
+    let tau_f = 2f64.powi(-14);
+    let steps = 328;
+    let mine = Y2Reference::run(&shape, SpectralConfig::default(), tau_f, steps).unwrap();
+    let mut theirs = ReferenceFlow::new(&shape, 1.0, ReferenceConfig::new(256, tau_f)).unwrap();
+    theirs.advance_to(steps as f64 * tau_f).unwrap();
+    let a = theirs.curve().nodes(64);
+    let b: Vec<[f64; 2]> = (0..64).map(|j| mine.y0[steps][4 * j]).collect();
+    let diff = a
+        .iter()
+        .zip(&b)
+        .map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1]))
+        .fold(0.0, f64::max);
+    println!("max node difference {diff:.3e}");
+    assert!(diff < 1e-12, "Y^[0] implementations differ by {diff:.3e}");
+}
