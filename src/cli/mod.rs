@@ -8,6 +8,7 @@ mod bench;
 mod example_sweep;
 mod merge;
 mod paper;
+mod paper_y2;
 mod run;
 
 /// The BGN parametric finite element method for curve-shortening flow, for ensembles of

@@ -27,6 +27,11 @@ pub struct PaperArgs {
     /// Output format on stdout.
     #[arg(long, default_value = "table", value_parser = ["table", "csv", "json"])]
     format: String,
+    /// Approximation flow to compare with: `y0` (the paper's tables) or `y2` (`Y^[2] =
+    /// Y^[0] + h^2 Z`: O(h^4) defect, O(h^6) tangential defect, O(h^4) superconvergence,
+    /// beside Y^[0]; writes `<case>_y2.*` with --out).
+    #[arg(long, default_value = "y0", value_parser = ["y0", "y2"])]
+    flow: String,
     /// Also write `<case>.svg` (log-log plot), `<case>.csv` and `<case>.json` into DIR.
     #[arg(long, value_name = "DIR")]
     out: Option<std::path::PathBuf>,
@@ -50,6 +55,18 @@ fn parse_levels(s: &str) -> Result<(u32, u32), String> {
 
 pub fn main(args: PaperArgs) -> anyhow::Result<ExitCode> {
     let case: Case = args.case.parse().map_err(anyhow::Error::msg)?;
+    if args.flow == "y2" {
+        return super::paper_y2::main(super::paper_y2::Y2Args {
+            case: case.name(),
+            shape: case.shape(),
+            levels: args.levels,
+            lambda: args.lambda,
+            backend: &args.backend,
+            precision: &args.precision,
+            format: &args.format,
+            out: args.out.as_deref(),
+        });
+    }
     let mut cfg = PaperConfig::paper(case);
     cfg.lambda = args.lambda;
     cfg.levels = args.levels;
