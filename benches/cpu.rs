@@ -36,7 +36,7 @@ fn timed_steps(solver: &mut Solver, curves: usize, nodes: usize, iters: u64) -> 
         let steps = left.min(room);
         let mut ens = bench::ensemble(curves, nodes, tau, 0).expect("benchmark curves");
         let runs = bench::time_steps(solver, &mut ens, steps, 1).expect("benchmark run");
-        total += runs[0].0;
+        total += runs[0].wall;
         left -= steps;
     }
     total

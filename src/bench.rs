@@ -79,6 +79,8 @@ pub struct Record {
     pub curves: usize,
     pub nodes: usize,
     pub node_steps_per_s: f64,
+    /// Node-steps per CPU-second of the process (all threads) in the median repeat.
+    pub node_steps_per_cpu_s: Option<f64>,
     /// This rate over the reference's at the same precision, B and J in the same run.
     pub ratio_vs_reference: Option<f64>,
     /// Median wall time of one repeat, and all of them.
@@ -154,15 +156,37 @@ pub fn ensemble(curves: usize, nodes: usize, tau: f64, steps: u64) -> Result<Ens
     })
 }
 
+/// CPU time of this process so far (all threads, from `/proc/self/task/*/schedstat`, in
+/// ns resolution), or `None` where that is not available. On a machine shared with other
+/// work the wall time of a point includes the time its threads wait for a core; node-steps
+/// per CPU-second shows what the backend does while it runs.
+pub fn process_cpu_time() -> Option<Duration> {
+    let mut ns: u64 = 0;
+    for task in std::fs::read_dir("/proc/self/task").ok()? {
+        let path = task.ok()?.path().join("schedstat");
+        let text = std::fs::read_to_string(path).ok()?;
+        ns += text.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(Duration::from_nanos(ns))
+}
+
+/// One timed interval: wall time, CPU time of the process (if known), node-steps done.
+#[derive(Clone, Copy, Debug)]
+pub struct Interval {
+    pub wall: Duration,
+    pub cpu: Option<Duration>,
+    pub node_steps: u64,
+}
+
 /// Runs `ens` through `solver` for one warm-up step and then `repeats` intervals of
-/// `steps` steps each; returns the wall time of each interval and the node-steps done in
-/// it. Every curve must still be running at the end (else the point says so).
+/// `steps` steps each; returns each interval. Every curve must still be running at the
+/// end (else the point says so).
 pub fn time_steps(
     solver: &mut Solver,
     ens: &mut Ensemble,
     steps: u64,
     repeats: usize,
-) -> Result<Vec<(Duration, u64)>> {
+) -> Result<Vec<Interval>> {
     // Curves that finished a previous call run on.
     for s in &mut ens.states {
         if s.status == Status::Done {
@@ -185,10 +209,11 @@ pub fn time_steps(
     };
     let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
     let mut out = Vec::with_capacity(repeats);
-    let mut last: Option<(Instant, u64)> = None;
+    let mut last: Option<(Instant, Option<Duration>, u64)> = None;
     let mut stopped_early = None;
     solver.run_observed(ens, &cfg, &mut |cp| {
         let enter = Instant::now();
+        let cpu_enter = process_cpu_time();
         let done: u64 = cp
             .ensemble
             .states
@@ -196,8 +221,12 @@ pub fn time_steps(
             .zip(&nodes)
             .map(|(s, n)| s.step * n)
             .sum();
-        if let Some((t, d)) = last {
-            out.push((enter - t, done - d));
+        if let Some((t, c, d)) = last {
+            out.push(Interval {
+                wall: enter - t,
+                cpu: cpu_enter.zip(c).map(|(a, b)| a.saturating_sub(b)),
+                node_steps: done - d,
+            });
         }
         if let Some(s) =
             cp.ensemble.states.iter().find(|s| {
@@ -206,7 +235,8 @@ pub fn time_steps(
         {
             stopped_early = Some(s.status);
         }
-        last = Some((Instant::now(), done));
+        let cpu_exit = process_cpu_time();
+        last = Some((Instant::now(), cpu_exit, done));
         Flow::Continue
     })?;
     if let Some(status) = stopped_early {
@@ -262,7 +292,7 @@ fn measure(
     let mut ens = ensemble(curves, nodes, tau, 0)?;
     let cal = time_steps(solver, &mut ens, c, 1)?;
     drop(ens);
-    let r = cal[0].1 as f64 / cal[0].0.as_secs_f64().max(1e-9);
+    let r = cal[0].node_steps as f64 / cal[0].wall.as_secs_f64().max(1e-9);
     let steps = ((cfg.repeat_s * r / work).round() as u64).clamp(1, room);
     let per_run = ((room / steps) as usize).max(1);
     let mut runs = Vec::with_capacity(cfg.repeats);
@@ -271,15 +301,21 @@ fn measure(
         let mut ens = ensemble(curves, nodes, tau, 0)?;
         runs.extend(time_steps(solver, &mut ens, steps, k)?);
     }
-    let secs: Vec<f64> = runs.iter().map(|(d, _)| d.as_secs_f64()).collect();
+    let secs: Vec<f64> = runs.iter().map(|i| i.wall.as_secs_f64()).collect();
     let med = median(secs.clone());
-    let node_steps = runs[0].1;
+    let node_steps = runs[0].node_steps;
+    let cpu: Option<Vec<f64>> = runs
+        .iter()
+        .map(|i| i.cpu.map(|c| c.as_secs_f64()))
+        .collect();
+    let node_steps_per_cpu_s = cpu.map(|c| node_steps as f64 / median(c).max(1e-12));
     Ok(Record {
         backend: solver.backend(),
         precision: solver.precision(),
         curves,
         nodes,
         node_steps_per_s: node_steps as f64 / med.max(1e-12),
+        node_steps_per_cpu_s,
         ratio_vs_reference: None,
         median_s: med,
         repeat_s: secs,
@@ -409,8 +445,17 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
 /// The header of the table.
 pub fn table_header() -> String {
     format!(
-        "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>7} {:>9}  {}",
-        "backend", "prec", "B", "J", "M nodestep/s", "vs ref", "steps", "median s", "note"
+        "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  {}",
+        "backend",
+        "prec",
+        "B",
+        "J",
+        "M nodestep/s",
+        "vs ref",
+        "M/CPU-s",
+        "steps",
+        "median s",
+        "device / note"
     )
 }
 
@@ -418,7 +463,7 @@ pub fn table_header() -> String {
 pub fn table_row(row: &Row) -> String {
     match row {
         Row::Measured(r) => format!(
-            "{:<10} {:<4} {:>6} {:>5} {:>12.2} {:>9} {:>7} {:>9.4}  {}",
+            "{:<10} {:<4} {:>6} {:>5} {:>12.2} {:>9} {:>10} {:>7} {:>9.4}  {}",
             r.backend.name(),
             r.precision.name(),
             r.curves,
@@ -426,16 +471,19 @@ pub fn table_row(row: &Row) -> String {
             r.node_steps_per_s / 1e6,
             r.ratio_vs_reference
                 .map_or("-".to_string(), |x| format!("{x:.2}x")),
+            r.node_steps_per_cpu_s
+                .map_or("-".to_string(), |x| format!("{:.2}", x / 1e6)),
             r.steps_per_repeat,
             r.median_s,
             r.device
         ),
         Row::Skipped(s) => format!(
-            "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>7} {:>9}  skipped: {}",
+            "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  skipped: {}",
             s.backend.name(),
             s.precision.name(),
             s.curves,
             s.nodes,
+            "-",
             "-",
             "-",
             "-",
