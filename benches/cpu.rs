@@ -27,9 +27,7 @@ fn sizes(backend: Backend) -> Vec<(usize, usize)> {
 /// within `bench::T_BUDGET` of simulated time; returns the summed timed intervals.
 fn timed_steps(solver: &mut Solver, curves: usize, nodes: usize, iters: u64) -> Duration {
     let tau = 1.0 / (nodes * nodes) as f64;
-    let room = ((bench::T_BUDGET / tau).floor() as u64)
-        .saturating_sub(1)
-        .max(1);
+    let room = bench::room(nodes);
     let mut left = iters;
     let mut total = Duration::ZERO;
     while left > 0 {

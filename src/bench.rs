@@ -13,9 +13,9 @@
 //! is the median interval's. The observer's own bookkeeping is outside the intervals.
 //!
 //! Every point is time-boxed: the number of steps per repeat is sized from a short
-//! calibration run so that a repeat takes about [`BenchConfig::repeat_s`], and a point
-//! whose single step is predicted to take longer than [`BenchConfig::max_step_s`] is
-//! skipped and reported as such.
+//! calibration run so that a repeat takes about [`BenchConfig::repeat_s`] (but is at least
+//! [`MIN_STEPS`] steps), and a point whose repeat of [`MIN_STEPS`] steps is predicted to
+//! take longer than [`BenchConfig::max_repeat_s`] is skipped and reported as such.
 
 use std::time::{Duration, Instant};
 
@@ -37,8 +37,9 @@ pub struct BenchConfig {
     pub repeat_s: f64,
     /// Timed repeats per point (the median is reported).
     pub repeats: usize,
-    /// A point whose one step is predicted to take longer is skipped.
-    pub max_step_s: f64,
+    /// A point whose shortest repeat ([`MIN_STEPS`] steps) is predicted to take longer is
+    /// skipped.
+    pub max_repeat_s: f64,
     /// A point with more nodes than this in all is skipped (memory and set-up time).
     pub max_total_nodes: usize,
 }
@@ -54,7 +55,7 @@ impl BenchConfig {
             nodes: vec![64, 256, 1024],
             repeat_s: 0.25,
             repeats: 5,
-            max_step_s: 2.0,
+            max_repeat_s: 10.0,
             max_total_nodes: 1 << 26,
         }
     }
@@ -64,7 +65,7 @@ impl BenchConfig {
         BenchConfig {
             repeat_s: 0.1,
             repeats: 3,
-            max_step_s: 0.6,
+            max_repeat_s: 1.2,
             max_total_nodes: 1 << 24,
             ..Self::full()
         }
@@ -79,7 +80,8 @@ pub struct Record {
     pub curves: usize,
     pub nodes: usize,
     pub node_steps_per_s: f64,
-    /// Node-steps per CPU-second of the process (all threads) in the median repeat.
+    /// Node-steps per CPU-second of the process (all threads), over all repeats (absent
+    /// where they took under 50 ms in all: CPU time is accounted at scheduler ticks).
     pub node_steps_per_cpu_s: Option<f64>,
     /// This rate over the reference's at the same precision, B and J in the same run.
     pub ratio_vs_reference: Option<f64>,
@@ -274,6 +276,18 @@ fn guess(backend: Backend) -> f64 {
 /// extinction; a point that needs more steps restarts from the initial curves.
 pub const T_BUDGET: f64 = 0.05;
 
+/// Fewest steps in one timed repeat (where the time budget allows): a backend streams its
+/// resident state through the cache once per `advance` call, which a single step per call
+/// would exaggerate; a real run advances many steps per output time.
+pub const MIN_STEPS: u64 = 5;
+
+/// Steps after the warm-up step that fit into the time budget of one run at `tau = h^2`.
+pub fn room(nodes: usize) -> u64 {
+    ((T_BUDGET * (nodes * nodes) as f64).floor() as u64)
+        .saturating_sub(1)
+        .max(1)
+}
+
 /// Measures one point; `rate` is the best current estimate of this backend's rate.
 fn measure(
     solver: &mut Solver,
@@ -285,15 +299,14 @@ fn measure(
     let work = (curves * nodes) as f64;
     let h = 1.0 / nodes as f64;
     let tau = h * h;
-    // Steps after the warm-up step that fit into the time budget of one run.
-    let room = ((T_BUDGET / tau).floor() as u64).saturating_sub(1).max(1);
+    let room = room(nodes);
     // Calibration: a warm-up step and about a quarter of a repeat.
     let c = ((0.25 * cfg.repeat_s * rate / work).round() as u64).clamp(1, room);
     let mut ens = ensemble(curves, nodes, tau, 0)?;
     let cal = time_steps(solver, &mut ens, c, 1)?;
     drop(ens);
     let r = cal[0].node_steps as f64 / cal[0].wall.as_secs_f64().max(1e-9);
-    let steps = ((cfg.repeat_s * r / work).round() as u64).clamp(1, room);
+    let steps = ((cfg.repeat_s * r / work).round() as u64).clamp(MIN_STEPS.min(room), room);
     let per_run = ((room / steps) as usize).max(1);
     let mut runs = Vec::with_capacity(cfg.repeats);
     while runs.len() < cfg.repeats {
@@ -304,11 +317,12 @@ fn measure(
     let secs: Vec<f64> = runs.iter().map(|i| i.wall.as_secs_f64()).collect();
     let med = median(secs.clone());
     let node_steps = runs[0].node_steps;
-    let cpu: Option<Vec<f64>> = runs
-        .iter()
-        .map(|i| i.cpu.map(|c| c.as_secs_f64()))
-        .collect();
-    let node_steps_per_cpu_s = cpu.map(|c| node_steps as f64 / median(c).max(1e-12));
+    // CPU time is accounted at scheduler ticks: only trust it summed over >= 50 ms.
+    let cpu: Option<f64> = runs.iter().map(|i| i.cpu.map(|c| c.as_secs_f64())).sum();
+    let total_steps: u64 = runs.iter().map(|i| i.node_steps).sum();
+    let node_steps_per_cpu_s = cpu
+        .filter(|_| secs.iter().sum::<f64>() >= 0.05)
+        .map(|c| total_steps as f64 / c.max(1e-12));
     Ok(Record {
         backend: solver.backend(),
         precision: solver.precision(),
@@ -374,15 +388,16 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
                 for &curves in &cfg.curves {
                     let work = curves * nodes;
                     let step_s = work as f64 / rate;
+                    let repeat_s = step_s * MIN_STEPS.min(room(nodes)) as f64;
                     let reason = if work > cfg.max_total_nodes {
                         Some(format!(
                             "{work} nodes exceed this mode's {} node limit",
                             cfg.max_total_nodes
                         ))
-                    } else if step_s > cfg.max_step_s {
+                    } else if repeat_s > cfg.max_repeat_s {
                         Some(format!(
-                            "one step would take ~{step_s:.2} s (> {} s time box)",
-                            cfg.max_step_s
+                            "a repeat would take ~{repeat_s:.1} s (> {} s time box)",
+                            cfg.max_repeat_s
                         ))
                     } else {
                         None
