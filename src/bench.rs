@@ -118,17 +118,20 @@ pub struct BenchReport {
     pub quick: bool,
 }
 
-/// `model name` of `/proc/cpuinfo` and the number of cores available to this process.
+/// `model name` (with family and model) of `/proc/cpuinfo` and the number of cores
+/// available to this process.
 pub fn machine() -> String {
-    let model = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|m| m.trim().to_string())
-        })
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == name))
+            .and_then(|l| l.split(':').nth(1))
+            .map(|m| m.trim().to_string())
+    };
+    let mut model = field("model name").unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    if let (Some(f), Some(m)) = (field("cpu family"), field("model")) {
+        model = format!("{model} (family {f}, model {m})");
+    }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     format!("{model}, {cores} cores")
 }

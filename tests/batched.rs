@@ -172,6 +172,14 @@ fn fast_backend_matches_reference_on_random_ragged_batches() {
     }
 }
 
+/// `v` rounded to the working precision and back (what a frozen curve holds).
+fn precision_round(precision: Precision, v: f64) -> f64 {
+    match precision {
+        Precision::F32 => v as f32 as f64,
+        Precision::F64 => v,
+    }
+}
+
 /// Runs `ens` on the batched engine with kernel variant `isa` through the `Engine` trait.
 fn run_engine<T: Real, const W: usize>(isa: Isa, ens: &mut Ensemble) {
     let mut e = BatchedEngine::<T, W>::with_isa(isa).unwrap();
@@ -265,8 +273,8 @@ fn healthy(k: usize, n: usize) -> Vec<[f64; 2]> {
 
 /// Builds a batch of `n`-node curves from `kinds`: `'h'` healthy (numbered in order), `'n'`
 /// a NaN coordinate, `'c'` a near-repeated node (an edge of 1e-4 of the mean, below the
-/// collapse limit 1e-3: collapses in its first step), `'e'` a tiny circle that goes extinct after a few steps, `'s'` a polygon on a
-/// line (singular system). Returns the ensemble and the indices of the healthy curves.
+/// collapse limit 1e-3: collapses in its first step), `'e'` a tiny circle that goes
+/// extinct after a few steps, `'s'` a polygon on a line (singular system). Returns the ensemble and the indices of the healthy curves.
 fn poisoned(kinds: &str, n: usize) -> (Ensemble, Vec<usize>) {
     let mut batch = Batch::new();
     let mut good = Vec::new();
@@ -342,6 +350,22 @@ fn poisoned_curves_do_not_touch_their_neighbours() {
             fast.states[10].status_step > 1,
             "the tiny circle runs a few steps first"
         );
+        // A curve frozen by a failed solve at its first step keeps its input exactly, bit
+        // for bit, through all the steps its chunk still takes.
+        for (i, c) in kinds.chars().enumerate() {
+            if c == 'n' || c == 's' {
+                let same = ens
+                    .batch
+                    .curve(i)
+                    .iter()
+                    .zip(fast.batch.curve(i))
+                    .all(|(p, q)| {
+                        let a = p.map(|v| precision_round(precision, v));
+                        a[0].to_bits() == q[0].to_bits() && a[1].to_bits() == q[1].to_bits()
+                    });
+                assert!(same, "{precision}: frozen curve {i} ({c}) moved");
+            }
+        }
 
         // Same lanes, poison replaced by healthy fillers.
         let mut b = Batch::new();
