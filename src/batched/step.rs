@@ -61,9 +61,6 @@ impl<T: Real, const W: usize> Default for Scratch<T, W> {
     }
 }
 
-/// Values of scratch per node and lane (`len`, `a`, `m`, `sinv`, `g`, `z`).
-pub const SCRATCH_PER_NODE: usize = 12;
-
 impl<T: Real, const W: usize> Scratch<T, W> {
     /// Makes room for `n` nodes.
     pub fn reserve(&mut self, n: usize) {
