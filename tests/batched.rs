@@ -496,3 +496,22 @@ fn bench_machinery_smoke() {
     );
     assert!(recs.iter().all(|r| r["curves"] == 3 && r["nodes"] == 5));
 }
+
+/// A curve with fewer than 3 nodes (only possible through `push_unchecked`) is a typed
+/// error naming the curve, not a panic.
+#[test]
+fn too_few_nodes_is_a_typed_error() {
+    let mut b = Batch::new();
+    b.push(&healthy(0, 12)).unwrap();
+    b.push_unchecked(&[[0.0, 0.0], [1.0, 0.0]]);
+    let mut ens = Ensemble::uniform(b, 1e-3, 1e-2).unwrap();
+    let err = Solver::new(Backend::Cpu, Precision::F64)
+        .unwrap()
+        .run(&mut ens, &RunConfig::default())
+        .unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("curve 1") && msg.contains("at least 3"),
+        "{msg}"
+    );
+}
