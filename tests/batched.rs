@@ -92,10 +92,11 @@ fn run(backend: Backend, precision: Precision, ens: &mut Ensemble) {
 /// |kappa|`, so `d` differs by `O(eps)` absolutely, below the rounding of `X + d` itself,
 /// one half ulp of `|X|` per step. The step map is Lipschitz with constant `1 + O(tau)`,
 /// so after `m` steps the positions differ by at most about `m * eps * |X|`; the bound
-/// takes 8 times that. A wrong term in the scheme changes `d` by `O(tau)` per step,
-/// 1e-5 .. 1e-1 here, far above the bound (5e-12 in f64, 3e-3 at most in f32 for the
-/// largest `m` and `|X|`, but a wrong term would still be 3 orders of magnitude above it
-/// at the typical `m`).
+/// takes 8 times that: at most `8 * 60 * eps * 8`, 1e-12 in f64 and 5e-4 in f32 here
+/// (`m <= 60`, `|X| <= 8`). A wrong term in the scheme changes `d` by `O(tau |kappa|)` per
+/// step, 3e-6 (J = 301) .. 0.2 (J = 3) here: the f64 comparison catches it at every J with
+/// six orders of magnitude to spare; the f32 one at small and medium J. Observed: the
+/// worst difference is about a tenth of the bound in both precisions.
 fn compare(precision: Precision, fast: &Ensemble, reference: &Ensemble) {
     let eps = precision.epsilon();
     let mut worst = 0.0f64;
