@@ -332,7 +332,7 @@ impl Solver {
             (Backend::Reference, Precision::F64) => Box::new(ReferenceEngine::<f64>::new(false)),
             (Backend::Reference, Precision::F32) => Box::new(ReferenceEngine::<f32>::new(false)),
             (Backend::Cpu, Precision::F64) => {
-                Box::new(crate::batched::BatchedEngine::<f64, 16>::new())
+                Box::new(crate::batched::BatchedEngine::<f64, 8>::new())
             }
             (Backend::Cpu, Precision::F32) => {
                 Box::new(crate::batched::BatchedEngine::<f32, 16>::new())

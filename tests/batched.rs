@@ -229,12 +229,12 @@ fn kernel_variants_agree_bit_for_bit() {
     let ens = random_ensemble(3, 60);
     let all: Vec<usize> = (0..ens.len()).collect();
     let mut base64 = ens.clone();
-    run_engine::<f64, 16>(Isa::Baseline, &mut base64);
+    run_engine::<f64, 8>(Isa::Baseline, &mut base64);
     let mut base32 = ens.clone();
     run_engine::<f32, 16>(Isa::Baseline, &mut base32);
     for &isa in &isas {
         let mut e = ens.clone();
-        run_engine::<f64, 16>(isa, &mut e);
+        run_engine::<f64, 8>(isa, &mut e);
         assert!(
             bits(&e, &all) == bits(&base64, &all),
             "f64 {isa:?} differs from baseline"
@@ -247,7 +247,7 @@ fn kernel_variants_agree_bit_for_bit() {
         );
     }
     // The engine Solver uses picks the widest variant.
-    assert_eq!(BatchedEngine::<f64, 16>::new().isa(), Isa::detect());
+    assert_eq!(BatchedEngine::<f64, 8>::new().isa(), Isa::detect());
 }
 
 /// Healthy curves of `n` nodes: flowers and stars of varied size and position.
@@ -323,7 +323,7 @@ fn poisoned(kinds: &str, n: usize) -> (Ensemble, Vec<usize>) {
 #[test]
 fn poisoned_curves_do_not_touch_their_neighbours() {
     let n = 40;
-    // 20 curves of one J: one full chunk of 16 and a partial one of 4 lanes.
+    // 20 curves of one J: full chunks (8 lanes in f64, 16 in f32) and a partial one of 4.
     let kinds = "hhhnhhchhhehhhhhshhn";
     for precision in [Precision::F64, Precision::F32] {
         let (ens, good) = poisoned(kinds, n);

@@ -6,9 +6,9 @@
 //! ([`step`]). A partial chunk is padded with inactive lanes (a regular polygon that is
 //! never moved). Chunks go to all cores with rayon; a chunk runs every step up to its stop
 //! step in one go, so its state and scratch stay in cache: the working set of a chunk is
-//! `14 W J` values (positions, edge lengths and the solve's scratch): 448 KiB for f64 at
-//! `W = 16`, `J = 256`, within the 1 MiB L2 of this machine's cores up to `J ~ 580`
-//! (larger `J` streams from L3).
+//! `14 W J` values (positions, edge lengths and the solve's scratch): 224 KiB at `J = 256`
+//! (f64, `W = 8`, or f32, `W = 16`), within the 1 MiB L2 of this machine's cores up to
+//! `J ~ 1100`.
 //!
 //! Within a `J` group curves are ordered by their number of steps, so a chunk's lanes
 //! finish at about the same time; a lane that is frozen (done, failed, extinct) or has
@@ -102,10 +102,11 @@ struct Lane {
 }
 
 /// The fast batched CPU engine in precision `T` with `W` lanes per chunk, a multiple of
-/// the SIMD width. `Solver` uses `W = 16` for both precisions: one 512-bit register of
-/// f32, two of f64, whose independent dependency chains (the forward and back sweeps are
-/// recurrences in `j` with a division in the loop) hide each other's latency; measured
-/// here, f64 ran ~25% faster at `W = 16` than at 8.
+/// the SIMD width. `Solver` uses one 512-bit register per row: `W = 8` for f64, 16 for
+/// f32. The step streams its scratch through L2, so a smaller chunk is faster than a wider
+/// one that would hide more latency: measured here, f64 at `W = 8` did 170-180 M
+/// node-steps per CPU-second against 140-155 at `W = 16` (J = 64 .. 1024), f32 at
+/// `W = 16` 345-375 against 270-320 at `W = 32`.
 pub struct BatchedEngine<T, const W: usize> {
     isa: Isa,
     chunks: Vec<Chunk<T, W>>,
