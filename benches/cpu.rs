@@ -27,16 +27,14 @@ fn sizes(backend: Backend) -> Vec<(usize, usize)> {
 /// within `bench::T_BUDGET` of simulated time; returns the summed timed intervals.
 fn timed_steps(solver: &mut Solver, curves: usize, nodes: usize, iters: u64) -> Duration {
     let tau = 1.0 / (nodes * nodes) as f64;
-    let room = ((bench::T_BUDGET / tau).floor() as u64)
-        .saturating_sub(1)
-        .max(1);
+    let room = bench::room(nodes);
     let mut left = iters;
     let mut total = Duration::ZERO;
     while left > 0 {
         let steps = left.min(room);
         let mut ens = bench::ensemble(curves, nodes, tau, 0).expect("benchmark curves");
         let runs = bench::time_steps(solver, &mut ens, steps, 1).expect("benchmark run");
-        total += runs[0].0;
+        total += runs[0].wall;
         left -= steps;
     }
     total

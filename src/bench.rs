@@ -13,9 +13,9 @@
 //! is the median interval's. The observer's own bookkeeping is outside the intervals.
 //!
 //! Every point is time-boxed: the number of steps per repeat is sized from a short
-//! calibration run so that a repeat takes about [`BenchConfig::repeat_s`], and a point
-//! whose single step is predicted to take longer than [`BenchConfig::max_step_s`] is
-//! skipped and reported as such.
+//! calibration run so that a repeat takes about [`BenchConfig::repeat_s`] (but is at least
+//! [`MIN_STEPS`] steps), and a point whose repeat of [`MIN_STEPS`] steps is predicted to
+//! take longer than [`BenchConfig::max_repeat_s`] is skipped and reported as such.
 
 use std::time::{Duration, Instant};
 
@@ -37,8 +37,9 @@ pub struct BenchConfig {
     pub repeat_s: f64,
     /// Timed repeats per point (the median is reported).
     pub repeats: usize,
-    /// A point whose one step is predicted to take longer is skipped.
-    pub max_step_s: f64,
+    /// A point whose shortest repeat ([`MIN_STEPS`] steps) is predicted to take longer is
+    /// skipped.
+    pub max_repeat_s: f64,
     /// A point with more nodes than this in all is skipped (memory and set-up time).
     pub max_total_nodes: usize,
 }
@@ -54,7 +55,7 @@ impl BenchConfig {
             nodes: vec![64, 256, 1024],
             repeat_s: 0.25,
             repeats: 5,
-            max_step_s: 2.0,
+            max_repeat_s: 10.0,
             max_total_nodes: 1 << 26,
         }
     }
@@ -64,7 +65,7 @@ impl BenchConfig {
         BenchConfig {
             repeat_s: 0.1,
             repeats: 3,
-            max_step_s: 0.6,
+            max_repeat_s: 1.2,
             max_total_nodes: 1 << 24,
             ..Self::full()
         }
@@ -79,6 +80,9 @@ pub struct Record {
     pub curves: usize,
     pub nodes: usize,
     pub node_steps_per_s: f64,
+    /// Node-steps per CPU-second of the process (all threads), over all repeats (absent
+    /// where they took under 50 ms in all: CPU time is accounted at scheduler ticks).
+    pub node_steps_per_cpu_s: Option<f64>,
     /// This rate over the reference's at the same precision, B and J in the same run.
     pub ratio_vs_reference: Option<f64>,
     /// Median wall time of one repeat, and all of them.
@@ -114,17 +118,20 @@ pub struct BenchReport {
     pub quick: bool,
 }
 
-/// `model name` of `/proc/cpuinfo` and the number of cores available to this process.
+/// `model name` (with family and model) of `/proc/cpuinfo` and the number of cores
+/// available to this process.
 pub fn machine() -> String {
-    let model = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|m| m.trim().to_string())
-        })
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == name))
+            .and_then(|l| l.split(':').nth(1))
+            .map(|m| m.trim().to_string())
+    };
+    let mut model = field("model name").unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    if let (Some(f), Some(m)) = (field("cpu family"), field("model")) {
+        model = format!("{model} (family {f}, model {m})");
+    }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     format!("{model}, {cores} cores")
 }
@@ -154,15 +161,37 @@ pub fn ensemble(curves: usize, nodes: usize, tau: f64, steps: u64) -> Result<Ens
     })
 }
 
+/// CPU time of this process so far (all threads, from `/proc/self/task/*/schedstat`, in
+/// ns resolution), or `None` where that is not available. On a machine shared with other
+/// work the wall time of a point includes the time its threads wait for a core; node-steps
+/// per CPU-second shows what the backend does while it runs.
+pub fn process_cpu_time() -> Option<Duration> {
+    let mut ns: u64 = 0;
+    for task in std::fs::read_dir("/proc/self/task").ok()? {
+        let path = task.ok()?.path().join("schedstat");
+        let text = std::fs::read_to_string(path).ok()?;
+        ns += text.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(Duration::from_nanos(ns))
+}
+
+/// One timed interval: wall time, CPU time of the process (if known), node-steps done.
+#[derive(Clone, Copy, Debug)]
+pub struct Interval {
+    pub wall: Duration,
+    pub cpu: Option<Duration>,
+    pub node_steps: u64,
+}
+
 /// Runs `ens` through `solver` for one warm-up step and then `repeats` intervals of
-/// `steps` steps each; returns the wall time of each interval and the node-steps done in
-/// it. Every curve must still be running at the end (else the point says so).
+/// `steps` steps each; returns each interval. Every curve must still be running at the
+/// end (else the point says so).
 pub fn time_steps(
     solver: &mut Solver,
     ens: &mut Ensemble,
     steps: u64,
     repeats: usize,
-) -> Result<Vec<(Duration, u64)>> {
+) -> Result<Vec<Interval>> {
     // Curves that finished a previous call run on.
     for s in &mut ens.states {
         if s.status == Status::Done {
@@ -185,10 +214,11 @@ pub fn time_steps(
     };
     let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
     let mut out = Vec::with_capacity(repeats);
-    let mut last: Option<(Instant, u64)> = None;
+    let mut last: Option<(Instant, Option<Duration>, u64)> = None;
     let mut stopped_early = None;
     solver.run_observed(ens, &cfg, &mut |cp| {
         let enter = Instant::now();
+        let cpu_enter = process_cpu_time();
         let done: u64 = cp
             .ensemble
             .states
@@ -196,8 +226,12 @@ pub fn time_steps(
             .zip(&nodes)
             .map(|(s, n)| s.step * n)
             .sum();
-        if let Some((t, d)) = last {
-            out.push((enter - t, done - d));
+        if let Some((t, c, d)) = last {
+            out.push(Interval {
+                wall: enter - t,
+                cpu: cpu_enter.zip(c).map(|(a, b)| a.saturating_sub(b)),
+                node_steps: done - d,
+            });
         }
         if let Some(s) =
             cp.ensemble.states.iter().find(|s| {
@@ -206,7 +240,8 @@ pub fn time_steps(
         {
             stopped_early = Some(s.status);
         }
-        last = Some((Instant::now(), done));
+        let cpu_exit = process_cpu_time();
+        last = Some((Instant::now(), cpu_exit, done));
         Flow::Continue
     })?;
     if let Some(status) = stopped_early {
@@ -244,6 +279,18 @@ fn guess(backend: Backend) -> f64 {
 /// extinction; a point that needs more steps restarts from the initial curves.
 pub const T_BUDGET: f64 = 0.05;
 
+/// Fewest steps in one timed repeat (where the time budget allows): a backend streams its
+/// resident state through the cache once per `advance` call, which a single step per call
+/// would exaggerate; a real run advances many steps per output time.
+pub const MIN_STEPS: u64 = 5;
+
+/// Steps after the warm-up step that fit into the time budget of one run at `tau = h^2`.
+pub fn room(nodes: usize) -> u64 {
+    ((T_BUDGET * (nodes * nodes) as f64).floor() as u64)
+        .saturating_sub(1)
+        .max(1)
+}
+
 /// Measures one point; `rate` is the best current estimate of this backend's rate.
 fn measure(
     solver: &mut Solver,
@@ -255,15 +302,14 @@ fn measure(
     let work = (curves * nodes) as f64;
     let h = 1.0 / nodes as f64;
     let tau = h * h;
-    // Steps after the warm-up step that fit into the time budget of one run.
-    let room = ((T_BUDGET / tau).floor() as u64).saturating_sub(1).max(1);
+    let room = room(nodes);
     // Calibration: a warm-up step and about a quarter of a repeat.
     let c = ((0.25 * cfg.repeat_s * rate / work).round() as u64).clamp(1, room);
     let mut ens = ensemble(curves, nodes, tau, 0)?;
     let cal = time_steps(solver, &mut ens, c, 1)?;
     drop(ens);
-    let r = cal[0].1 as f64 / cal[0].0.as_secs_f64().max(1e-9);
-    let steps = ((cfg.repeat_s * r / work).round() as u64).clamp(1, room);
+    let r = cal[0].node_steps as f64 / cal[0].wall.as_secs_f64().max(1e-9);
+    let steps = ((cfg.repeat_s * r / work).round() as u64).clamp(MIN_STEPS.min(room), room);
     let per_run = ((room / steps) as usize).max(1);
     let mut runs = Vec::with_capacity(cfg.repeats);
     while runs.len() < cfg.repeats {
@@ -271,15 +317,22 @@ fn measure(
         let mut ens = ensemble(curves, nodes, tau, 0)?;
         runs.extend(time_steps(solver, &mut ens, steps, k)?);
     }
-    let secs: Vec<f64> = runs.iter().map(|(d, _)| d.as_secs_f64()).collect();
+    let secs: Vec<f64> = runs.iter().map(|i| i.wall.as_secs_f64()).collect();
     let med = median(secs.clone());
-    let node_steps = runs[0].1;
+    let node_steps = runs[0].node_steps;
+    // CPU time is accounted at scheduler ticks: only trust it summed over >= 50 ms.
+    let cpu: Option<f64> = runs.iter().map(|i| i.cpu.map(|c| c.as_secs_f64())).sum();
+    let total_steps: u64 = runs.iter().map(|i| i.node_steps).sum();
+    let node_steps_per_cpu_s = cpu
+        .filter(|_| secs.iter().sum::<f64>() >= 0.05)
+        .map(|c| total_steps as f64 / c.max(1e-12));
     Ok(Record {
         backend: solver.backend(),
         precision: solver.precision(),
         curves,
         nodes,
         node_steps_per_s: node_steps as f64 / med.max(1e-12),
+        node_steps_per_cpu_s,
         ratio_vs_reference: None,
         median_s: med,
         repeat_s: secs,
@@ -338,15 +391,16 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
                 for &curves in &cfg.curves {
                     let work = curves * nodes;
                     let step_s = work as f64 / rate;
+                    let repeat_s = step_s * MIN_STEPS.min(room(nodes)) as f64;
                     let reason = if work > cfg.max_total_nodes {
                         Some(format!(
                             "{work} nodes exceed this mode's {} node limit",
                             cfg.max_total_nodes
                         ))
-                    } else if step_s > cfg.max_step_s {
+                    } else if repeat_s > cfg.max_repeat_s {
                         Some(format!(
-                            "one step would take ~{step_s:.2} s (> {} s time box)",
-                            cfg.max_step_s
+                            "a repeat would take ~{repeat_s:.1} s (> {} s time box)",
+                            cfg.max_repeat_s
                         ))
                     } else {
                         None
@@ -409,8 +463,17 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
 /// The header of the table.
 pub fn table_header() -> String {
     format!(
-        "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>7} {:>9}  {}",
-        "backend", "prec", "B", "J", "M nodestep/s", "vs ref", "steps", "median s", "note"
+        "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  {}",
+        "backend",
+        "prec",
+        "B",
+        "J",
+        "M nodestep/s",
+        "vs ref",
+        "M/CPU-s",
+        "steps",
+        "median s",
+        "device / note"
     )
 }
 
@@ -418,7 +481,7 @@ pub fn table_header() -> String {
 pub fn table_row(row: &Row) -> String {
     match row {
         Row::Measured(r) => format!(
-            "{:<10} {:<4} {:>6} {:>5} {:>12.2} {:>9} {:>7} {:>9.4}  {}",
+            "{:<10} {:<4} {:>6} {:>5} {:>12.2} {:>9} {:>10} {:>7} {:>9.4}  {}",
             r.backend.name(),
             r.precision.name(),
             r.curves,
@@ -426,16 +489,19 @@ pub fn table_row(row: &Row) -> String {
             r.node_steps_per_s / 1e6,
             r.ratio_vs_reference
                 .map_or("-".to_string(), |x| format!("{x:.2}x")),
+            r.node_steps_per_cpu_s
+                .map_or("-".to_string(), |x| format!("{:.2}", x / 1e6)),
             r.steps_per_repeat,
             r.median_s,
             r.device
         ),
         Row::Skipped(s) => format!(
-            "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>7} {:>9}  skipped: {}",
+            "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  skipped: {}",
             s.backend.name(),
             s.precision.name(),
             s.curves,
             s.nodes,
+            "-",
             "-",
             "-",
             "-",

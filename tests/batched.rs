@@ -92,10 +92,11 @@ fn run(backend: Backend, precision: Precision, ens: &mut Ensemble) {
 /// |kappa|`, so `d` differs by `O(eps)` absolutely, below the rounding of `X + d` itself,
 /// one half ulp of `|X|` per step. The step map is Lipschitz with constant `1 + O(tau)`,
 /// so after `m` steps the positions differ by at most about `m * eps * |X|`; the bound
-/// takes 8 times that. A wrong term in the scheme changes `d` by `O(tau)` per step,
-/// 1e-5 .. 1e-1 here, far above the bound (5e-12 in f64, 3e-3 at most in f32 for the
-/// largest `m` and `|X|`, but a wrong term would still be 3 orders of magnitude above it
-/// at the typical `m`).
+/// takes 8 times that: at most `8 * 60 * eps * 8`, 1e-12 in f64 and 5e-4 in f32 here
+/// (`m <= 60`, `|X| <= 8`). A wrong term in the scheme changes `d` by `O(tau |kappa|)` per
+/// step, 3e-6 (J = 301) .. 0.2 (J = 3) here: the f64 comparison catches it at every J with
+/// six orders of magnitude to spare; the f32 one at small and medium J. Observed: the
+/// worst difference is about a tenth of the bound in both precisions.
 fn compare(precision: Precision, fast: &Ensemble, reference: &Ensemble) {
     let eps = precision.epsilon();
     let mut worst = 0.0f64;
@@ -172,6 +173,14 @@ fn fast_backend_matches_reference_on_random_ragged_batches() {
     }
 }
 
+/// `v` rounded to the working precision and back (what a frozen curve holds).
+fn precision_round(precision: Precision, v: f64) -> f64 {
+    match precision {
+        Precision::F32 => v as f32 as f64,
+        Precision::F64 => v,
+    }
+}
+
 /// Runs `ens` on the batched engine with kernel variant `isa` through the `Engine` trait.
 fn run_engine<T: Real, const W: usize>(isa: Isa, ens: &mut Ensemble) {
     let mut e = BatchedEngine::<T, W>::with_isa(isa).unwrap();
@@ -220,12 +229,12 @@ fn kernel_variants_agree_bit_for_bit() {
     let ens = random_ensemble(3, 60);
     let all: Vec<usize> = (0..ens.len()).collect();
     let mut base64 = ens.clone();
-    run_engine::<f64, 16>(Isa::Baseline, &mut base64);
+    run_engine::<f64, 8>(Isa::Baseline, &mut base64);
     let mut base32 = ens.clone();
     run_engine::<f32, 16>(Isa::Baseline, &mut base32);
     for &isa in &isas {
         let mut e = ens.clone();
-        run_engine::<f64, 16>(isa, &mut e);
+        run_engine::<f64, 8>(isa, &mut e);
         assert!(
             bits(&e, &all) == bits(&base64, &all),
             "f64 {isa:?} differs from baseline"
@@ -238,7 +247,7 @@ fn kernel_variants_agree_bit_for_bit() {
         );
     }
     // The engine Solver uses picks the widest variant.
-    assert_eq!(BatchedEngine::<f64, 16>::new().isa(), Isa::detect());
+    assert_eq!(BatchedEngine::<f64, 8>::new().isa(), Isa::detect());
 }
 
 /// Healthy curves of `n` nodes: flowers and stars of varied size and position.
@@ -265,8 +274,8 @@ fn healthy(k: usize, n: usize) -> Vec<[f64; 2]> {
 
 /// Builds a batch of `n`-node curves from `kinds`: `'h'` healthy (numbered in order), `'n'`
 /// a NaN coordinate, `'c'` a near-repeated node (an edge of 1e-4 of the mean, below the
-/// collapse limit 1e-3: collapses in its first step), `'e'` a tiny circle that goes extinct after a few steps, `'s'` a polygon on a
-/// line (singular system). Returns the ensemble and the indices of the healthy curves.
+/// collapse limit 1e-3: collapses in its first step), `'e'` a tiny circle that goes
+/// extinct after a few steps, `'s'` a polygon on a line (singular system). Returns the ensemble and the indices of the healthy curves.
 fn poisoned(kinds: &str, n: usize) -> (Ensemble, Vec<usize>) {
     let mut batch = Batch::new();
     let mut good = Vec::new();
@@ -314,7 +323,7 @@ fn poisoned(kinds: &str, n: usize) -> (Ensemble, Vec<usize>) {
 #[test]
 fn poisoned_curves_do_not_touch_their_neighbours() {
     let n = 40;
-    // 20 curves of one J: one full chunk of 16 and a partial one of 4 lanes.
+    // 20 curves of one J: full chunks (8 lanes in f64, 16 in f32) and a partial one of 4.
     let kinds = "hhhnhhchhhehhhhhshhn";
     for precision in [Precision::F64, Precision::F32] {
         let (ens, good) = poisoned(kinds, n);
@@ -342,6 +351,22 @@ fn poisoned_curves_do_not_touch_their_neighbours() {
             fast.states[10].status_step > 1,
             "the tiny circle runs a few steps first"
         );
+        // A curve frozen by a failed solve at its first step keeps its input exactly, bit
+        // for bit, through all the steps its chunk still takes.
+        for (i, c) in kinds.chars().enumerate() {
+            if c == 'n' || c == 's' {
+                let same = ens
+                    .batch
+                    .curve(i)
+                    .iter()
+                    .zip(fast.batch.curve(i))
+                    .all(|(p, q)| {
+                        let a = p.map(|v| precision_round(precision, v));
+                        a[0].to_bits() == q[0].to_bits() && a[1].to_bits() == q[1].to_bits()
+                    });
+                assert!(same, "{precision}: frozen curve {i} ({c}) moved");
+            }
+        }
 
         // Same lanes, poison replaced by healthy fillers.
         let mut b = Batch::new();
@@ -471,4 +496,23 @@ fn bench_machinery_smoke() {
             .any(|r| r["backend"] == "cpu" && r["precision"] == "f64")
     );
     assert!(recs.iter().all(|r| r["curves"] == 3 && r["nodes"] == 5));
+}
+
+/// A curve with fewer than 3 nodes (only possible through `push_unchecked`) is a typed
+/// error naming the curve, not a panic.
+#[test]
+fn too_few_nodes_is_a_typed_error() {
+    let mut b = Batch::new();
+    b.push(&healthy(0, 12)).unwrap();
+    b.push_unchecked(&[[0.0, 0.0], [1.0, 0.0]]);
+    let mut ens = Ensemble::uniform(b, 1e-3, 1e-2).unwrap();
+    let err = Solver::new(Backend::Cpu, Precision::F64)
+        .unwrap()
+        .run(&mut ens, &RunConfig::default())
+        .unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        msg.contains("curve 1") && msg.contains("at least 3"),
+        "{msg}"
+    );
 }
