@@ -23,12 +23,13 @@ use crate::reference_flow::Spectral;
 /// Gauss–Legendre nodes on `[0, 1]` and weights (summing to 1), by Newton's method on
 /// the Legendre polynomial (converged to rounding).
 pub fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
+    assert!(n >= 1, "Gauss-Legendre needs at least one point");
     let mut nodes = Vec::with_capacity(n);
     let mut weights = Vec::with_capacity(n);
     for i in 0..n {
         // Chebyshev-like initial guess of the i-th root of P_n on [-1, 1].
         let mut x = (std::f64::consts::PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
-        let mut dp = 1.0;
+        let mut dp;
         for _ in 0..100 {
             let (mut p0, mut p1) = (1.0, x);
             for k in 2..=n {
@@ -36,15 +37,21 @@ pub fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
                 p0 = p1;
                 p1 = p2;
             }
-            let pn = if n == 0 { 1.0 } else { p1 };
-            let pm = if n <= 1 { 1.0 } else { p0 };
-            dp = n as f64 * (x * pn - pm) / (x * x - 1.0);
-            let dx = pn / dp;
+            dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
+            let dx = p1 / dp;
             x -= dx;
             if dx.abs() < 1e-16 {
                 break;
             }
         }
+        // The weight from P_n' at the converged root.
+        let (mut p0, mut p1) = (1.0, x);
+        for k in 2..=n {
+            let p2 = ((2 * k - 1) as f64 * x * p1 - (k - 1) as f64 * p0) / k as f64;
+            p0 = p1;
+            p1 = p2;
+        }
+        dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
         nodes.push(0.5 * (1.0 - x));
         weights.push(1.0 / ((1.0 - x * x) * dp * dp));
     }
@@ -281,6 +288,32 @@ mod tests {
                     "n={n} p={p} {q}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn gauss_legendre_six_points_match_the_tables() {
+        // Abramowitz & Stegun 25.4.30, n = 6, mapped from [-1, 1] to [0, 1].
+        let x = [
+            0.932_469_514_203_152_f64,
+            0.661_209_386_466_264_5,
+            0.238_619_186_083_196_9,
+        ];
+        let w = [
+            0.171_324_492_379_170_3_f64,
+            0.360_761_573_048_138_6,
+            0.467_913_934_572_691,
+        ];
+        let (nodes, weights) = gauss_legendre(6);
+        for i in 0..3 {
+            assert!((nodes[i] - 0.5 * (1.0 - x[i])).abs() < 2e-16, "{i}");
+            assert!((nodes[5 - i] - 0.5 * (1.0 + x[i])).abs() < 2e-16, "{i}");
+            assert!(
+                (weights[i] - 0.5 * w[i]).abs() < 2e-16,
+                "{i}: {}",
+                weights[i]
+            );
+            assert!((weights[5 - i] - 0.5 * w[i]).abs() < 2e-16, "{i}");
         }
     }
 

@@ -286,13 +286,14 @@ struct Level {
     literal: [[f64; 2]; 3],
     /// Largest manifold distance of the scan (reference polygon `md_oversample` times finer).
     md: f64,
-    /// Largest bound on the manifold distance's change by the reference error.
-    md_err: f64,
     /// Steps whose scanned manifold distance is within [`MD_MARGIN`] of the running maximum:
-    /// `(d, t, X_h^m, Y(t_m))`, recomputed with finer reference polygons at the end.
-    md_candidates: Vec<(f64, f64, Vec<[f64; 2]>, Spectral)>,
+    /// `(d, t, X_h^m, Y(t_m), bound on the change of d by the reference error)`,
+    /// recomputed with finer reference polygons at the end.
+    md_candidates: Vec<MdCandidate>,
     finals: Option<Finals>,
 }
+
+type MdCandidate = (f64, f64, Vec<[f64; 2]>, Spectral, f64);
 
 struct Finals {
     norms: [ErrorNorms; 3],
@@ -326,7 +327,6 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
             prev: None,
             literal: [[0.0; 2]; 3],
             md: 0.0,
-            md_err: 0.0,
             md_candidates: Vec::new(),
             finals: None,
         });
@@ -459,7 +459,7 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
         }
         let (md, md_t, refine) = refine_manifold_distance(&lv.md_candidates, cfg.md_oversample);
         values[MD] = md;
-        err[MD] = lv.md_err + refine;
+        err[MD] = refine;
         values[AREA] = f.area_law.abs();
         err[AREA] = 0.0;
         let row = Row {
@@ -530,15 +530,13 @@ const MD_MARGIN: f64 = 1e-5;
 
 /// The maximum manifold distance over the candidates, each recomputed with reference
 /// polygons refined by doubling until two successive values agree to 1e-12 relative (or
-/// 1024x oversampling); returns `(max, its time, last change of the refinement)`. The
+/// 1024x oversampling); returns `(max, its time, error estimate)`, the estimate being the
+/// last change of the refinement plus the reference-error bound, worst over candidates. The
 /// offset reference polygon of [`measures::reference_polygon`] leaves only the pieces of
 /// lenses where the boundaries cross, which shrink ~8x per doubling.
-fn refine_manifold_distance(
-    candidates: &[(f64, f64, Vec<[f64; 2]>, Spectral)],
-    oversample: usize,
-) -> (f64, f64, f64) {
+fn refine_manifold_distance(candidates: &[MdCandidate], oversample: usize) -> (f64, f64, f64) {
     let mut best = (0.0, 0.0, 0.0);
-    for (scan, t, x, y) in candidates {
+    for (scan, t, x, y, bound) in candidates {
         let mut d = *scan;
         let mut change = f64::INFINITY;
         let mut factor = oversample;
@@ -551,10 +549,11 @@ fn refine_manifold_distance(
                 break;
             }
         }
+        let err = change + bound;
         if d > best.0 {
-            best = (d, *t, change.max(best.2));
+            best = (d, *t, err.max(best.2));
         } else {
-            best.2 = best.2.max(change);
+            best.2 = best.2.max(err);
         }
     }
     best
@@ -588,19 +587,18 @@ fn measure_step(
     cfg: &PaperConfig,
 ) {
     let md = measures::manifold_distance(x, &snaps[0], cfg.md_oversample);
-    // |d(X, Gamma_A) - d(X, Gamma_B)| <= |Omega_A Δ Omega_B| <= L max|Y_A - Y_B|.
-    let len = snaps[0].length();
-    let bound = len
-        * snaps[0]
-            .sup_distance(&snaps[1])
-            .max(snaps[0].sup_distance(&snaps[2]));
     if md >= lv.md * (1.0 - MD_MARGIN) {
+        // |d(X, Gamma_A) - d(X, Gamma_B)| <= |Omega_A Δ Omega_B| <= L max|Y_A - Y_B|.
+        let bound = snaps[0].length()
+            * snaps[0]
+                .sup_distance(&snaps[1])
+                .max(snaps[0].sup_distance(&snaps[2]));
         lv.md = lv.md.max(md);
         let keep = lv.md * (1.0 - MD_MARGIN);
         lv.md_candidates.retain(|c| c.0 >= keep);
-        lv.md_candidates.push((md, t, x.to_vec(), snaps[0].clone()));
+        lv.md_candidates
+            .push((md, t, x.to_vec(), snaps[0].clone(), bound));
     }
-    lv.md_err = lv.md_err.max(bound);
     if let Some(prev) = &lv.prev
         && m >= 1
     {
