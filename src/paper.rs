@@ -123,7 +123,7 @@ impl PaperConfig {
             // The circle stays a circle (modes 0 and 1): a small grid is exact.
             reference_modes: if case == Case::Circle { 48 } else { 384 },
             reference_max_dt: None,
-            md_oversample: 16,
+            md_oversample: 8,
         }
     }
 
@@ -195,7 +195,7 @@ pub enum PaperError {
 }
 
 /// The measured columns: name in CSV/JSON, name of its rate column, heading in the table.
-pub const COLUMNS: [(&str, &str, &str); 10] = [
+pub const COLUMNS: [(&str, &str, &str); 11] = [
     ("defect", "defect_rate", "defect"),
     (
         "tangential_defect",
@@ -218,6 +218,11 @@ pub const COLUMNS: [(&str, &str, &str); 10] = [
         "manifold distance",
     ),
     ("area_law_error", "area_law_rate", "area-law error"),
+    (
+        "manifold_distance_final",
+        "manifold_distance_final_rate",
+        "manifold dist. at T",
+    ),
 ];
 
 const DEFECT: usize = 0;
@@ -230,6 +235,7 @@ const DEFECT_LIT: usize = 6;
 const TAN_DEFECT_LIT: usize = 7;
 const MD: usize = 8;
 const AREA: usize = 9;
+const MD_FINAL: usize = 10;
 
 /// One level of the table.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -242,11 +248,11 @@ pub struct Row {
     /// `steps * tau` (`T` whenever `T / tau` is an integer).
     pub t_final: f64,
     /// The values of [`COLUMNS`], in order.
-    pub values: [f64; 10],
+    pub values: [f64; 11],
     /// Their estimated reference errors (the largest change when the reference's `N` is
     /// raised by half or its step halved; for the manifold distance also the change when
     /// the reference polygon is refined twice).
-    pub reference_error: [f64; 10],
+    pub reference_error: [f64; 11],
     /// Time of the largest manifold distance.
     pub manifold_distance_t: f64,
 }
@@ -271,6 +277,12 @@ pub struct PaperResult {
     pub reference: ReferenceReport,
     /// Wall time of the whole run (BGN, reference and measures).
     pub wall_s: f64,
+    /// Wall time of advancing the reference (three runs in parallel).
+    pub reference_s: f64,
+    /// Wall time of the measures (manifold distances, defects, errors).
+    pub measures_s: f64,
+    /// Wall time of BGN itself (the solver's run less the observer's work).
+    pub bgn_s: f64,
 }
 
 /// Per-level running state of the measurement.
@@ -299,6 +311,7 @@ struct Finals {
     norms: [ErrorNorms; 3],
     published: [(f64, f64); 3],
     area_law: f64,
+    md_final: MdCandidate,
 }
 
 /// Runs the experiment.
@@ -367,10 +380,14 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
         measure_step(lv, 0, 0.0, ens.batch.curve(i), &snaps0, cfg);
     }
     let mut failure: Option<PaperError> = None;
+    let (mut reference_s, mut measures_s) = (0.0, 0.0);
     let report = solver.run_observed(&mut ens, &run_cfg, &mut |cp| {
         let index = (cp.t / tau_finest).round() as u64;
         let mut step = || -> Result<(), PaperError> {
+            let t0 = Instant::now();
             reference.advance_to(cp.t)?;
+            let t1 = Instant::now();
+            reference_s += (t1 - t0).as_secs_f64();
             let snaps = snapshots(&mut reference);
             for (i, lv) in levels.iter_mut().enumerate() {
                 if !index.is_multiple_of(lv.ratio) {
@@ -404,13 +421,25 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
                         Residuals::new(&snaps[r], &v[r].nodes(lv.nodes), lv.tau).published()
                     });
                     let area_law = state.area - (state.area0 - 2.0 * PI * cp.t);
+                    let md_final = (
+                        measures::manifold_distance(x, &snaps[0], cfg.md_oversample),
+                        cp.t,
+                        x.to_vec(),
+                        snaps[0].clone(),
+                        snaps[0].length()
+                            * snaps[0]
+                                .sup_distance(&snaps[1])
+                                .max(snaps[0].sup_distance(&snaps[2])),
+                    );
                     lv.finals = Some(Finals {
                         norms,
                         published,
                         area_law,
+                        md_final,
                     });
                 }
             }
+            measures_s += t1.elapsed().as_secs_f64();
             Ok(())
         };
         match step() {
@@ -437,11 +466,13 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
         }
     }
 
+    let bgn_s = (report.wall.as_secs_f64() - reference_s - measures_s).max(0.0);
+    let t_final = Instant::now();
     let mut rows = Vec::new();
     for lv in &levels {
         let f = lv.finals.as_ref().expect("checked above");
-        let mut values = [0.0; 10];
-        let mut err = [0.0; 10];
+        let mut values = [0.0; 11];
+        let mut err = [0.0; 11];
         let spread = |vals: [f64; 3]| (vals[1] - vals[0]).abs().max((vals[2] - vals[0]).abs());
         let cols: [(usize, [f64; 3]); 8] = [
             (DEFECT, f.published.map(|p| p.0)),
@@ -462,6 +493,10 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
         err[MD] = refine;
         values[AREA] = f.area_law.abs();
         err[AREA] = 0.0;
+        let (md_final, _, md_final_err) =
+            refine_manifold_distance(std::slice::from_ref(&f.md_final), cfg.md_oversample);
+        values[MD_FINAL] = md_final;
+        err[MD_FINAL] = md_final_err;
         let row = Row {
             level: lv.level,
             h: 1.0 / lv.nodes as f64,
@@ -475,6 +510,7 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
         };
         rows.push(row);
     }
+    measures_s += t_final.elapsed().as_secs_f64();
     let est = reference.estimate();
     let result = PaperResult {
         config: cfg.clone(),
@@ -494,6 +530,9 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
             estimate: est,
         },
         wall_s: start.elapsed().as_secs_f64(),
+        reference_s,
+        measures_s,
+        bgn_s,
     };
     check_reference(&result)?;
     Ok(result)
@@ -525,8 +564,9 @@ pub fn check_reference(r: &PaperResult) -> Result<(), PaperError> {
 
 /// Relative margin below the running maximum within which a step stays a candidate for
 /// the maximum manifold distance: 10x the measured change of the scan's value when its
-/// reference polygon is refined (~1e-6 relative at 16x oversampling).
-const MD_MARGIN: f64 = 1e-5;
+/// reference polygon is refined (~1e-6 relative at 8x oversampling for J >= 64, 1e-5 at
+/// J = 16, measured on the flower and the ellipse).
+const MD_MARGIN: f64 = 1e-4;
 
 /// The maximum manifold distance over the candidates, each recomputed with reference
 /// polygons refined by doubling until two successive values agree to 1e-12 relative (or
@@ -658,13 +698,14 @@ impl PaperResult {
         s.push('\n');
         block(&mut s, &[L2P, H1P, DEFECT_LIT, TAN_DEFECT_LIT]);
         s.push('\n');
-        block(&mut s, &[MD, AREA]);
+        block(&mut s, &[MD, MD_FINAL, AREA]);
         let r = &self.reference;
         let worst = self
             .rows
             .iter()
             .flat_map(|row| {
-                (0..AREA)
+                (0..COLUMNS.len())
+                    .filter(|&c| c != AREA)
                     .filter(|&c| row.values[c].abs() > rounding_floor(row, c))
                     .map(move |c| row.reference_error[c] / row.values[c].abs())
             })
@@ -673,7 +714,8 @@ impl PaperResult {
             s,
             "\nreference Y^[0]: N = {} (check 3N/2), RK4 step {:.3e} (check half), {} steps, \
              <= {} CG iterations; max |Y_N - Y_3N/2| = {:.1e}, max |Y_dt - Y_dt/2| = {:.1e}; \
-             largest reference error / value over the table = {:.1e}; wall {:.1} s",
+             largest reference error / value over the table = {:.1e}\nwall {:.1} s (reference \
+             {:.1} s, measures {:.1} s, BGN {:.1} s)",
             r.modes,
             r.max_dt,
             r.steps,
@@ -681,7 +723,10 @@ impl PaperResult {
             r.estimate.space,
             r.estimate.time,
             worst,
-            self.wall_s
+            self.wall_s,
+            self.reference_s,
+            self.measures_s,
+            self.bgn_s
         );
         let off: Vec<String> = self
             .rows
@@ -762,6 +807,9 @@ impl PaperResult {
             "device": self.device,
             "reference": self.reference,
             "wall_s": self.wall_s,
+            "reference_s": self.reference_s,
+            "measures_s": self.measures_s,
+            "bgn_s": self.bgn_s,
             "rows": rows,
         })
     }

@@ -191,7 +191,7 @@ impl Spectral {
             let k = i as i64 - kmax as i64;
             buf[k.rem_euclid(p as i64) as usize] += c * mult(k);
         }
-        FftPlanner::new().plan_fft_inverse(p).process(&mut buf);
+        inverse_plan(p).process(&mut buf);
         buf.into_iter().step_by(refine).collect()
     }
 
@@ -270,6 +270,17 @@ impl Spectral {
         let d = self.derivative_nodes(m, 1);
         d.iter().map(|p| p[0].hypot(p[1])).sum::<f64>() / m as f64
     }
+}
+
+thread_local! {
+    /// One planner per thread: rustfft caches its plans, and evaluations of snapshots
+    /// happen thousands of times per run at a handful of sizes.
+    static PLANNER: std::cell::RefCell<FftPlanner<f64>> =
+        std::cell::RefCell::new(FftPlanner::new());
+}
+
+fn inverse_plan(n: usize) -> Arc<dyn Fft<f64>> {
+    PLANNER.with(|p| p.borrow_mut().plan_fft_inverse(n))
 }
 
 fn to_points(v: &[C64]) -> Vec<[f64; 2]> {
