@@ -295,6 +295,8 @@ struct Level {
     ratio: u64,
     /// The three reference snapshots at the previous step (for the literal defect).
     prev: Option<[Spectral; 3]>,
+    /// `Y(t) - Y(t_prev)` of the three runs, summed from RK4 increments.
+    since_prev: Option<[Spectral; 3]>,
     literal: [[f64; 2]; 3],
     /// Largest manifold distance of the scan (reference polygon `md_oversample` times finer).
     md: f64,
@@ -338,6 +340,7 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
             steps: p.steps,
             ratio: 1u64 << (2 * (hi - k)),
             prev: None,
+            since_prev: None,
             literal: [[0.0; 2]; 3],
             md: 0.0,
             md_candidates: Vec::new(),
@@ -389,6 +392,17 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
             let t1 = Instant::now();
             reference_s += (t1 - t0).as_secs_f64();
             let snaps = snapshots(&mut reference);
+            let incs = [
+                reference.main.take_increment(),
+                reference.fine_space.take_increment(),
+                reference.fine_time.take_increment(),
+            ];
+            for lv in levels.iter_mut() {
+                lv.since_prev = Some(match lv.since_prev.take() {
+                    None => incs.clone(),
+                    Some(a) => [0, 1, 2].map(|r| a[r].plus(&incs[r])),
+                });
+            }
             for (i, lv) in levels.iter_mut().enumerate() {
                 if !index.is_multiple_of(lv.ratio) {
                     continue;
@@ -639,17 +653,19 @@ fn measure_step(
         lv.md_candidates
             .push((md, t, x.to_vec(), snaps[0].clone(), bound));
     }
-    if let Some(prev) = &lv.prev
+    if let (Some(prev), Some(inc)) = (&lv.prev, &lv.since_prev)
         && m >= 1
     {
         for r in 0..3 {
-            let v = snaps[r].difference_quotient(&prev[r], lv.tau);
+            // (Y(t_m) - Y(t_{m-1})) / tau from the summed RK4 increments.
+            let v = inc[r].scaled(1.0 / lv.tau);
             let lit = Residuals::new(&prev[r], &v.nodes(lv.nodes), lv.tau).literal();
             lv.literal[r][0] = lv.literal[r][0].max(lit.0);
             lv.literal[r][1] = lv.literal[r][1].max(lit.1);
         }
     }
     lv.prev = Some(snaps.clone());
+    lv.since_prev = None;
 }
 
 impl PaperResult {

@@ -85,6 +85,9 @@ pub struct Rk4 {
     tmp: Vec<C64>,
     /// Kahan compensation of `y` (the part of the increments lost to rounding).
     carry: Vec<C64>,
+    /// The increment `dt/6 (k1 + 2 k2 + 2 k3 + k4)` of the last step, accurate to eps
+    /// relative to itself (unlike a difference of two states, which loses eps |y|).
+    pub last_increment: Vec<C64>,
 }
 
 impl Rk4 {
@@ -96,6 +99,7 @@ impl Rk4 {
         }
         self.tmp.resize(n, C64::default());
         self.carry.resize(n, C64::default());
+        self.last_increment.resize(n, C64::default());
         let [k1, k2, k3, k4] = &mut self.k;
         ode.rhs(t, y, k1)?;
         for i in 0..n {
@@ -111,7 +115,9 @@ impl Rk4 {
         }
         ode.rhs(t + dt, &self.tmp, k4)?;
         for i in 0..n {
-            let inc = (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (dt / 6.0) - self.carry[i];
+            let step = (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (dt / 6.0);
+            self.last_increment[i] = step;
+            let inc = step - self.carry[i];
             let sum = y[i] + inc;
             self.carry[i] = (sum - y[i]) - inc;
             y[i] = sum;
@@ -251,6 +257,21 @@ impl Spectral {
             C64::default()
         } else {
             self.coeffs[(k + kmax) as usize]
+        }
+    }
+
+    /// `self + other`, coefficient-wise (same or different band).
+    pub fn plus(&self, other: &Spectral) -> Spectral {
+        let k = self.kmax().max(other.kmax()) as i64;
+        Spectral {
+            coeffs: (-k..=k).map(|k| self.coeff(k) + other.coeff(k)).collect(),
+        }
+    }
+
+    /// `self * a`, coefficient-wise.
+    pub fn scaled(&self, a: f64) -> Spectral {
+        Spectral {
+            coeffs: self.coeffs.iter().map(|c| c * a).collect(),
         }
     }
 
@@ -619,6 +640,8 @@ pub struct ReferenceFlow {
     zhat: Vec<C64>,
     t: f64,
     steps: u64,
+    /// Sum of the RK4 increments since the last [`ReferenceFlow::take_increment`].
+    increment: Vec<C64>,
 }
 
 impl ReferenceFlow {
@@ -675,6 +698,7 @@ impl ReferenceFlow {
             cfg,
             rhs,
             rk: Rk4::default(),
+            increment: vec![C64::default(); n],
             zhat,
             t: 0.0,
             steps: 0,
@@ -717,6 +741,9 @@ impl ReferenceFlow {
         for s in 0..steps {
             let ts = self.t + s as f64 * dt;
             self.rk.step(&mut self.rhs, ts, &mut self.zhat, dt)?;
+            for (acc, inc) in self.increment.iter_mut().zip(&self.rk.last_increment) {
+                *acc += inc;
+            }
         }
         self.steps += steps;
         self.t = t;
@@ -736,6 +763,17 @@ impl ReferenceFlow {
     /// `Y` at the current time.
     pub fn curve(&self) -> Spectral {
         Spectral::from_fft_layout(&self.zhat, self.rhs.kmax)
+    }
+
+    /// `Y(t) - Y(t_0)` since the previous call (or the start), as the sum of the RK4
+    /// increments: the difference quotient `(Y(t + tau) - Y(t)) / tau` of the literal
+    /// defect then keeps full relative accuracy instead of losing `eps |Y| / tau`.
+    pub fn take_increment(&mut self) -> Spectral {
+        let s = Spectral::from_fft_layout(&self.increment, self.rhs.kmax);
+        for c in self.increment.iter_mut() {
+            *c = C64::default();
+        }
+        s
     }
 
     /// `Y_t = V_0[Y]` at the current time.

@@ -275,7 +275,8 @@ fn ellipse_rates_match_the_paper() {
 fn reference_error_is_far_below_every_measured_quantity() {
     for r in [flower(), ellipse()] {
         for row in &r.rows {
-            for (c, (name, _, _)) in COLUMNS.iter().enumerate().take(9) {
+            // Every column but the area-law error, which does not use the reference.
+            for (c, (name, _, _)) in COLUMNS.iter().enumerate().filter(|(c, _)| *c != 9) {
                 let (v, e) = (row.values[c], row.reference_error[c]);
                 assert!(
                     e <= 1e-9 * v,
