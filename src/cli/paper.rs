@@ -13,7 +13,7 @@ pub struct PaperArgs {
     #[arg(long, value_parser = ["flower", "ellipse", "circle"])]
     case: String,
     /// BGN time step tau = lambda h^2 (the reference uses the 1/(4 lambda) of Remark rem:lambda).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     lambda: f64,
     /// Levels k of h = 2^-k, as `first..last` (inclusive).
     #[arg(long, default_value = "4..8", value_parser = parse_levels)]
