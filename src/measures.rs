@@ -142,12 +142,12 @@ impl Residuals {
     /// `K Y_h` is a difference of unit tangents that cancels to `O(h^3)` in its tangential
     /// part (eq. `factored-tangential-load`), so it is formed without cancellation: the
     /// edges `h_j` and second differences `s_j = h_{j+1} - h_j` are summed spectrally (full
-    /// relative accuracy, [`Spectral::edges`]), then
-    /// `t_j - t_{j+1} = (h_j (|h_j| - |h_{j+1}|) + s_j |h_j|) / (|h_j| |h_{j+1}|)` (sign as
-    /// below) with `|h_{j+1}| - |h_j| = s_j . (h_j + h_{j+1}) / (|h_j| + |h_{j+1}|)`, and the
-    /// exact identity `(t_j - t_{j+1}) . (h_j + h_{j+1}) = (|h_j| - |h_{j+1}|) |t_j - t_{j+1}|^2 / 2`
-    /// gives its tangential part. The naive formula loses ~1e-14/h per node to rounding,
-    /// which at h = 2^-8 is a sizeable fraction of the `O(h^4)` tangential defect.
+    /// relative accuracy, [`Spectral::edges`]), then with
+    /// `dl = |h_{j+1}| - |h_j| = s_j . (h_j + h_{j+1}) / (|h_j| + |h_{j+1}|)`,
+    /// `t_j - t_{j+1} = (h_j dl - s_j |h_j|) / (|h_j| |h_{j+1}|)`, and the exact identity
+    /// `(t_j - t_{j+1}) . (h_j + h_{j+1}) = -dl |t_j - t_{j+1}|^2 / 2` gives its tangential
+    /// part. The naive formula loses ~eps / h per node to rounding, a sizeable fraction of
+    /// the `O(h^4)` tangential defect at h = 2^-8.
     pub fn new(y: &Spectral, v: &[[f64; 2]], tau: f64) -> Self {
         let n = v.len();
         let hv = y.edges(n); // hv[j] = Y_j - Y_{j-1}

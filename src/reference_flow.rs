@@ -6,7 +6,9 @@
 //! - Space: Fourier collocation in `rho` on `N` points, the curve stored as the complex
 //!   Fourier coefficients of `z = x + i y`, truncated to `|k| <= N/3` after every
 //!   nonlinear product (the 2/3 rule; SPEC §4 pitfall: without it N = 256 blew up). All
-//!   derivatives are spectral.
+//!   derivatives are spectral. `N = 384` for the paper's cases: the flower's coefficients
+//!   decay like `e^{-0.25 |k|}` (`|c_81| ~ 6e-12` at `T`), so `|k| <= 128` reaches rounding;
+//!   the `3N/2` companion agreed to 5e-15.
 //! - `beta_0`: each right-hand side solves `(-d_ss + kappa^2) beta = f` by preconditioned
 //!   conjugate gradients in Fourier space (see [`V0`]), always from zero.
 //! - Time: classical RK4 ([`Rk4`]), generic over any [`Ode`] (a flat vector of complex
@@ -897,5 +899,65 @@ impl CheckedReference {
     /// The three runs: main first.
     pub fn runs_mut(&mut self) -> [&mut ReferenceFlow; 3] {
         [&mut self.main, &mut self.fine_space, &mut self.fine_time]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `y' = i y` on two components: RK4's error at `t = 1` falls by 2^4 when `dt` halves.
+    struct Rotation;
+    impl Ode for Rotation {
+        fn dim(&self) -> usize {
+            2
+        }
+        fn rhs(&mut self, _t: f64, y: &[C64], dy: &mut [C64]) -> Res<()> {
+            for (d, v) in dy.iter_mut().zip(y) {
+                *d = C64::new(0.0, 1.0) * v;
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn rk4_is_fourth_order() {
+        let err = |steps: usize| {
+            let mut y = vec![C64::new(1.0, 0.0), C64::new(0.0, 2.0)];
+            let mut rk = Rk4::default();
+            let dt = 1.0 / steps as f64;
+            for s in 0..steps {
+                rk.step(&mut Rotation, s as f64 * dt, &mut y, dt).unwrap();
+            }
+            let e = C64::new(1f64.cos(), 1f64.sin());
+            (y[0] - e)
+                .norm()
+                .max((y[1] - C64::new(0.0, 2.0) * e).norm())
+        };
+        let (a, b) = (err(20), err(40));
+        let order = (a / b).log2();
+        // The leading error term dt^4 / 120 dominates rounding by far at these steps.
+        assert!((order - 4.0).abs() < 0.1, "order {order}: {a:e} {b:e}");
+    }
+
+    #[test]
+    fn spectral_evaluation_agrees_with_the_fft_grid() {
+        let c = Spectral {
+            coeffs: (-3..=3)
+                .map(|k: i64| C64::new(0.1 * k as f64, 1.0 / (1.0 + (k * k) as f64)))
+                .collect(),
+        };
+        let grid = c.nodes(10);
+        let der = c.derivative_nodes(10, 1);
+        let edges = c.edges(10);
+        for j in 0..10 {
+            let (p, d) = c.eval(j as f64 / 10.0);
+            let (q, _) = c.eval((j as f64 - 1.0) / 10.0);
+            for i in 0..2 {
+                assert!((p[i] - grid[j][i]).abs() < 1e-14);
+                assert!((d[i] - der[j][i]).abs() < 1e-13);
+                assert!((p[i] - q[i] - edges[j][i]).abs() < 1e-14);
+            }
+        }
     }
 }
