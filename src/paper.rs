@@ -101,7 +101,8 @@ pub struct PaperConfig {
     pub t_end: f64,
     /// Fourier collocation points `N` of the reference (its companion uses `3N/2`).
     pub reference_modes: usize,
-    /// Largest RK4 step of the reference; `None`: `min(finest tau, 2^-15)`.
+    /// Largest RK4 step of the reference; `None`: `min(finest tau, 2^-15)`, halved (up to
+    /// twice) while the reference fails the convergence check.
     pub reference_max_dt: Option<f64>,
     /// The reference curve for the manifold distance is a polygon with this many times the
     /// BGN node count.
@@ -316,8 +317,38 @@ struct Finals {
     md_final: MdCandidate,
 }
 
-/// Runs the experiment.
+/// Runs the experiment. Without a fixed `reference_max_dt`, a reference that fails the
+/// convergence check is recomputed with half the step, up to twice (the literal defects
+/// difference the reference over one BGN step and are the first to need it).
 pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
+    let start = Instant::now();
+    let mut attempt = cfg.clone();
+    let mut retries = if cfg.reference_max_dt.is_some() { 0 } else { 2 };
+    loop {
+        match run_once(&attempt) {
+            Err(PaperError::ReferenceNotConverged { .. }) if retries > 0 => {
+                retries -= 1;
+                let dt = default_max_dt(&attempt);
+                attempt.reference_max_dt = Some(attempt.reference_max_dt.unwrap_or(dt) / 2.0);
+            }
+            other => {
+                return other.map(|mut r| {
+                    r.config.reference_max_dt = cfg.reference_max_dt;
+                    // Wall time of every attempt.
+                    r.wall_s = start.elapsed().as_secs_f64();
+                    r
+                });
+            }
+        }
+    }
+}
+
+/// The default reference step: every BGN step of every level is a multiple of it.
+fn default_max_dt(cfg: &PaperConfig) -> f64 {
+    (cfg.lambda * 4f64.powi(-(cfg.levels.1 as i32))).min(2f64.powi(-15))
+}
+
+fn run_once(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
     cfg.check()?;
     let start = Instant::now();
     let shape = cfg.case.shape();
@@ -348,9 +379,7 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
         });
     }
     let max_index = levels.iter().map(|l| l.steps * l.ratio).max().unwrap_or(0);
-    let max_dt = cfg
-        .reference_max_dt
-        .unwrap_or_else(|| tau_finest.min(2f64.powi(-15)));
+    let max_dt = cfg.reference_max_dt.unwrap_or_else(|| default_max_dt(cfg));
     let ref_lambda = cfg.reference_lambda.unwrap_or(cfg.lambda);
     let mut reference = CheckedReference::new(
         &shape,
@@ -669,10 +698,18 @@ fn measure_step(
 }
 
 impl PaperResult {
-    /// Rates of column `c` down the rows.
+    /// Rates of column `c` down the rows (`None` where a value is zero to rounding, see
+    /// [`rounding_floor`]: the rate of rounding noise means nothing).
     pub fn rates(&self, c: usize) -> Vec<Option<f64>> {
         let v: Vec<f64> = self.rows.iter().map(|r| r.values[c]).collect();
-        measures::rates(&v)
+        let mut rates = measures::rates(&v);
+        for (i, row) in self.rows.iter().enumerate() {
+            let noise = |r: &Row| r.values[c].abs() <= rounding_floor(r, c);
+            if noise(row) || (i > 0 && noise(&self.rows[i - 1])) {
+                rates[i] = None;
+            }
+        }
+        rates
     }
 
     /// The paper's table layout, then the extra columns and the reference's report.
