@@ -101,7 +101,8 @@ pub struct PaperConfig {
     pub t_end: f64,
     /// Fourier collocation points `N` of the reference (its companion uses `3N/2`).
     pub reference_modes: usize,
-    /// Largest RK4 step of the reference; `None`: `min(finest tau, 2^-15)`.
+    /// Largest RK4 step of the reference; `None`: `min(finest tau, 2^-15)`, halved (up to
+    /// twice) while the reference fails the convergence check.
     pub reference_max_dt: Option<f64>,
     /// The reference curve for the manifold distance is a polygon with this many times the
     /// BGN node count.
@@ -123,7 +124,7 @@ impl PaperConfig {
             // The circle stays a circle (modes 0 and 1): a small grid is exact.
             reference_modes: if case == Case::Circle { 48 } else { 384 },
             reference_max_dt: None,
-            md_oversample: 16,
+            md_oversample: 8,
         }
     }
 
@@ -195,7 +196,7 @@ pub enum PaperError {
 }
 
 /// The measured columns: name in CSV/JSON, name of its rate column, heading in the table.
-pub const COLUMNS: [(&str, &str, &str); 10] = [
+pub const COLUMNS: [(&str, &str, &str); 11] = [
     ("defect", "defect_rate", "defect"),
     (
         "tangential_defect",
@@ -218,6 +219,11 @@ pub const COLUMNS: [(&str, &str, &str); 10] = [
         "manifold distance",
     ),
     ("area_law_error", "area_law_rate", "area-law error"),
+    (
+        "manifold_distance_final",
+        "manifold_distance_final_rate",
+        "manifold dist. at T",
+    ),
 ];
 
 const DEFECT: usize = 0;
@@ -230,6 +236,7 @@ const DEFECT_LIT: usize = 6;
 const TAN_DEFECT_LIT: usize = 7;
 const MD: usize = 8;
 const AREA: usize = 9;
+const MD_FINAL: usize = 10;
 
 /// One level of the table.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -242,11 +249,11 @@ pub struct Row {
     /// `steps * tau` (`T` whenever `T / tau` is an integer).
     pub t_final: f64,
     /// The values of [`COLUMNS`], in order.
-    pub values: [f64; 10],
+    pub values: [f64; 11],
     /// Their estimated reference errors (the largest change when the reference's `N` is
     /// raised by half or its step halved; for the manifold distance also the change when
     /// the reference polygon is refined twice).
-    pub reference_error: [f64; 10],
+    pub reference_error: [f64; 11],
     /// Time of the largest manifold distance.
     pub manifold_distance_t: f64,
 }
@@ -271,6 +278,12 @@ pub struct PaperResult {
     pub reference: ReferenceReport,
     /// Wall time of the whole run (BGN, reference and measures).
     pub wall_s: f64,
+    /// Wall time of advancing the reference (three runs in parallel).
+    pub reference_s: f64,
+    /// Wall time of the measures (manifold distances, defects, errors).
+    pub measures_s: f64,
+    /// Wall time of BGN itself (the solver's run less the observer's work).
+    pub bgn_s: f64,
 }
 
 /// Per-level running state of the measurement.
@@ -283,25 +296,59 @@ struct Level {
     ratio: u64,
     /// The three reference snapshots at the previous step (for the literal defect).
     prev: Option<[Spectral; 3]>,
+    /// `Y(t) - Y(t_prev)` of the three runs, summed from RK4 increments.
+    since_prev: Option<[Spectral; 3]>,
     literal: [[f64; 2]; 3],
     /// Largest manifold distance of the scan (reference polygon `md_oversample` times finer).
     md: f64,
-    /// Largest bound on the manifold distance's change by the reference error.
-    md_err: f64,
     /// Steps whose scanned manifold distance is within [`MD_MARGIN`] of the running maximum:
-    /// `(d, t, X_h^m, Y(t_m))`, recomputed with finer reference polygons at the end.
-    md_candidates: Vec<(f64, f64, Vec<[f64; 2]>, Spectral)>,
+    /// `(d, t, X_h^m, Y(t_m), bound on the change of d by the reference error)`,
+    /// recomputed with finer reference polygons at the end.
+    md_candidates: Vec<MdCandidate>,
     finals: Option<Finals>,
 }
+
+type MdCandidate = (f64, f64, Vec<[f64; 2]>, Spectral, f64);
 
 struct Finals {
     norms: [ErrorNorms; 3],
     published: [(f64, f64); 3],
     area_law: f64,
+    md_final: MdCandidate,
 }
 
-/// Runs the experiment.
+/// Runs the experiment. Without a fixed `reference_max_dt`, a reference that fails the
+/// convergence check is recomputed with half the step, up to twice (the literal defects
+/// difference the reference over one BGN step and are the first to need it).
 pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
+    let start = Instant::now();
+    let mut attempt = cfg.clone();
+    let mut retries = if cfg.reference_max_dt.is_some() { 0 } else { 2 };
+    loop {
+        match run_once(&attempt) {
+            Err(PaperError::ReferenceNotConverged { .. }) if retries > 0 => {
+                retries -= 1;
+                let dt = default_max_dt(&attempt);
+                attempt.reference_max_dt = Some(attempt.reference_max_dt.unwrap_or(dt) / 2.0);
+            }
+            other => {
+                return other.map(|mut r| {
+                    r.config.reference_max_dt = cfg.reference_max_dt;
+                    // Wall time of every attempt.
+                    r.wall_s = start.elapsed().as_secs_f64();
+                    r
+                });
+            }
+        }
+    }
+}
+
+/// The default reference step: every BGN step of every level is a multiple of it.
+fn default_max_dt(cfg: &PaperConfig) -> f64 {
+    (cfg.lambda * 4f64.powi(-(cfg.levels.1 as i32))).min(2f64.powi(-15))
+}
+
+fn run_once(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
     cfg.check()?;
     let start = Instant::now();
     let shape = cfg.case.shape();
@@ -324,17 +371,15 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
             steps: p.steps,
             ratio: 1u64 << (2 * (hi - k)),
             prev: None,
+            since_prev: None,
             literal: [[0.0; 2]; 3],
             md: 0.0,
-            md_err: 0.0,
             md_candidates: Vec::new(),
             finals: None,
         });
     }
     let max_index = levels.iter().map(|l| l.steps * l.ratio).max().unwrap_or(0);
-    let max_dt = cfg
-        .reference_max_dt
-        .unwrap_or_else(|| tau_finest.min(2f64.powi(-15)));
+    let max_dt = cfg.reference_max_dt.unwrap_or_else(|| default_max_dt(cfg));
     let ref_lambda = cfg.reference_lambda.unwrap_or(cfg.lambda);
     let mut reference = CheckedReference::new(
         &shape,
@@ -367,11 +412,26 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
         measure_step(lv, 0, 0.0, ens.batch.curve(i), &snaps0, cfg);
     }
     let mut failure: Option<PaperError> = None;
+    let (mut reference_s, mut measures_s) = (0.0, 0.0);
     let report = solver.run_observed(&mut ens, &run_cfg, &mut |cp| {
         let index = (cp.t / tau_finest).round() as u64;
         let mut step = || -> Result<(), PaperError> {
+            let t0 = Instant::now();
             reference.advance_to(cp.t)?;
+            let t1 = Instant::now();
+            reference_s += (t1 - t0).as_secs_f64();
             let snaps = snapshots(&mut reference);
+            let incs = [
+                reference.main.take_increment(),
+                reference.fine_space.take_increment(),
+                reference.fine_time.take_increment(),
+            ];
+            for lv in levels.iter_mut() {
+                lv.since_prev = Some(match lv.since_prev.take() {
+                    None => incs.clone(),
+                    Some(a) => [0, 1, 2].map(|r| a[r].plus(&incs[r])),
+                });
+            }
             for (i, lv) in levels.iter_mut().enumerate() {
                 if !index.is_multiple_of(lv.ratio) {
                     continue;
@@ -404,13 +464,25 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
                         Residuals::new(&snaps[r], &v[r].nodes(lv.nodes), lv.tau).published()
                     });
                     let area_law = state.area - (state.area0 - 2.0 * PI * cp.t);
+                    let md_final = (
+                        measures::manifold_distance(x, &snaps[0], cfg.md_oversample),
+                        cp.t,
+                        x.to_vec(),
+                        snaps[0].clone(),
+                        snaps[0].length()
+                            * snaps[0]
+                                .sup_distance(&snaps[1])
+                                .max(snaps[0].sup_distance(&snaps[2])),
+                    );
                     lv.finals = Some(Finals {
                         norms,
                         published,
                         area_law,
+                        md_final,
                     });
                 }
             }
+            measures_s += t1.elapsed().as_secs_f64();
             Ok(())
         };
         match step() {
@@ -437,11 +509,13 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
         }
     }
 
+    let bgn_s = (report.wall.as_secs_f64() - reference_s - measures_s).max(0.0);
+    let t_final = Instant::now();
     let mut rows = Vec::new();
     for lv in &levels {
         let f = lv.finals.as_ref().expect("checked above");
-        let mut values = [0.0; 10];
-        let mut err = [0.0; 10];
+        let mut values = [0.0; 11];
+        let mut err = [0.0; 11];
         let spread = |vals: [f64; 3]| (vals[1] - vals[0]).abs().max((vals[2] - vals[0]).abs());
         let cols: [(usize, [f64; 3]); 8] = [
             (DEFECT, f.published.map(|p| p.0)),
@@ -459,9 +533,13 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
         }
         let (md, md_t, refine) = refine_manifold_distance(&lv.md_candidates, cfg.md_oversample);
         values[MD] = md;
-        err[MD] = lv.md_err + refine;
+        err[MD] = refine;
         values[AREA] = f.area_law.abs();
         err[AREA] = 0.0;
+        let (md_final, _, md_final_err) =
+            refine_manifold_distance(std::slice::from_ref(&f.md_final), cfg.md_oversample);
+        values[MD_FINAL] = md_final;
+        err[MD_FINAL] = md_final_err;
         let row = Row {
             level: lv.level,
             h: 1.0 / lv.nodes as f64,
@@ -475,6 +553,7 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
         };
         rows.push(row);
     }
+    measures_s += t_final.elapsed().as_secs_f64();
     let est = reference.estimate();
     let result = PaperResult {
         config: cfg.clone(),
@@ -494,6 +573,9 @@ pub fn run(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
             estimate: est,
         },
         wall_s: start.elapsed().as_secs_f64(),
+        reference_s,
+        measures_s,
+        bgn_s,
     };
     check_reference(&result)?;
     Ok(result)
@@ -525,20 +607,19 @@ pub fn check_reference(r: &PaperResult) -> Result<(), PaperError> {
 
 /// Relative margin below the running maximum within which a step stays a candidate for
 /// the maximum manifold distance: 10x the measured change of the scan's value when its
-/// reference polygon is refined (~1e-6 relative at 16x oversampling).
-const MD_MARGIN: f64 = 1e-5;
+/// reference polygon is refined (~1e-6 relative at 8x oversampling for J >= 64, 1e-5 at
+/// J = 16, measured on the flower and the ellipse).
+const MD_MARGIN: f64 = 1e-4;
 
 /// The maximum manifold distance over the candidates, each recomputed with reference
 /// polygons refined by doubling until two successive values agree to 1e-12 relative (or
-/// 1024x oversampling); returns `(max, its time, last change of the refinement)`. The
+/// 1024x oversampling); returns `(max, its time, error estimate)`, the estimate being the
+/// last change of the refinement plus the reference-error bound, worst over candidates. The
 /// offset reference polygon of [`measures::reference_polygon`] leaves only the pieces of
 /// lenses where the boundaries cross, which shrink ~8x per doubling.
-fn refine_manifold_distance(
-    candidates: &[(f64, f64, Vec<[f64; 2]>, Spectral)],
-    oversample: usize,
-) -> (f64, f64, f64) {
+fn refine_manifold_distance(candidates: &[MdCandidate], oversample: usize) -> (f64, f64, f64) {
     let mut best = (0.0, 0.0, 0.0);
-    for (scan, t, x, y) in candidates {
+    for (scan, t, x, y, bound) in candidates {
         let mut d = *scan;
         let mut change = f64::INFINITY;
         let mut factor = oversample;
@@ -551,10 +632,11 @@ fn refine_manifold_distance(
                 break;
             }
         }
+        let err = change + bound;
         if d > best.0 {
-            best = (d, *t, change.max(best.2));
+            best = (d, *t, err.max(best.2));
         } else {
-            best.2 = best.2.max(change);
+            best.2 = best.2.max(err);
         }
     }
     best
@@ -588,37 +670,46 @@ fn measure_step(
     cfg: &PaperConfig,
 ) {
     let md = measures::manifold_distance(x, &snaps[0], cfg.md_oversample);
-    // |d(X, Gamma_A) - d(X, Gamma_B)| <= |Omega_A Δ Omega_B| <= L max|Y_A - Y_B|.
-    let len = snaps[0].length();
-    let bound = len
-        * snaps[0]
-            .sup_distance(&snaps[1])
-            .max(snaps[0].sup_distance(&snaps[2]));
     if md >= lv.md * (1.0 - MD_MARGIN) {
+        // |d(X, Gamma_A) - d(X, Gamma_B)| <= |Omega_A Δ Omega_B| <= L max|Y_A - Y_B|.
+        let bound = snaps[0].length()
+            * snaps[0]
+                .sup_distance(&snaps[1])
+                .max(snaps[0].sup_distance(&snaps[2]));
         lv.md = lv.md.max(md);
         let keep = lv.md * (1.0 - MD_MARGIN);
         lv.md_candidates.retain(|c| c.0 >= keep);
-        lv.md_candidates.push((md, t, x.to_vec(), snaps[0].clone()));
+        lv.md_candidates
+            .push((md, t, x.to_vec(), snaps[0].clone(), bound));
     }
-    lv.md_err = lv.md_err.max(bound);
-    if let Some(prev) = &lv.prev
+    if let (Some(prev), Some(inc)) = (&lv.prev, &lv.since_prev)
         && m >= 1
     {
         for r in 0..3 {
-            let v = snaps[r].difference_quotient(&prev[r], lv.tau);
+            // (Y(t_m) - Y(t_{m-1})) / tau from the summed RK4 increments.
+            let v = inc[r].scaled(1.0 / lv.tau);
             let lit = Residuals::new(&prev[r], &v.nodes(lv.nodes), lv.tau).literal();
             lv.literal[r][0] = lv.literal[r][0].max(lit.0);
             lv.literal[r][1] = lv.literal[r][1].max(lit.1);
         }
     }
     lv.prev = Some(snaps.clone());
+    lv.since_prev = None;
 }
 
 impl PaperResult {
-    /// Rates of column `c` down the rows.
+    /// Rates of column `c` down the rows (`None` where a value is zero to rounding, see
+    /// [`rounding_floor`]: the rate of rounding noise means nothing).
     pub fn rates(&self, c: usize) -> Vec<Option<f64>> {
         let v: Vec<f64> = self.rows.iter().map(|r| r.values[c]).collect();
-        measures::rates(&v)
+        let mut rates = measures::rates(&v);
+        for (i, row) in self.rows.iter().enumerate() {
+            let noise = |r: &Row| r.values[c].abs() <= rounding_floor(r, c);
+            if noise(row) || (i > 0 && noise(&self.rows[i - 1])) {
+                rates[i] = None;
+            }
+        }
+        rates
     }
 
     /// The paper's table layout, then the extra columns and the reference's report.
@@ -660,13 +751,14 @@ impl PaperResult {
         s.push('\n');
         block(&mut s, &[L2P, H1P, DEFECT_LIT, TAN_DEFECT_LIT]);
         s.push('\n');
-        block(&mut s, &[MD, AREA]);
+        block(&mut s, &[MD, MD_FINAL, AREA]);
         let r = &self.reference;
         let worst = self
             .rows
             .iter()
             .flat_map(|row| {
-                (0..AREA)
+                (0..COLUMNS.len())
+                    .filter(|&c| c != AREA)
                     .filter(|&c| row.values[c].abs() > rounding_floor(row, c))
                     .map(move |c| row.reference_error[c] / row.values[c].abs())
             })
@@ -675,7 +767,8 @@ impl PaperResult {
             s,
             "\nreference Y^[0]: N = {} (check 3N/2), RK4 step {:.3e} (check half), {} steps, \
              <= {} CG iterations; max |Y_N - Y_3N/2| = {:.1e}, max |Y_dt - Y_dt/2| = {:.1e}; \
-             largest reference error / value over the table = {:.1e}; wall {:.1} s",
+             largest reference error / value over the table = {:.1e}\nwall {:.1} s (reference \
+             {:.1} s, measures {:.1} s, BGN {:.1} s)",
             r.modes,
             r.max_dt,
             r.steps,
@@ -683,7 +776,10 @@ impl PaperResult {
             r.estimate.space,
             r.estimate.time,
             worst,
-            self.wall_s
+            self.wall_s,
+            self.reference_s,
+            self.measures_s,
+            self.bgn_s
         );
         let off: Vec<String> = self
             .rows
@@ -764,6 +860,9 @@ impl PaperResult {
             "device": self.device,
             "reference": self.reference,
             "wall_s": self.wall_s,
+            "reference_s": self.reference_s,
+            "measures_s": self.measures_s,
+            "bgn_s": self.bgn_s,
             "rows": rows,
         })
     }

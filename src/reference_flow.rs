@@ -6,7 +6,9 @@
 //! - Space: Fourier collocation in `rho` on `N` points, the curve stored as the complex
 //!   Fourier coefficients of `z = x + i y`, truncated to `|k| <= N/3` after every
 //!   nonlinear product (the 2/3 rule; SPEC §4 pitfall: without it N = 256 blew up). All
-//!   derivatives are spectral.
+//!   derivatives are spectral. `N = 384` for the paper's cases: the flower's coefficients
+//!   decay like `e^{-0.25 |k|}` (`|c_81| ~ 6e-12` at `T`), so `|k| <= 128` reaches rounding;
+//!   the `3N/2` companion agreed to 5e-15.
 //! - `beta_0`: each right-hand side solves `(-d_ss + kappa^2) beta = f` by preconditioned
 //!   conjugate gradients in Fourier space (see [`V0`]), always from zero.
 //! - Time: classical RK4 ([`Rk4`]), generic over any [`Ode`] (a flat vector of complex
@@ -85,6 +87,9 @@ pub struct Rk4 {
     tmp: Vec<C64>,
     /// Kahan compensation of `y` (the part of the increments lost to rounding).
     carry: Vec<C64>,
+    /// The increment `dt/6 (k1 + 2 k2 + 2 k3 + k4)` of the last step, accurate to eps
+    /// relative to itself (unlike a difference of two states, which loses eps |y|).
+    pub last_increment: Vec<C64>,
 }
 
 impl Rk4 {
@@ -96,6 +101,7 @@ impl Rk4 {
         }
         self.tmp.resize(n, C64::default());
         self.carry.resize(n, C64::default());
+        self.last_increment.resize(n, C64::default());
         let [k1, k2, k3, k4] = &mut self.k;
         ode.rhs(t, y, k1)?;
         for i in 0..n {
@@ -111,7 +117,9 @@ impl Rk4 {
         }
         ode.rhs(t + dt, &self.tmp, k4)?;
         for i in 0..n {
-            let inc = (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (dt / 6.0) - self.carry[i];
+            let step = (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (dt / 6.0);
+            self.last_increment[i] = step;
+            let inc = step - self.carry[i];
             let sum = y[i] + inc;
             self.carry[i] = (sum - y[i]) - inc;
             y[i] = sum;
@@ -191,7 +199,7 @@ impl Spectral {
             let k = i as i64 - kmax as i64;
             buf[k.rem_euclid(p as i64) as usize] += c * mult(k);
         }
-        FftPlanner::new().plan_fft_inverse(p).process(&mut buf);
+        inverse_plan(p).process(&mut buf);
         buf.into_iter().step_by(refine).collect()
     }
 
@@ -254,6 +262,21 @@ impl Spectral {
         }
     }
 
+    /// `self + other`, coefficient-wise (same or different band).
+    pub fn plus(&self, other: &Spectral) -> Spectral {
+        let k = self.kmax().max(other.kmax()) as i64;
+        Spectral {
+            coeffs: (-k..=k).map(|k| self.coeff(k) + other.coeff(k)).collect(),
+        }
+    }
+
+    /// `self * a`, coefficient-wise.
+    pub fn scaled(&self, a: f64) -> Spectral {
+        Spectral {
+            coeffs: self.coeffs.iter().map(|c| c * a).collect(),
+        }
+    }
+
     /// Coefficient-wise `(self - earlier) / dt`: the difference quotient of two snapshots.
     pub fn difference_quotient(&self, earlier: &Spectral, dt: f64) -> Spectral {
         let k = self.kmax().max(earlier.kmax()) as i64;
@@ -270,6 +293,17 @@ impl Spectral {
         let d = self.derivative_nodes(m, 1);
         d.iter().map(|p| p[0].hypot(p[1])).sum::<f64>() / m as f64
     }
+}
+
+thread_local! {
+    /// One planner per thread: rustfft caches its plans, and evaluations of snapshots
+    /// happen thousands of times per run at a handful of sizes.
+    static PLANNER: std::cell::RefCell<FftPlanner<f64>> =
+        std::cell::RefCell::new(FftPlanner::new());
+}
+
+fn inverse_plan(n: usize) -> Arc<dyn Fft<f64>> {
+    PLANNER.with(|p| p.borrow_mut().plan_fft_inverse(n))
 }
 
 fn to_points(v: &[C64]) -> Vec<[f64; 2]> {
@@ -608,6 +642,8 @@ pub struct ReferenceFlow {
     zhat: Vec<C64>,
     t: f64,
     steps: u64,
+    /// Sum of the RK4 increments since the last [`ReferenceFlow::take_increment`].
+    increment: Vec<C64>,
 }
 
 impl ReferenceFlow {
@@ -664,6 +700,7 @@ impl ReferenceFlow {
             cfg,
             rhs,
             rk: Rk4::default(),
+            increment: vec![C64::default(); n],
             zhat,
             t: 0.0,
             steps: 0,
@@ -706,6 +743,9 @@ impl ReferenceFlow {
         for s in 0..steps {
             let ts = self.t + s as f64 * dt;
             self.rk.step(&mut self.rhs, ts, &mut self.zhat, dt)?;
+            for (acc, inc) in self.increment.iter_mut().zip(&self.rk.last_increment) {
+                *acc += inc;
+            }
         }
         self.steps += steps;
         self.t = t;
@@ -725,6 +765,17 @@ impl ReferenceFlow {
     /// `Y` at the current time.
     pub fn curve(&self) -> Spectral {
         Spectral::from_fft_layout(&self.zhat, self.rhs.kmax)
+    }
+
+    /// `Y(t) - Y(t_0)` since the previous call (or the start), as the sum of the RK4
+    /// increments: the difference quotient `(Y(t + tau) - Y(t)) / tau` of the literal
+    /// defect then keeps full relative accuracy instead of losing `eps |Y| / tau`.
+    pub fn take_increment(&mut self) -> Spectral {
+        let s = Spectral::from_fft_layout(&self.increment, self.rhs.kmax);
+        for c in self.increment.iter_mut() {
+            *c = C64::default();
+        }
+        s
     }
 
     /// `Y_t = V_0[Y]` at the current time.
@@ -848,5 +899,65 @@ impl CheckedReference {
     /// The three runs: main first.
     pub fn runs_mut(&mut self) -> [&mut ReferenceFlow; 3] {
         [&mut self.main, &mut self.fine_space, &mut self.fine_time]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `y' = i y` on two components: RK4's error at `t = 1` falls by 2^4 when `dt` halves.
+    struct Rotation;
+    impl Ode for Rotation {
+        fn dim(&self) -> usize {
+            2
+        }
+        fn rhs(&mut self, _t: f64, y: &[C64], dy: &mut [C64]) -> Res<()> {
+            for (d, v) in dy.iter_mut().zip(y) {
+                *d = C64::new(0.0, 1.0) * v;
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn rk4_is_fourth_order() {
+        let err = |steps: usize| {
+            let mut y = vec![C64::new(1.0, 0.0), C64::new(0.0, 2.0)];
+            let mut rk = Rk4::default();
+            let dt = 1.0 / steps as f64;
+            for s in 0..steps {
+                rk.step(&mut Rotation, s as f64 * dt, &mut y, dt).unwrap();
+            }
+            let e = C64::new(1f64.cos(), 1f64.sin());
+            (y[0] - e)
+                .norm()
+                .max((y[1] - C64::new(0.0, 2.0) * e).norm())
+        };
+        let (a, b) = (err(20), err(40));
+        let order = (a / b).log2();
+        // The leading error term dt^4 / 120 dominates rounding by far at these steps.
+        assert!((order - 4.0).abs() < 0.1, "order {order}: {a:e} {b:e}");
+    }
+
+    #[test]
+    fn spectral_evaluation_agrees_with_the_fft_grid() {
+        let c = Spectral {
+            coeffs: (-3..=3)
+                .map(|k: i64| C64::new(0.1 * k as f64, 1.0 / (1.0 + (k * k) as f64)))
+                .collect(),
+        };
+        let grid = c.nodes(10);
+        let der = c.derivative_nodes(10, 1);
+        let edges = c.edges(10);
+        for j in 0..10 {
+            let (p, d) = c.eval(j as f64 / 10.0);
+            let (q, _) = c.eval((j as f64 - 1.0) / 10.0);
+            for i in 0..2 {
+                assert!((p[i] - grid[j][i]).abs() < 1e-14);
+                assert!((d[i] - der[j][i]).abs() < 1e-13);
+                assert!((p[i] - q[i] - edges[j][i]).abs() < 1e-14);
+            }
+        }
     }
 }
