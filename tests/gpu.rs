@@ -1038,3 +1038,90 @@ fn f32_effect_on_the_l2_column() {
         );
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// Error messages of the context, checked in a child process (the shared context of this
+// process is already made; the backend is chosen by WGPU_BACKEND at creation).
+
+fn child(test: &str, backend: &str) -> String {
+    let exe = std::env::current_exe().unwrap();
+    let out = std::process::Command::new(exe)
+        .args([
+            "--ignored",
+            "--exact",
+            test,
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env("WGPU_BACKEND", backend)
+        .env_remove("WGPU_ADAPTER_NAME")
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "child {test} failed:\n{text}");
+    text
+}
+
+/// No adapter at all (Metal does not exist on Linux): the error says how to get one.
+#[cfg(target_os = "linux")]
+#[test]
+fn no_adapter_error_says_how_to_get_one() {
+    let text = child("child_no_adapter", "metal");
+    assert!(text.contains("CHILD_OK"), "{text}");
+}
+
+#[test]
+#[ignore]
+fn child_no_adapter() {
+    let err = GpuContext::from_env()
+        .err()
+        .expect("no Metal adapter on Linux");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("mesa-vulkan-drivers") && msg.contains("--backend cpu"),
+        "{msg}"
+    );
+    println!("CHILD_OK {msg}");
+}
+
+/// f64 on an adapter without SHADER_F64 (lavapipe through GL has none): the error names
+/// the adapter. Where GL finds no adapter, or one with f64, there is nothing to check
+/// and the test says so.
+#[test]
+fn f64_without_shader_f64_names_the_adapter() {
+    if context(false).is_none() {
+        return;
+    }
+    let text = child("child_f64_missing", "gl");
+    assert!(text.contains("CHILD_"), "{text}");
+    for line in text.lines().filter(|l| l.contains("CHILD_")) {
+        eprintln!("{line}");
+    }
+}
+
+#[test]
+#[ignore]
+fn child_f64_missing() {
+    match GpuContext::from_env() {
+        Err(e) => println!("CHILD_NOTHING_TO_CHECK no GL adapter: {e}"),
+        Ok(ctx) if ctx.has_f64 => {
+            println!(
+                "CHILD_NOTHING_TO_CHECK GL adapter {} has f64",
+                ctx.adapter_name()
+            )
+        }
+        Ok(ctx) => {
+            let name = ctx.info.name.clone();
+            let err = GpuEngine::<f64>::with_context(Arc::new(ctx))
+                .err()
+                .expect("f64 without SHADER_F64 must fail");
+            let msg = err.to_string();
+            assert!(msg.contains(&name) && msg.contains("f64"), "{msg}");
+            println!("CHILD_OK {msg}");
+        }
+    }
+}

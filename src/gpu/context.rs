@@ -168,7 +168,7 @@ impl GpuContext {
     pub fn check_variant(&self, variant: Variant) -> Result<()> {
         if variant.needs_f64() && !self.has_f64 {
             return Err(Error::Unsupported(format!(
-                "{variant} needs f64, but the GPU adapter {} has no SHADER_F64 + SHADER_INT64; \
+                "{variant} was requested, but the GPU adapter {} has no SHADER_F64 + SHADER_INT64; \
                  use --precision f32, another adapter (WGPU_ADAPTER_NAME), or --backend cpu",
                 self.adapter_name()
             )));
