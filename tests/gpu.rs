@@ -306,11 +306,24 @@ fn kernels_match_cpu_ports_f64_on_a_random_ragged_batch() {
             worst_update = worst_update.max(e);
             assert!(e <= tol, "curve {i}: {what} {g} vs {c} ({e:e} > {tol:e})");
         }
-        // kappa_j = -(d.w)/(tau l): a 2-term dot product and a division on the same data.
-        let e = (s.max_curvature - cd.max_curvature).abs() / cd.max_curvature;
+        // kappa_j = -(d.w)/(tau l) on the same d and old x: each kappa_j is within a few
+        // eps of |d_j| |w_j| / (tau l_j) (the dot product may cancel; the rounding of the
+        // 2-term dot, the edge lengths and the division are bounded by that scale), so the
+        // maxima differ by at most 8 eps times the largest such scale.
+        let x_old = batch.curve(i);
+        let kappa_scale = (0..n)
+            .map(|j| {
+                let (p, h, q) = (x_old[(j + n - 1) % n], x_old[j], x_old[(j + 1) % n]);
+                let w = 0.5 * (q[0] - p[0]).hypot(q[1] - p[1]);
+                let l = 0.5 * ((h[0] - p[0]).hypot(h[1] - p[1]) + (q[0] - h[0]).hypot(q[1] - h[1]));
+                gd[j][0].hypot(gd[j][1]) * w / (tau * l)
+            })
+            .fold(0.0, f64::max);
+        let e = (s.max_curvature - cd.max_curvature).abs() / kappa_scale;
+        worst_update = worst_update.max(e);
         assert!(
-            e <= 1e3 * eps,
-            "curve {i}: max_curvature {} vs {}",
+            e <= 8.0 * eps,
+            "curve {i}: max_curvature {} vs {} ({e:e} of the scale)",
             s.max_curvature,
             cd.max_curvature
         );
@@ -369,8 +382,10 @@ fn fused_step_kernel_matches_cpu_port_f64() {
             "curve {i} (J={n}): increment differs by {e:e} > {bound:e}"
         );
         let s = &states[i];
-        // The diagnostics of the new polygon inherit the increment's error (bounded above,
-        // <= 1e-13 for these systems) plus n eps of summation: 1e-12 relative.
+        // The two new polygons differ by the increments' difference (cond * 4 J eps
+        // relative to |d|, <= 1e-13 here: the solve test above) plus the rounding of
+        // x + d; area, length, extreme edges and max |kappa| are sums of J terms on them:
+        // J eps = 2.3e-13 at J = 1024, so 1e-12 relative with a factor 4.
         let tol = 1e-12;
         for (what, g, c) in [
             ("area", s.area, cd.area),
