@@ -201,6 +201,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     var d_next = real2(zero);
     var a_next = zero;
     var acc = Measure(zero, zero, zero, real_infinity(), zero);
+    // Old X_j, read as X_{j-1} in the iteration before (the CPU port reads x[j]).
+    var here_carry = x_last_old;
     for (var k = 1u; k < n; k++) {
         let j = n - k;
         let p = sinv[o + j];
@@ -211,8 +213,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
             u = real2(u.x + a_next * d_next.x, u.y + a_next * d_next.y);
         }
         let dj = sym_mul(p, u);
-        let here_old = x[o + j];
+        let here_old = here_carry;
         let prev_old = x[o + j - 1u];
+        here_carry = prev_old;
         let len_here = edge_length(prev_old, here_old);
         let new_here = here_old + pos2(dj);
         measure_node(&acc, prev_old, old_next, len_here, len_next, dj, new_here, new_next, tau);
