@@ -306,11 +306,24 @@ fn kernels_match_cpu_ports_f64_on_a_random_ragged_batch() {
             worst_update = worst_update.max(e);
             assert!(e <= tol, "curve {i}: {what} {g} vs {c} ({e:e} > {tol:e})");
         }
-        // kappa_j = -(d.w)/(tau l): a 2-term dot product and a division on the same data.
-        let e = (s.max_curvature - cd.max_curvature).abs() / cd.max_curvature;
+        // kappa_j = -(d.w)/(tau l) on the same d and old x: each kappa_j is within a few
+        // eps of |d_j| |w_j| / (tau l_j) (the dot product may cancel; the rounding of the
+        // 2-term dot, the edge lengths and the division are bounded by that scale), so the
+        // maxima differ by at most 8 eps times the largest such scale.
+        let x_old = batch.curve(i);
+        let kappa_scale = (0..n)
+            .map(|j| {
+                let (p, h, q) = (x_old[(j + n - 1) % n], x_old[j], x_old[(j + 1) % n]);
+                let w = 0.5 * (q[0] - p[0]).hypot(q[1] - p[1]);
+                let l = 0.5 * ((h[0] - p[0]).hypot(h[1] - p[1]) + (q[0] - h[0]).hypot(q[1] - h[1]));
+                gd[j][0].hypot(gd[j][1]) * w / (tau * l)
+            })
+            .fold(0.0, f64::max);
+        let e = (s.max_curvature - cd.max_curvature).abs() / kappa_scale;
+        worst_update = worst_update.max(e);
         assert!(
-            e <= 1e3 * eps,
-            "curve {i}: max_curvature {} vs {}",
+            e <= 8.0 * eps,
+            "curve {i}: max_curvature {} vs {} ({e:e} of the scale)",
             s.max_curvature,
             cd.max_curvature
         );
@@ -369,8 +382,10 @@ fn fused_step_kernel_matches_cpu_port_f64() {
             "curve {i} (J={n}): increment differs by {e:e} > {bound:e}"
         );
         let s = &states[i];
-        // The diagnostics of the new polygon inherit the increment's error (bounded above,
-        // <= 1e-13 for these systems) plus n eps of summation: 1e-12 relative.
+        // The two new polygons differ by the increments' difference (cond * 4 J eps
+        // relative to |d|, <= 1e-13 here: the solve test above) plus the rounding of
+        // x + d; area, length, extreme edges and max |kappa| are sums of J terms on them:
+        // J eps = 2.3e-13 at J = 1024, so 1e-12 relative with a factor 4.
         let tol = 1e-12;
         for (what, g, c) in [
             ("area", s.area, cd.area),
@@ -1036,5 +1051,92 @@ fn f32_effect_on_the_l2_column() {
             (d32 - d64) / d64,
             (dm - d64) / d64
         );
+    }
+}
+
+// ---------------------------------------------------------------------------------------
+// Error messages of the context, checked in a child process (the shared context of this
+// process is already made; the backend is chosen by WGPU_BACKEND at creation).
+
+fn child(test: &str, backend: &str) -> String {
+    let exe = std::env::current_exe().unwrap();
+    let out = std::process::Command::new(exe)
+        .args([
+            "--ignored",
+            "--exact",
+            test,
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env("WGPU_BACKEND", backend)
+        .env_remove("WGPU_ADAPTER_NAME")
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(out.status.success(), "child {test} failed:\n{text}");
+    text
+}
+
+/// No adapter at all (Metal does not exist on Linux): the error says how to get one.
+#[cfg(target_os = "linux")]
+#[test]
+fn no_adapter_error_says_how_to_get_one() {
+    let text = child("child_no_adapter", "metal");
+    assert!(text.contains("CHILD_OK"), "{text}");
+}
+
+#[test]
+#[ignore]
+fn child_no_adapter() {
+    let err = GpuContext::from_env()
+        .err()
+        .expect("no Metal adapter on Linux");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("mesa-vulkan-drivers") && msg.contains("--backend cpu"),
+        "{msg}"
+    );
+    println!("CHILD_OK {msg}");
+}
+
+/// f64 on an adapter without SHADER_F64 (lavapipe through GL has none): the error names
+/// the adapter. Where GL finds no adapter, or one with f64, there is nothing to check
+/// and the test says so.
+#[test]
+fn f64_without_shader_f64_names_the_adapter() {
+    if context(false).is_none() {
+        return;
+    }
+    let text = child("child_f64_missing", "gl");
+    assert!(text.contains("CHILD_"), "{text}");
+    for line in text.lines().filter(|l| l.contains("CHILD_")) {
+        eprintln!("{line}");
+    }
+}
+
+#[test]
+#[ignore]
+fn child_f64_missing() {
+    match GpuContext::from_env() {
+        Err(e) => println!("CHILD_NOTHING_TO_CHECK no GL adapter: {e}"),
+        Ok(ctx) if ctx.has_f64 => {
+            println!(
+                "CHILD_NOTHING_TO_CHECK GL adapter {} has f64",
+                ctx.adapter_name()
+            )
+        }
+        Ok(ctx) => {
+            let name = ctx.info.name.clone();
+            let err = GpuEngine::<f64>::with_context(Arc::new(ctx))
+                .err()
+                .expect("f64 without SHADER_F64 must fail");
+            let msg = err.to_string();
+            assert!(msg.contains(&name) && msg.contains("f64"), "{msg}");
+            println!("CHILD_OK {msg}");
+        }
     }
 }
