@@ -14,6 +14,7 @@
 //!
 //! Nothing is cached: each call computes its reference from scratch.
 
+use crate::plots::{ConvergenceSeries, convergence_svg};
 use std::f64::consts::PI;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -869,98 +870,24 @@ impl PaperResult {
 
     /// An SVG log–log plot of every column against `h`, with reference slopes 1, 2, 4.
     pub fn plot_svg(&self, path: &Path) -> Result<(), PaperError> {
-        use plotters::prelude::*;
-        let err = |e: &dyn std::fmt::Display| PaperError::Output {
-            path: path.display().to_string(),
-            reason: e.to_string(),
-        };
-        let hs: Vec<f64> = self.rows.iter().map(|r| r.h).collect();
-        let (hmin, hmax) = (
-            hs.iter().copied().fold(f64::INFINITY, f64::min),
-            hs.iter().copied().fold(0.0, f64::max),
-        );
-        let all: Vec<f64> = self
-            .rows
+        let series: Vec<ConvergenceSeries> = COLUMNS
             .iter()
-            .flat_map(|r| r.values.iter().copied())
-            .filter(|v| *v > 0.0 && v.is_finite())
+            .enumerate()
+            .map(|(c, (_, _, label))| ConvergenceSeries {
+                label: label.to_string(),
+                points: self.rows.iter().map(|r| (r.h, r.values[c])).collect(),
+            })
             .collect();
-        let vmin = all.iter().copied().fold(f64::INFINITY, f64::min);
-        let vmax = all.iter().copied().fold(0.0, f64::max);
-        if all.is_empty() || hs.len() < 2 {
-            return Err(err(&"need two levels and positive values to plot"));
-        }
-        let root = SVGBackend::new(path, (1000, 750)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(&e))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!(
-                    "BGN vs Y^[0]: {} (tau = {} h^2, {} {})",
-                    self.config.case.name(),
-                    self.config.lambda,
-                    self.config.backend,
-                    self.config.precision
-                ),
-                ("sans-serif", 22),
-            )
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(80)
-            .build_cartesian_2d(
-                (hmin / 1.3..hmax * 1.3).log_scale(),
-                (vmin / 3.0..vmax * 3.0).log_scale(),
-            )
-            .map_err(|e| err(&e))?;
-        chart
-            .configure_mesh()
-            .x_desc("h")
-            .y_desc("value")
-            .y_label_formatter(&|v| format!("{v:.0e}"))
-            .x_label_formatter(&|v| format!("{v:.3}"))
-            .draw()
-            .map_err(|e| err(&e))?;
-        for (c, (_, _, label)) in COLUMNS.iter().enumerate() {
-            let color = Palette99::pick(c).to_rgba();
-            let pts: Vec<(f64, f64)> = self
-                .rows
-                .iter()
-                .filter(|r| r.values[c] > 0.0)
-                .map(|r| (r.h, r.values[c]))
-                .collect();
-            chart
-                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
-                .map_err(|e| err(&e))?
-                .label(*label)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-            chart
-                .draw_series(pts.iter().map(|p| Circle::new(*p, 3, color.filled())))
-                .map_err(|e| err(&e))?;
-        }
-        // Reference slopes through the geometric middle of the value range at h_max.
-        let mid = (vmin * vmax).sqrt();
-        for (p, style) in [(1, 0.3), (2, 0.5), (4, 0.7)] {
-            let pts: Vec<(f64, f64)> = hs
-                .iter()
-                .map(|h| (*h, mid * (h / hmax).powi(p)))
-                .filter(|(_, v)| *v >= vmin / 3.0)
-                .collect();
-            let grey = RGBColor(0, 0, 0).mix(style);
-            chart
-                .draw_series(LineSeries::new(pts, grey.stroke_width(1)))
-                .map_err(|e| err(&e))?
-                .label(format!("slope {p}"))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey));
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| err(&e))?;
-        root.present().map_err(|e| err(&e))?;
-        Ok(())
+        let title = format!(
+            "BGN vs Y^[0]: {} (tau = {} h^2, {} {})",
+            self.config.case.name(),
+            self.config.lambda,
+            self.config.backend,
+            self.config.precision
+        );
+        convergence_svg(path, &title, &series, &[1, 2, 4]).map_err(|reason| PaperError::Output {
+            path: path.display().to_string(),
+            reason,
+        })
     }
 }

@@ -844,11 +844,9 @@ impl Y2Result {
     /// An SVG log-log plot of the `Y^[2]` and `Y^[0]` defects and superconvergence errors
     /// against `h`, with reference slopes 2, 4, 6.
     pub fn plot_svg(&self, path: &std::path::Path) -> Result<(), FlowError> {
-        use plotters::prelude::*;
-        let err =
-            |e: &dyn std::fmt::Display| FlowError::Config(format!("plot {}: {e}", path.display()));
+        use crate::plots::{ConvergenceSeries, convergence_svg};
         type Pick = fn(&Y2Row) -> f64;
-        let series: [(&str, Pick); 6] = [
+        let picks: [(&str, Pick); 6] = [
             ("Y2 defect", |r| r.defect),
             ("Y2 tangential defect", |r| r.tangential_defect),
             ("Y2 ||X - I_h Y||_1h", |r| r.superconvergence_error),
@@ -856,84 +854,14 @@ impl Y2Result {
             ("Y0 tangential defect", |r| r.y0_tangential_defect),
             ("Y0 ||X - I_h Y||_1h", |r| r.y0_superconvergence_error),
         ];
-        let hs: Vec<f64> = self.rows.iter().map(|r| r.h).collect();
-        if hs.len() < 2 {
-            return Err(err(&"need two levels to plot"));
-        }
-        let hmin = hs.iter().copied().fold(f64::INFINITY, f64::min);
-        let hmax = hs.iter().copied().fold(0.0, f64::max);
-        let all: Vec<f64> = self
-            .rows
+        let series: Vec<ConvergenceSeries> = picks
             .iter()
-            .flat_map(|r| series.iter().map(move |(_, f)| f(r)))
-            .filter(|v| *v > 0.0 && v.is_finite())
+            .map(|(label, f)| ConvergenceSeries {
+                label: label.to_string(),
+                points: self.rows.iter().map(|r| (r.h, f(r))).collect(),
+            })
             .collect();
-        let vmin = all.iter().copied().fold(f64::INFINITY, f64::min);
-        let vmax = all.iter().copied().fold(0.0, f64::max);
-        let root = SVGBackend::new(path, (1000, 750)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| err(&e))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(
-                format!("BGN vs Y^[2] and Y^[0]: {} (tau = h^2)", self.config.case),
-                ("sans-serif", 22),
-            )
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(80)
-            .build_cartesian_2d(
-                (hmin / 1.3..hmax * 1.3).log_scale(),
-                (vmin / 3.0..vmax * 3.0).log_scale(),
-            )
-            .map_err(|e| err(&e))?;
-        chart
-            .configure_mesh()
-            .x_desc("h")
-            .y_desc("value")
-            .y_label_formatter(&|v| format!("{v:.0e}"))
-            .x_label_formatter(&|v| format!("{v:.3}"))
-            .draw()
-            .map_err(|e| err(&e))?;
-        for (c, (label, f)) in series.iter().enumerate() {
-            let color = Palette99::pick(c).to_rgba();
-            let pts: Vec<(f64, f64)> = self
-                .rows
-                .iter()
-                .filter(|r| f(r) > 0.0)
-                .map(|r| (r.h, f(r)))
-                .collect();
-            chart
-                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
-                .map_err(|e| err(&e))?
-                .label(*label)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
-            chart
-                .draw_series(pts.iter().map(|p| Circle::new(*p, 3, color.filled())))
-                .map_err(|e| err(&e))?;
-        }
-        let mid = (vmin * vmax).sqrt();
-        for (p, style) in [(2, 0.3), (4, 0.5), (6, 0.7)] {
-            let pts: Vec<(f64, f64)> = hs
-                .iter()
-                .map(|h| (*h, mid * (h / hmax).powi(p)))
-                .filter(|(_, v)| *v >= vmin / 3.0)
-                .collect();
-            let grey = RGBColor(0, 0, 0).mix(style);
-            chart
-                .draw_series(LineSeries::new(pts, grey.stroke_width(1)))
-                .map_err(|e| err(&e))?
-                .label(format!("slope {p}"))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey));
-        }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(|e| err(&e))?;
-        root.present().map_err(|e| err(&e))?;
-        Ok(())
+        let title = format!("BGN vs Y^[2] and Y^[0]: {} (tau = h^2)", self.config.case);
+        convergence_svg(path, &title, &series, &[2, 4, 6]).map_err(FlowError::Config)
     }
 }
