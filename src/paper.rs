@@ -99,6 +99,9 @@ pub struct PaperConfig {
     pub levels: (u32, u32),
     pub backend: Backend,
     pub precision: Precision,
+    /// Precision of BGN's stored positions; `None`: the same as `precision`
+    /// (`Solver::with_positions`).
+    pub positions: Option<Precision>,
     pub t_end: f64,
     /// Fourier collocation points `N` of the reference (its companion uses `3N/2`).
     pub reference_modes: usize,
@@ -121,6 +124,7 @@ impl PaperConfig {
             levels: (4, 8),
             backend: Backend::Cpu,
             precision: Precision::F64,
+            positions: None,
             t_end: PAPER_T,
             // The circle stays a circle (modes 0 and 1): a small grid is exact.
             reference_modes: if case == Case::Circle { 48 } else { 384 },
@@ -400,7 +404,11 @@ fn run_once(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
     }
 
     let mut ens = Ensemble::new(batch, params)?;
-    let mut solver = Solver::new(cfg.backend, cfg.precision)?;
+    let mut solver = Solver::with_positions(
+        cfg.backend,
+        cfg.precision,
+        cfg.positions.unwrap_or(cfg.precision),
+    )?;
     let run_cfg = RunConfig {
         output_times: (1..=max_index).map(|i| i as f64 * tau_finest).collect(),
         positions_at_outputs: true,
@@ -719,12 +727,16 @@ impl PaperResult {
         let c = &self.config;
         let _ = writeln!(
             s,
-            "{} at T = {} with tau = {} h^2 (BGN: {} {}, {}; reference lambda = {})",
+            "{} at T = {} with tau = {} h^2 (BGN: {} {}{}, {}; reference lambda = {})",
             c.case.name(),
             c.t_end,
             c.lambda,
             c.backend,
             c.precision,
+            match c.positions {
+                Some(p) if p != c.precision => format!(" with {p} positions"),
+                _ => String::new(),
+            },
             self.device,
             self.reference.lambda
         );

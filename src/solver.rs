@@ -323,6 +323,7 @@ pub trait Engine {
 pub struct Solver {
     backend: Backend,
     precision: Precision,
+    positions: Precision,
     engine: Box<dyn Engine>,
 }
 
@@ -343,8 +344,48 @@ impl Solver {
         Ok(Solver {
             backend,
             precision,
+            positions: precision,
             engine,
         })
+    }
+
+    /// Arithmetic in `precision`, node positions stored and accumulated in `positions`.
+    ///
+    /// f32 arithmetic with f64 positions keeps the paper's finest L2 entry to three digits
+    /// where plain f32 moves it by a few percent (the increment is solved in f32, the
+    /// position update `X += d` and the edges are formed in f64; README, GPU backend). It
+    /// exists on the GPU backend, which is where f32 pays; the CPU backends run f64 directly.
+    pub fn with_positions(
+        backend: Backend,
+        precision: Precision,
+        positions: Precision,
+    ) -> Result<Self> {
+        if positions == precision {
+            return Self::new(backend, precision);
+        }
+        let engine: Box<dyn Engine> = match (backend, precision, positions) {
+            (Backend::Gpu, Precision::F32, Precision::F64) => {
+                Box::new(crate::gpu::GpuEngine::<f32, f64>::new()?)
+            }
+            _ => {
+                return Err(Error::Unsupported(format!(
+                    "{} arithmetic with {} positions is not available on the {} backend \
+                     (only f32 arithmetic with f64 positions, on the GPU backend)",
+                    precision, positions, backend
+                )));
+            }
+        };
+        Ok(Solver {
+            backend,
+            precision,
+            positions,
+            engine,
+        })
+    }
+
+    /// The precision node positions are stored in (usually the arithmetic precision).
+    pub fn positions(&self) -> Precision {
+        self.positions
     }
 
     pub fn backend(&self) -> Backend {

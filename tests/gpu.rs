@@ -1140,3 +1140,52 @@ fn child_f64_missing() {
         }
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// f32 arithmetic with f64 positions through the Solver API
+
+/// `Solver::with_positions(Gpu, F32, F64)` is the f32 fix of the GPU issue: on the paper's
+/// flower at J = 256 to T = 13/128 (6656 steps, the paper's finest level) it must sit
+/// much closer to the f64
+/// reference than plain f32 does, and the CPU backends refuse the combination with a
+/// clear error instead of silently running something else.
+#[test]
+fn f64_positions_through_the_solver_beat_plain_f32() {
+    let err = Solver::with_positions(Backend::Cpu, Precision::F32, Precision::F64)
+        .err()
+        .expect("the CPU backends have no f64-position variant");
+    assert!(err.to_string().contains("GPU backend"), "{err}");
+    let Some(_ctx) = context(true) else { return };
+    let n = 256;
+    let mut batch = Batch::new();
+    batch.push(&Shape::paper_flower().sample(n)).unwrap();
+    let h = 1.0 / n as f64;
+    let ens0 = Ensemble::uniform(batch, h * h, 13.0 / 128.0).unwrap();
+    let reference = run(Backend::Reference, Precision::F64, ens0.clone());
+    let plain = run(Backend::Gpu, Precision::F32, ens0.clone());
+    let mut mixed = ens0;
+    let mut solver = Solver::with_positions(Backend::Gpu, Precision::F32, Precision::F64).unwrap();
+    assert_eq!(solver.positions(), Precision::F64);
+    solver.run(&mut mixed, &RunConfig::default()).unwrap();
+    for e in [&plain, &mixed] {
+        assert_eq!(e.states[0].status, Status::Done);
+        assert_eq!(e.states[0].step, reference.states[0].step);
+    }
+    let dev = |e: &Ensemble| max_rel_dev(e.batch.curve(0), reference.batch.curve(0));
+    let (dp, dm) = (dev(&plain), dev(&mixed));
+    println!("flower J=256 after 6656 steps: plain f32 {dp:.3e}, f32 with f64 positions {dm:.3e}");
+    // Plain f32 rounds X += d to eps_32 |X| every step, and the tangential conditioning
+    // (~1/h^2) lets those errors grow faster than the step count (PLATFORM.md: 3.6e-5 at
+    // J = 256). With f64 positions only the f32 error of the increment remains, ~|d|/|X|
+    // ~ tau kappa smaller per step. Measured here: plain 3.9e-5, f64 positions 1.6e-6
+    // (25x; at J = 128 it is only 2.9x, 2.0e-6 vs 6.8e-7, as the conditioning is milder).
+    // Require a factor 8, and the plain f32 deviation to be of the expected size.
+    assert!(
+        dp > 1e-5,
+        "plain f32 deviation {dp:e} is not the expected ~4e-5"
+    );
+    assert!(
+        dm * 8.0 < dp,
+        "f64 positions {dm:e} not much better than plain f32 {dp:e}"
+    );
+}

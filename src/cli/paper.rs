@@ -24,6 +24,11 @@ pub struct PaperArgs {
     /// BGN precision.
     #[arg(long, default_value = "f64", value_parser = ["f64", "f32"])]
     precision: String,
+    /// Precision of the stored node positions (default: the same as --precision).
+    /// `--precision f32 --positions f64` (GPU backend) solves in f32 and accumulates the
+    /// positions in f64, which keeps the finest L2 entry to three digits.
+    #[arg(long, value_parser = ["f64", "f32"])]
+    positions: Option<String>,
     /// Output format on stdout.
     #[arg(long, default_value = "table", value_parser = ["table", "csv", "json"])]
     format: String,
@@ -56,6 +61,9 @@ fn parse_levels(s: &str) -> Result<(u32, u32), String> {
 pub fn main(args: PaperArgs) -> anyhow::Result<ExitCode> {
     let case: Case = args.case.parse().map_err(anyhow::Error::msg)?;
     if args.flow == "y2" {
+        if args.positions.is_some() {
+            anyhow::bail!("--positions applies to --flow y0 only (--flow y2 runs BGN in f64)");
+        }
         return super::paper_y2::main(super::paper_y2::Y2Args {
             case: case.name(),
             shape: case.shape(),
@@ -77,6 +85,12 @@ pub fn main(args: PaperArgs) -> anyhow::Result<ExitCode> {
     cfg.precision = args
         .precision
         .parse::<Precision>()
+        .map_err(anyhow::Error::msg)?;
+    cfg.positions = args
+        .positions
+        .as_deref()
+        .map(str::parse::<Precision>)
+        .transpose()
         .map_err(anyhow::Error::msg)?;
     let result = paper::run(&cfg).with_context(|| format!("bgn paper --case {}", case.name()))?;
     match args.format.as_str() {
