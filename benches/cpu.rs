@@ -1,14 +1,14 @@
 //! Criterion benches of the full BGN step (SPEC §6) on the CPU backends, through the
 //! public `Solver` API: the clear reference and the fast batched backend, f32 and f64.
 //! Throughput is in node-steps. The timed region is `Solver::run_observed` between two
-//! checkpoints (data resident in the backend, loading excluded; see `bgn_ensemble::bench`).
+//! checkpoints (data resident in the backend, loading excluded; see `bgn_ensemble::run::bench`).
 //!
 //! `BGN_BENCH_SMOKE=1` shrinks every size so CI can run the benches once as a smoke test:
 //! `BGN_BENCH_SMOKE=1 cargo bench --bench cpu -- --test`.
 
 use std::time::Duration;
 
-use bgn_ensemble::bench;
+use bgn_ensemble::run::bench;
 use bgn_ensemble::{Backend, Precision, Solver};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 

@@ -12,9 +12,11 @@
 
 use std::time::{Duration, Instant};
 
-use bgn_ensemble::cpu::update::Limits;
-use bgn_ensemble::gpu::GpuEngine;
-use bgn_ensemble::solver::{CurveParams, Engine, Ensemble, ReferenceEngine};
+use bgn_ensemble::backend::Engine;
+use bgn_ensemble::backend::gpu::GpuEngine;
+use bgn_ensemble::backend::reference::ReferenceEngine;
+use bgn_ensemble::model::record::Limits;
+use bgn_ensemble::model::state::{CurveParams, Ensemble};
 use bgn_ensemble::{Batch, Shape};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 

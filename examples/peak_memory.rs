@@ -6,8 +6,10 @@
 //! parameters and states. Run it under `/usr/bin/time -v` and compare "Maximum resident
 //! set size" with that figure.
 
-use bgn_ensemble::solver::{CurveParams, CurveState, RunConfig};
-use bgn_ensemble::{Backend, Precision, Solver, bench};
+use bgn_ensemble::backend::solver::RunConfig;
+use bgn_ensemble::model::state::{CurveParams, CurveState};
+use bgn_ensemble::run::bench;
+use bgn_ensemble::{Backend, Precision, Solver};
 
 fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().collect();

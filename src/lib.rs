@@ -6,42 +6,29 @@
 //! the paper `shared/paper/bgn-convergence.tex`; equation names in comments are the
 //! paper's labels.
 //!
-//! Layout:
-//! - [`curve`], [`shapes`]: ragged batches of polygons and the initial curve families;
-//! - [`cpu`]: CPU ports of the WGSL kernels (`assemble`, `solve`, `update`), the reference;
-//! - [`scheme`]: one BGN step of one curve, built from those kernels;
-//! - [`batched`]: the fast CPU backend, the same step across interleaved chunks of curves;
-//! - [`solver`]: the [`solver::Solver`] API over all backends;
-//! - [`diagnostics`]: area, length, mesh ratio, curvature, manifold distance;
-//! - [`gpu`]: the wgpu backend (WGSL kernels in `shaders/`);
-//! - [`sweep`], [`ensemble`], [`output`], [`plots`]: sweep files, the ensemble runner, its
-//!   output files and SVG plots (`bgn run`).
+//! The crate is layered; each layer imports only the layers below it:
+//!
+//! | layer | module | what it holds |
+//! | --- | --- | --- |
+//! | front ends | `bgn` binary (`src/cli/`) | one file per subcommand |
+//! | runs, paper | [`run`], [`paper`] | sweeps, outputs, plots, bench; reference flows and tables |
+//! | backends | [`backend`] | [`Solver`] and its engines: reference, batched CPU, GPU |
+//! | kernels | [`kernels`] | the WGSL kernels' bindings and records, and their CPU ports |
+//! | model | [`model`] | curves, shapes, status rules, per-curve state, errors |
+//!
+//! `docs/architecture.md` draws the layers and a time step.
 
-pub mod batched;
-pub mod bench;
-pub mod cpu;
-pub mod curve;
-pub mod diagnostics;
-pub mod ensemble;
-pub mod error;
-pub mod expansions;
-pub mod gpu;
-pub mod measures;
-pub mod output;
+pub mod backend;
+pub mod kernels;
+pub mod model;
 pub mod paper;
-pub mod plots;
-pub mod real;
-pub mod reference_flow;
-pub mod reference_flow_y2;
-pub mod scheme;
-pub mod shapes;
-pub mod solver;
-pub mod status;
-pub mod sweep;
+pub mod run;
 
-pub use curve::Batch;
-pub use error::{Error, Result};
-pub use real::{Precision, Real};
-pub use shapes::Shape;
-pub use solver::{Backend, CurveParams, Ensemble, RunConfig, Solver};
-pub use status::Status;
+pub use backend::solver::RunConfig;
+pub use backend::{Backend, Solver};
+pub use model::curve::{self, Batch};
+pub use model::error::{Error, Result};
+pub use model::real::{Precision, Real};
+pub use model::shapes::{self, Shape};
+pub use model::state::{CurveParams, Ensemble};
+pub use model::status::Status;

@@ -3,10 +3,12 @@
 //! a derived rounding bound; poisoned curves that cannot touch their neighbours; kernel
 //! variants that agree bit for bit; and the `bgn bench` machinery at tiny sizes.
 
-use bgn_ensemble::batched::{BatchedEngine, Isa};
-use bgn_ensemble::bench::{self, BenchConfig};
-use bgn_ensemble::cpu::update::Limits;
-use bgn_ensemble::solver::{Backend, CurveParams, Engine, Ensemble, RunConfig, Solver};
+use bgn_ensemble::backend::batched::{BatchedEngine, Isa};
+use bgn_ensemble::backend::solver::{RunConfig, Solver};
+use bgn_ensemble::backend::{Backend, Engine};
+use bgn_ensemble::model::record::Limits;
+use bgn_ensemble::model::state::{CurveParams, Ensemble};
+use bgn_ensemble::run::bench::{self, BenchConfig};
 use bgn_ensemble::{Batch, Precision, Real, Shape, Status};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};

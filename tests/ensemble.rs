@@ -7,10 +7,10 @@ use std::f64::consts::PI;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-use bgn_ensemble::ensemble::{self, Outcome, Plan, Shard};
-use bgn_ensemble::output::{self, RunInfo};
-use bgn_ensemble::solver::Flow;
-use bgn_ensemble::sweep::{DEFAULT_SWEEP, ShapeSpec, StepRule, Sweep};
+use bgn_ensemble::backend::solver::Flow;
+use bgn_ensemble::run::ensemble::{self, Outcome, Plan, Shard};
+use bgn_ensemble::run::output::{self, RunInfo};
+use bgn_ensemble::run::sweep::{DEFAULT_SWEEP, ShapeSpec, StepRule, Sweep};
 use bgn_ensemble::{Backend, Precision, Shape, Solver};
 
 const CSVS: [&str; 4] = [

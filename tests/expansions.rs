@@ -20,7 +20,7 @@
 use std::f64::consts::PI;
 
 use bgn_ensemble::Shape;
-use bgn_ensemble::expansions::*;
+use bgn_ensemble::paper::expansions::*;
 
 /// Fine grid: a multiple of every J, and it resolves the curves' analytic fields to
 /// rounding (the remainders agree with N = 1024 to many digits).

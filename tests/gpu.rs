@@ -14,13 +14,15 @@
 
 use std::sync::Arc;
 
-use bgn_ensemble::cpu::update::{Limits, StepDiagnostics};
-use bgn_ensemble::cpu::{assemble, solve, step, update};
-use bgn_ensemble::curve::Batch;
-use bgn_ensemble::gpu::context::ErrorScope;
-use bgn_ensemble::gpu::shaders::Kernel;
-use bgn_ensemble::gpu::{GpuContext, GpuEngine};
-use bgn_ensemble::solver::{CurveParams, CurveState, Engine, Ensemble, RunConfig, Solver};
+use bgn_ensemble::backend::Engine;
+use bgn_ensemble::backend::gpu::context::ErrorScope;
+use bgn_ensemble::backend::gpu::{GpuContext, GpuEngine};
+use bgn_ensemble::backend::solver::{RunConfig, Solver};
+use bgn_ensemble::kernels::wgsl::Kernel;
+use bgn_ensemble::kernels::{assemble, solve, step, update};
+use bgn_ensemble::model::curve::Batch;
+use bgn_ensemble::model::record::{Limits, StepDiagnostics};
+use bgn_ensemble::model::state::{CurveParams, CurveState, Ensemble};
 use bgn_ensemble::{Backend, Precision, Real, Shape, Status};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};

@@ -6,10 +6,11 @@
 use std::f64::consts::{PI, TAU};
 use std::sync::OnceLock;
 
-use bgn_ensemble::measures::{self, Residuals};
-use bgn_ensemble::paper::{self, COLUMNS, Case, PaperConfig, PaperError, PaperResult};
-use bgn_ensemble::reference_flow::{ReferenceConfig, ReferenceFlow, Spectral, circle_exact};
-use bgn_ensemble::{Shape, diagnostics};
+use bgn_ensemble::Shape;
+use bgn_ensemble::model::diagnostics;
+use bgn_ensemble::paper::measures::{self, Residuals};
+use bgn_ensemble::paper::reference_flow::{ReferenceConfig, ReferenceFlow, Spectral, circle_exact};
+use bgn_ensemble::paper::tables::{self, COLUMNS, Case, PaperConfig, PaperError, PaperResult};
 
 const DEFECT: usize = 0;
 const TAN_DEFECT: usize = 1;
@@ -27,7 +28,7 @@ fn config(case: Case, lambda: f64, reference_lambda: Option<f64>) -> PaperConfig
 }
 
 fn cached(cell: &'static OnceLock<PaperResult>, cfg: PaperConfig) -> &'static PaperResult {
-    cell.get_or_init(|| paper::run(&cfg).unwrap_or_else(|e| panic!("{e}")))
+    cell.get_or_init(|| tables::run(&cfg).unwrap_or_else(|e| panic!("{e}")))
 }
 
 fn flower() -> &'static PaperResult {
@@ -301,7 +302,7 @@ fn a_coarse_reference_is_refused() {
         levels: (4, 5),
         ..PaperConfig::paper(Case::Flower)
     };
-    match paper::run(&cfg) {
+    match tables::run(&cfg) {
         Err(PaperError::ReferenceNotConverged {
             estimate, value, ..
         }) => {
@@ -315,11 +316,11 @@ fn a_coarse_reference_is_refused() {
 #[test]
 fn tangential_motion_depends_on_lambda() {
     for lambda in [0.25, 4.0] {
-        let own = paper::run(&config(Case::Flower, lambda, None)).unwrap();
+        let own = tables::run(&config(Case::Flower, lambda, None)).unwrap();
         assert_rate(&own, L2, 2.0, 0.1);
         // Against the lambda = 1 reference the parametrisations drift apart by O(1)
         // tangentially: the error stalls.
-        let other = paper::run(&config(Case::Flower, lambda, Some(1.0))).unwrap();
+        let other = tables::run(&config(Case::Flower, lambda, Some(1.0))).unwrap();
         let rate = finest_rate(&other, L2);
         let (e_own, e_other) = (
             own.rows.last().unwrap().values[L2],

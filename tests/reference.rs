@@ -3,12 +3,15 @@
 
 use std::f64::consts::PI;
 
-use bgn_ensemble::cpu::{assemble, solve};
-use bgn_ensemble::curve::{Batch, reverse_orientation};
-use bgn_ensemble::error::{CurveProblem, Error};
-use bgn_ensemble::scheme::{self, SolveFailure, Workspace};
-use bgn_ensemble::solver::{Backend, CurveParams, Ensemble, RunConfig, Solver};
-use bgn_ensemble::{Precision, Shape, Status, diagnostics};
+use bgn_ensemble::backend::Backend;
+use bgn_ensemble::backend::solver::{RunConfig, Solver};
+use bgn_ensemble::kernels::scheme::{self, SolveFailure, Workspace};
+use bgn_ensemble::kernels::{assemble, solve};
+use bgn_ensemble::model::curve::{Batch, reverse_orientation};
+use bgn_ensemble::model::diagnostics;
+use bgn_ensemble::model::error::{CurveProblem, Error};
+use bgn_ensemble::model::state::{CurveParams, Ensemble};
+use bgn_ensemble::{Precision, Shape, Status};
 use nalgebra::{DMatrix, DVector};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};

@@ -12,7 +12,7 @@
 //! falls back to those.
 
 use bgn_ensemble::Shape;
-use bgn_ensemble::reference_flow_y2::*;
+use bgn_ensemble::paper::reference_flow_y2::*;
 
 const LEVELS: [usize; 4] = [16, 32, 64, 128];
 const T: f64 = 13.0 / 128.0;
@@ -101,7 +101,7 @@ fn csv_columns_start_as_the_issue_says() {
 /// non-converged time step would show at 1e-6 and above).
 #[test]
 fn y0_agrees_with_the_paper_reference_flow() {
-    use bgn_ensemble::reference_flow::{ReferenceConfig, ReferenceFlow};
+    use bgn_ensemble::paper::reference_flow::{ReferenceConfig, ReferenceFlow};
     let shape = Shape::paper_flower();
     let tau_f = 2f64.powi(-14);
     let steps = 328;

@@ -4,7 +4,7 @@
 use std::process::ExitCode;
 
 use anyhow::Context;
-use bgn_ensemble::bench::{self, BenchConfig};
+use bgn_ensemble::run::bench::{self, BenchConfig};
 use bgn_ensemble::{Backend, Precision};
 
 #[derive(clap::Args)]

@@ -11,7 +11,7 @@ pub struct ExampleSweepArgs {}
 
 pub fn main(_args: ExampleSweepArgs) -> anyhow::Result<ExitCode> {
     std::io::stdout()
-        .write_all(bgn_ensemble::sweep::DEFAULT_SWEEP.as_bytes())
+        .write_all(bgn_ensemble::run::sweep::DEFAULT_SWEEP.as_bytes())
         .context("writing the example sweep to stdout")?;
     Ok(ExitCode::SUCCESS)
 }

@@ -26,10 +26,10 @@ pub fn main(args: MergeArgs) -> anyhow::Result<ExitCode> {
             args.out.display()
         );
     }
-    bgn_ensemble::output::merge(&args.dirs, &args.out)
+    bgn_ensemble::run::output::merge(&args.dirs, &args.out)
         .with_context(|| format!("merging {} shard directories", args.dirs.len()))?;
     if !args.quiet {
-        let m = bgn_ensemble::output::read_manifest(&args.out)?;
+        let m = bgn_ensemble::run::output::read_manifest(&args.out)?;
         println!(
             "merged {} shards: {} curves into {}",
             args.dirs.len(),

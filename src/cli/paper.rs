@@ -4,7 +4,7 @@
 use std::process::ExitCode;
 
 use anyhow::Context;
-use bgn_ensemble::paper::{self, Case, PaperConfig};
+use bgn_ensemble::paper::tables::{self, Case, PaperConfig};
 use bgn_ensemble::{Backend, Precision};
 
 #[derive(clap::Args)]
@@ -92,7 +92,7 @@ pub fn main(args: PaperArgs) -> anyhow::Result<ExitCode> {
         .map(str::parse::<Precision>)
         .transpose()
         .map_err(anyhow::Error::msg)?;
-    let result = paper::run(&cfg).with_context(|| format!("bgn paper --case {}", case.name()))?;
+    let result = tables::run(&cfg).with_context(|| format!("bgn paper --case {}", case.name()))?;
     match args.format.as_str() {
         "csv" => print!("{}", result.csv()),
         "json" => println!("{}", serde_json::to_string_pretty(&result.json())?),

@@ -1,12 +1,12 @@
 //! `bgn paper --flow y2`: BGN against the second approximation flow `Y^[2]` (issue 6),
-//! next to `Y^[0]`. The experiment itself is [`bgn_ensemble::reference_flow_y2`].
+//! next to `Y^[0]`. The experiment itself is [`bgn_ensemble::paper::reference_flow_y2`].
 
 use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use bgn_ensemble::Shape;
-use bgn_ensemble::reference_flow_y2::{Y2Config, run_paper};
+use bgn_ensemble::paper::reference_flow_y2::{Y2Config, run_paper};
 
 /// The `--flow y2` options that `bgn paper` passes on.
 pub struct Y2Args<'a> {

@@ -9,10 +9,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use bgn_ensemble::ensemble::{self, Plan, Progress, Shard};
-use bgn_ensemble::output::{self, RunInfo};
-use bgn_ensemble::solver::Flow;
-use bgn_ensemble::sweep::{DEFAULT_SWEEP, Sweep};
+use bgn_ensemble::backend::solver::Flow;
+use bgn_ensemble::run::ensemble::{self, Plan, Progress, Shard};
+use bgn_ensemble::run::output::{self, RunInfo};
+use bgn_ensemble::run::sweep::{DEFAULT_SWEEP, Sweep};
 use bgn_ensemble::{Backend, Precision, Solver};
 
 #[derive(clap::Args)]

@@ -1,0 +1,291 @@
+//! Getting a device: the adapter chosen from the environment, the device with the
+//! features a run needs, and the compiled pipelines, kept for the life of the process.
+//!
+//! Environment (the names wgpu itself uses):
+//! - `WGPU_BACKEND`: a comma list of backends (`vulkan`, `gl`, `metal`, `dx12`);
+//! - `WGPU_ADAPTER_NAME`: a case-insensitive substring of the adapter name, e.g. `llvmpipe`;
+//! - `WGPU_POWER_PREF`: `low` or `high`, when no name is given.
+//!
+//! The device is created with `SHADER_F64` and `SHADER_INT64` when the adapter has both
+//! (the f64 kernels test finiteness on the 64-bit pattern). Kernel execution lives in
+//! `engine.rs`; this module never runs a kernel.
+
+use std::sync::{Arc, Mutex, OnceLock};
+
+use crate::kernels::wgsl::{self, Kernel, Variant};
+use crate::model::error::{Error, Result};
+use crate::model::real::Precision;
+
+/// One bind group layout and compute pipeline per kernel, for one variant (`None` for a
+/// kernel that the variant does not have, see [`Kernel::supports`]).
+pub struct Pipelines {
+    pub variant: Variant,
+    /// Indexed like [`Kernel::ALL`].
+    pub layouts: Vec<Option<wgpu::BindGroupLayout>>,
+    pub pipelines: Vec<Option<wgpu::ComputePipeline>>,
+}
+
+impl Pipelines {
+    pub fn layout(&self, k: Kernel) -> Option<&wgpu::BindGroupLayout> {
+        self.layouts[k as usize].as_ref()
+    }
+
+    pub fn pipeline(&self, k: Kernel) -> Option<&wgpu::ComputePipeline> {
+        self.pipelines[k as usize].as_ref()
+    }
+}
+
+/// A device and queue with what was learnt about the adapter.
+pub struct GpuContext {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: wgpu::AdapterInfo,
+    /// The device was created with `SHADER_F64` (and `SHADER_INT64`).
+    pub has_f64: bool,
+    pub limits: wgpu::Limits,
+    /// Compiled on first use, one set per variant (indexed like [`Variant::ALL`]).
+    pipelines: [Mutex<Option<Arc<Pipelines>>>; 3],
+}
+
+fn no_adapter(why: &str) -> Error {
+    Error::Gpu(format!(
+        "no GPU adapter found ({why}). On Debian/Ubuntu, install software Vulkan (lavapipe): \
+         `apt-get install -y mesa-vulkan-drivers`; or run on the CPU with `--backend cpu`."
+    ))
+}
+
+impl GpuContext {
+    /// Picks the adapter from the environment and creates the device.
+    pub fn from_env() -> Result<Self> {
+        pollster::block_on(Self::from_env_async())
+    }
+
+    async fn from_env_async() -> Result<Self> {
+        let desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        let backends = desc.backends;
+        let instance = wgpu::Instance::new(desc);
+        let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
+            Ok(wanted) if !wanted.is_empty() => {
+                let adapters = instance.enumerate_adapters(backends).await;
+                let names: Vec<String> = adapters
+                    .iter()
+                    .map(|a| {
+                        let i = a.get_info();
+                        format!("{} ({:?})", i.name, i.backend)
+                    })
+                    .collect();
+                let lower = wanted.to_lowercase();
+                let found = adapters
+                    .into_iter()
+                    .find(|a| a.get_info().name.to_lowercase().contains(&lower));
+                match found {
+                    Some(a) => a,
+                    None if names.is_empty() => {
+                        return Err(no_adapter(&format!("WGPU_ADAPTER_NAME={wanted}")));
+                    }
+                    None => {
+                        return Err(Error::Gpu(format!(
+                            "WGPU_ADAPTER_NAME={wanted} matches none of the adapters: {}",
+                            names.join(", ")
+                        )));
+                    }
+                }
+            }
+            _ => instance
+                .request_adapter(&wgpu::RequestAdapterOptions {
+                    power_preference: wgpu::PowerPreference::from_env().unwrap_or_default(),
+                    ..Default::default()
+                })
+                .await
+                .map_err(|e| no_adapter(&e.to_string()))?,
+        };
+        let info = adapter.get_info();
+        let f64_features = wgpu::Features::SHADER_F64 | wgpu::Features::SHADER_INT64;
+        let has_f64 = adapter.features().contains(f64_features);
+        log::info!(
+            "GPU adapter: {} ({:?}, {:?}, driver {} {}), f64: {}",
+            info.name,
+            info.backend,
+            info.device_type,
+            info.driver,
+            info.driver_info,
+            if has_f64 { "yes" } else { "no" }
+        );
+        let limits = adapter.limits();
+        let (device, queue) = adapter
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("bgn"),
+                required_features: if has_f64 {
+                    f64_features
+                } else {
+                    wgpu::Features::empty()
+                },
+                required_limits: limits.clone(),
+                experimental_features: wgpu::ExperimentalFeatures::disabled(),
+                memory_hints: wgpu::MemoryHints::Performance,
+                trace: wgpu::Trace::Off,
+            })
+            .await
+            .map_err(|e| {
+                Error::Gpu(format!(
+                    "adapter {}: cannot create a device: {e}",
+                    info.name
+                ))
+            })?;
+        Ok(GpuContext {
+            device,
+            queue,
+            info,
+            has_f64,
+            limits,
+            pipelines: [Mutex::new(None), Mutex::new(None), Mutex::new(None)],
+        })
+    }
+
+    /// The context shared by everything in this process (created on first use). Device
+    /// creation and, on lavapipe, pipeline compilation at first dispatch cost seconds, so
+    /// solvers, tests and benches share one.
+    pub fn shared() -> Result<Arc<GpuContext>> {
+        static SHARED: OnceLock<Mutex<Option<Arc<GpuContext>>>> = OnceLock::new();
+        let mut slot = SHARED
+            .get_or_init(|| Mutex::new(None))
+            .lock()
+            .map_err(|_| Error::Gpu("GPU context lock poisoned".into()))?;
+        if let Some(ctx) = slot.as_ref() {
+            return Ok(ctx.clone());
+        }
+        let ctx = Arc::new(GpuContext::from_env()?);
+        *slot = Some(ctx.clone());
+        Ok(ctx)
+    }
+
+    /// `name (backend)` of the adapter.
+    pub fn adapter_name(&self) -> String {
+        format!("{} ({:?})", self.info.name, self.info.backend)
+    }
+
+    /// Fails with a clear message when `variant` cannot run on this adapter.
+    pub fn check_variant(&self, variant: Variant) -> Result<()> {
+        if variant.needs_f64() && !self.has_f64 {
+            return Err(Error::Unsupported(format!(
+                "{variant} was requested, but the GPU adapter {} has no SHADER_F64 + SHADER_INT64; \
+                 use --precision f32, another adapter (WGPU_ADAPTER_NAME), or --backend cpu",
+                self.adapter_name()
+            )));
+        }
+        Ok(())
+    }
+
+    /// Fails with a clear message when `precision` cannot run on this adapter.
+    pub fn check_precision(&self, precision: Precision) -> Result<()> {
+        self.check_variant(Variant::new(precision, precision).unwrap_or(Variant::F32))
+    }
+
+    /// The pipelines of one variant, compiled on first use.
+    pub fn pipelines(&self, variant: Variant) -> Result<Arc<Pipelines>> {
+        self.check_variant(variant)?;
+        let mut slot = self.pipelines[variant.index()]
+            .lock()
+            .map_err(|_| Error::Gpu("pipeline cache lock poisoned".into()))?;
+        if let Some(p) = slot.as_ref() {
+            return Ok(p.clone());
+        }
+        let p = Arc::new(self.build_pipelines(variant)?);
+        *slot = Some(p.clone());
+        Ok(p)
+    }
+
+    fn build_pipelines(&self, variant: Variant) -> Result<Pipelines> {
+        let scope = ErrorScope::push(&self.device);
+        let mut layouts = Vec::new();
+        let mut pipelines = Vec::new();
+        for k in Kernel::ALL {
+            if !k.supports(variant) {
+                layouts.push(None);
+                pipelines.push(None);
+                continue;
+            }
+            let entries: Vec<wgpu::BindGroupLayoutEntry> = k
+                .bindings()
+                .iter()
+                .enumerate()
+                .map(|(i, b)| wgpu::BindGroupLayoutEntry {
+                    binding: i as u32,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Storage {
+                            read_only: b.read_only,
+                        },
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
+                    count: None,
+                })
+                .collect();
+            let label = format!("{} {variant}", k.name());
+            let layout = self
+                .device
+                .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                    label: Some(&label),
+                    entries: &entries,
+                });
+            let pipeline_layout =
+                self.device
+                    .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                        label: Some(&label),
+                        bind_group_layouts: &[Some(&layout)],
+                        immediate_size: 0,
+                    });
+            let src = wgsl::source(k, variant);
+            let module = self
+                .device
+                .create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(k.file()),
+                    source: wgpu::ShaderSource::Wgsl(src.into()),
+                });
+            let pipeline = self
+                .device
+                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(&label),
+                    layout: Some(&pipeline_layout),
+                    module: &module,
+                    entry_point: Some("main"),
+                    compilation_options: wgpu::PipelineCompilationOptions::default(),
+                    cache: None,
+                });
+            layouts.push(Some(layout));
+            pipelines.push(Some(pipeline));
+        }
+        scope.pop(&format!("building the {variant} pipelines"))?;
+        Ok(Pipelines {
+            variant,
+            layouts,
+            pipelines,
+        })
+    }
+}
+
+/// Validation and out-of-memory error scopes around a piece of GPU work, turned into an
+/// [`Error::Gpu`] when popped.
+pub struct ErrorScope {
+    oom: wgpu::ErrorScopeGuard,
+    validation: wgpu::ErrorScopeGuard,
+}
+
+impl ErrorScope {
+    pub fn push(device: &wgpu::Device) -> Self {
+        let oom = device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let validation = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        ErrorScope { oom, validation }
+    }
+
+    /// Pops both scopes (innermost first); `what` says what the work was.
+    pub fn pop(self, what: &str) -> Result<()> {
+        let validation = pollster::block_on(self.validation.pop());
+        let oom = pollster::block_on(self.oom.pop());
+        if let Some(e) = validation.or(oom) {
+            return Err(Error::Gpu(format!("GPU error while {what}: {e}")));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,217 @@
+//! The time-stepping API shared by every backend: an [`Ensemble`] of curves, each with its
+//! own time step and end time, advanced by a [`Solver`] to a list of output times.
+//!
+//! Callers (the CLI, tests, benches) never care which backend runs: the clear CPU
+//! reference, the fast CPU backend, or the GPU. Each backend is an [`Engine`] that keeps
+//! the state where it computes (GPU buffers, interleaved CPU chunks) and only hands back
+//! per-curve diagnostics at output times, and full polygons when asked.
+
+use std::time::{Duration, Instant};
+
+use crate::backend::reference::ReferenceEngine;
+use crate::backend::{Backend, Engine};
+use crate::model::error::{Error, Result};
+use crate::model::real::Precision;
+use crate::model::record::Limits;
+use crate::model::state::Ensemble;
+
+/// What a run records and how it checks curves.
+#[derive(Clone, Debug, Default)]
+pub struct RunConfig {
+    /// Times at which the observer sees the ensemble (the end time is always added).
+    pub output_times: Vec<f64>,
+    /// Read back full polygons at every output time.
+    pub positions_at_outputs: bool,
+    pub limits: Limits,
+}
+
+impl RunConfig {
+    /// Output times `k * every` up to `t_end`, plus `t_end`.
+    pub fn every(every: Option<f64>, t_end: f64) -> Vec<f64> {
+        let mut v = Vec::new();
+        if let Some(dt) = every.filter(|d| *d > 0.0 && d.is_finite()) {
+            let mut k = 1u64;
+            while (k as f64) * dt < t_end * (1.0 - 1e-12) {
+                v.push(k as f64 * dt);
+                k += 1;
+            }
+        }
+        v.push(t_end);
+        v
+    }
+}
+
+/// What the observer sees at an output time.
+pub struct Checkpoint<'a> {
+    pub t: f64,
+    pub ensemble: &'a Ensemble,
+    /// `true` when `ensemble.batch` holds the current polygons.
+    pub positions_current: bool,
+}
+
+/// The observer's answer at a checkpoint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flow {
+    Continue,
+    /// Stop now; curves keep their state (status `Running` where unfinished).
+    Stop,
+}
+
+/// A summary of a run.
+#[derive(Clone, Debug)]
+pub struct Report {
+    pub backend: Backend,
+    pub precision: Precision,
+    /// The device that ran (adapter name for the GPU, "cpu" otherwise).
+    pub device: String,
+    pub wall: Duration,
+    /// Node-steps done in this run (SPEC §6).
+    pub node_steps: u64,
+    pub stopped: bool,
+}
+
+impl Report {
+    pub fn node_steps_per_s(&self) -> f64 {
+        self.node_steps as f64 / self.wall.as_secs_f64().max(1e-12)
+    }
+}
+
+/// The front door: one API for every backend and precision.
+pub struct Solver {
+    backend: Backend,
+    precision: Precision,
+    positions: Precision,
+    engine: Box<dyn Engine>,
+}
+
+impl Solver {
+    pub fn new(backend: Backend, precision: Precision) -> Result<Self> {
+        let engine: Box<dyn Engine> = match (backend, precision) {
+            (Backend::Reference, Precision::F64) => Box::new(ReferenceEngine::<f64>::new(false)),
+            (Backend::Reference, Precision::F32) => Box::new(ReferenceEngine::<f32>::new(false)),
+            (Backend::Cpu, Precision::F64) => {
+                Box::new(crate::backend::batched::BatchedEngine::<f64, 8>::new())
+            }
+            (Backend::Cpu, Precision::F32) => {
+                Box::new(crate::backend::batched::BatchedEngine::<f32, 16>::new())
+            }
+            (Backend::Gpu, Precision::F64) => {
+                Box::new(crate::backend::gpu::GpuEngine::<f64>::new()?)
+            }
+            (Backend::Gpu, Precision::F32) => {
+                Box::new(crate::backend::gpu::GpuEngine::<f32>::new()?)
+            }
+        };
+        Ok(Solver {
+            backend,
+            precision,
+            positions: precision,
+            engine,
+        })
+    }
+
+    /// Arithmetic in `precision`, node positions stored and accumulated in `positions`.
+    ///
+    /// f32 arithmetic with f64 positions keeps the paper's finest L2 entry to three digits
+    /// where plain f32 moves it by a few percent (the increment is solved in f32, the
+    /// position update `X += d` and the edges are formed in f64; README, GPU backend). It
+    /// exists on the GPU backend, which is where f32 pays; the CPU backends run f64 directly.
+    pub fn with_positions(
+        backend: Backend,
+        precision: Precision,
+        positions: Precision,
+    ) -> Result<Self> {
+        if positions == precision {
+            return Self::new(backend, precision);
+        }
+        let engine: Box<dyn Engine> = match (backend, precision, positions) {
+            (Backend::Gpu, Precision::F32, Precision::F64) => {
+                Box::new(crate::backend::gpu::GpuEngine::<f32, f64>::new()?)
+            }
+            _ => {
+                return Err(Error::Unsupported(format!(
+                    "{} arithmetic with {} positions is not available on the {} backend \
+                     (only f32 arithmetic with f64 positions, on the GPU backend)",
+                    precision, positions, backend
+                )));
+            }
+        };
+        Ok(Solver {
+            backend,
+            precision,
+            positions,
+            engine,
+        })
+    }
+
+    /// The precision node positions are stored in (usually the arithmetic precision).
+    pub fn positions(&self) -> Precision {
+        self.positions
+    }
+
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
+    pub fn device(&self) -> String {
+        self.engine.device()
+    }
+
+    /// Runs every curve to its end time, stopping at each output time for the observer.
+    pub fn run_observed(
+        &mut self,
+        ens: &mut Ensemble,
+        cfg: &RunConfig,
+        observer: &mut dyn FnMut(&Checkpoint) -> Flow,
+    ) -> Result<Report> {
+        let start = Instant::now();
+        self.engine.load(ens, &cfg.limits)?;
+        let mut times: Vec<f64> = cfg
+            .output_times
+            .iter()
+            .copied()
+            .filter(|t| t.is_finite())
+            .collect();
+        times.push(ens.t_end());
+        times.sort_by(f64::total_cmp);
+        times.dedup();
+        let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
+        let steps_before: u64 = ens.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
+        let mut stopped = false;
+        for &t in &times {
+            let stop: Vec<u64> = (0..ens.len()).map(|i| ens.steps_at(i, t)).collect();
+            self.engine.advance(&stop, &mut ens.states)?;
+            if cfg.positions_at_outputs {
+                self.engine.positions(&mut ens.batch)?;
+            }
+            let cp = Checkpoint {
+                t,
+                ensemble: ens,
+                positions_current: cfg.positions_at_outputs,
+            };
+            if observer(&cp) == Flow::Stop {
+                stopped = true;
+                break;
+            }
+        }
+        self.engine.positions(&mut ens.batch)?;
+        let steps_after: u64 = ens.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
+        Ok(Report {
+            backend: self.backend,
+            precision: self.precision,
+            device: self.engine.device(),
+            wall: start.elapsed(),
+            node_steps: steps_after - steps_before,
+            stopped,
+        })
+    }
+
+    /// Runs every curve to its end time.
+    pub fn run(&mut self, ens: &mut Ensemble, cfg: &RunConfig) -> Result<Report> {
+        self.run_observed(ens, cfg, &mut |_| Flow::Continue)
+    }
+}

@@ -1,0 +1,16 @@
+//! The kernels of one BGN time step and their CPU ports.
+//!
+//! Each WGSL kernel in `shaders/` has a CPU port of the same name here, with the same
+//! bindings and loops: [`assemble`], [`solve`], [`update`] and the fused [`step`]. The
+//! ports are the reference every GPU test compares against. [`wgsl`] holds the kernel
+//! list, each kernel's bindings, the `#[repr(C)]` records shared with WGSL and the
+//! f32/f64 preprocessing; [`scheme`] runs the unfused ports on one curve.
+//!
+//! This layer depends only on `model`.
+
+pub mod assemble;
+pub mod scheme;
+pub mod solve;
+pub mod step;
+pub mod update;
+pub mod wgsl;

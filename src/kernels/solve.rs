@@ -1,0 +1,170 @@
+//! CPU port of `shaders/solve.wgsl`: the periodic block-tridiagonal solve of one curve.
+//!
+//! The system (SPEC §2) is `D_j d_j - a_j d_{j-1} - a_{j+1} d_{j+1} = b_j` for `j` mod `J`,
+//! symmetric positive definite. It is solved by bordering node 0:
+//!
+//! 1. Nodes `1 .. J-1` form an open block-tridiagonal SPD system `T'` (a principal
+//!    submatrix) with the block factorisation `T' = L D L^T`, `D = diag(S_j)`,
+//!    `L_{j,j-1} = -a_j S_{j-1}^{-1}`:
+//!    `S_1 = D_1`, `S_j = D_j - a_j^2 S_{j-1}^{-1}`. Every `S_j` is SPD, so no pivoting is
+//!    needed; a pivot that is not positive definite means an edge of zero length or
+//!    non-finite input.
+//! 2. With `d' = (d_1 .. d_{J-1})`, rows `1 .. J-1` read `T' d' = b' + C d_0`, where the two
+//!    columns `C` hold the coupling to node 0: `a_1 I` in row 1 and `a_0 I` in row `J-1`.
+//!    The forward sweep `L u = r` is run for `b'` and for `C` at once:
+//!    `g_j = b_j + a_j S_{j-1}^{-1} g_{j-1}`, `c_j = C_j + a_j S_{j-1}^{-1} c_{j-1}`.
+//! 3. Row 0 gives the 2x2 Schur complement
+//!    `(D_0 - C^T T'^{-1} C) d_0 = b_0 + C^T T'^{-1} b'`, and since
+//!    `T'^{-1} = L^{-T} D^{-1} L^{-1}`, both products are sums over the forward sweep:
+//!    `C^T T'^{-1} C = sum_j c_j^T S_j^{-1} c_j`, `C^T T'^{-1} b' = sum_j c_j^T S_j^{-1} g_j`.
+//!    The complement is singular exactly when the whole system is (nodal normals that
+//!    do not span the plane).
+//! 4. Back substitution `L^T d' = D^{-1} (g + c d_0)`:
+//!    `d_{J-1} = S_{J-1}^{-1} (g_{J-1} + c_{J-1} d_0)`,
+//!    `d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1})`.
+//!
+//! Scratch per node: `sinv = S_j^{-1}` (xx, xy, yy, 0), `z = c_j` (row-major xx, xy, yx,
+//! yy) and `g_j`, kept in `d` until the back substitution overwrites it.
+
+#![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
+
+use crate::model::real::Real;
+
+/// Why a solve failed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum SolveFailure {
+    /// A pivot of the open system is not positive definite or not finite.
+    #[error(
+        "the BGN system is not positive definite at node {node} (an edge of zero length or a \
+         non-finite coordinate)"
+    )]
+    Pivot { node: usize },
+    /// The 2x2 Schur complement of node 0 is singular to working precision.
+    #[error("the BGN system is singular: the nodal normals do not span the plane")]
+    Singular,
+}
+
+/// `det <= SINGULAR_FACTOR * eps * tr^2` flags a singular Schur complement. For a 2x2
+/// SPD matrix `det / tr^2 ~ 1 / cond`, so this rejects a condition number above about
+/// `1 / (64 eps)` (1.3e5 in f32, 7e13 in f64), past which `d_0` has no correct digit left.
+pub const SINGULAR_FACTOR: f64 = 64.0;
+
+/// Inverse of the symmetric 2x2 matrix `(xx, xy, yy)`, or `None` if it is not SPD.
+#[inline]
+pub fn inverse_spd<T: Real>(s: [T; 3]) -> Option<[T; 3]> {
+    let det = s[0] * s[2] - s[1] * s[1];
+    if !(det > T::zero() && s[0] > T::zero() && det.is_finite()) {
+        return None;
+    }
+    let r = det.recip();
+    Some([s[2] * r, -s[1] * r, s[0] * r])
+}
+
+/// `S v` for symmetric `S = (xx, xy, yy)`.
+#[inline]
+pub fn sym_mul<T: Real>(s: [T; 3], v: [T; 2]) -> [T; 2] {
+    [s[0] * v[0] + s[1] * v[1], s[1] * v[0] + s[2] * v[1]]
+}
+
+/// `S Z` for symmetric `S` and a row-major 2x2 `Z = (xx, xy, yx, yy)`.
+#[inline]
+pub fn sym_mul_mat<T: Real>(s: [T; 3], z: [T; 4]) -> [T; 4] {
+    [
+        s[0] * z[0] + s[1] * z[2],
+        s[0] * z[1] + s[1] * z[3],
+        s[1] * z[0] + s[2] * z[2],
+        s[1] * z[1] + s[2] * z[3],
+    ]
+}
+
+/// Solves one curve's system. `diag` and `rhs` are what `assemble` wrote; `sinv` and `z`
+/// are scratch (one entry per node); the increment is written to `d`.
+pub fn solve<T: Real>(
+    diag: &[[T; 4]],
+    rhs: &[[T; 2]],
+    sinv: &mut [[T; 4]],
+    z: &mut [[T; 4]],
+    d: &mut [[T; 2]],
+) -> Result<(), SolveFailure> {
+    let n = diag.len();
+    let zero = T::zero();
+    let a = |j: usize| diag[j % n][3];
+
+    // Forward sweep over nodes 1 .. n-1: g in d, c in z, and the two Schur sums
+    // m = sum c^T S^{-1} c (symmetric: xx, xy, yy) and q = sum c^T S^{-1} g.
+    // `pg` and `pc` are S_{j-1}^{-1} g_{j-1} and S_{j-1}^{-1} c_{j-1}.
+    let mut m = [zero; 3];
+    let mut q = [zero; 2];
+    let mut pg = [zero; 2];
+    let mut pc = [zero; 4];
+    for j in 1..n {
+        let mut s = [diag[j][0], diag[j][1], diag[j][2]];
+        let mut g = rhs[j];
+        // Right-hand side columns of the coupling to node 0.
+        let mut c = [zero; 4];
+        if j == 1 {
+            c[0] += a(1);
+            c[3] += a(1);
+        }
+        if j == n - 1 {
+            c[0] += a(0);
+            c[3] += a(0);
+        }
+        if j > 1 {
+            let aj = a(j);
+            let p = [sinv[j - 1][0], sinv[j - 1][1], sinv[j - 1][2]];
+            s[0] -= aj * aj * p[0];
+            s[1] -= aj * aj * p[1];
+            s[2] -= aj * aj * p[2];
+            g = [g[0] + aj * pg[0], g[1] + aj * pg[1]];
+            for k in 0..4 {
+                c[k] += aj * pc[k];
+            }
+        }
+        let Some(inv) = inverse_spd(s) else {
+            return Err(SolveFailure::Pivot { node: j });
+        };
+        sinv[j] = [inv[0], inv[1], inv[2], zero];
+        d[j] = g;
+        z[j] = c;
+        pg = sym_mul(inv, g);
+        pc = sym_mul_mat(inv, c);
+        // c^T (S^{-1} c) and c^T (S^{-1} g); c is row-major (xx, xy, yx, yy).
+        m[0] += c[0] * pc[0] + c[2] * pc[2];
+        m[1] += c[0] * pc[1] + c[2] * pc[3];
+        m[2] += c[1] * pc[1] + c[3] * pc[3];
+        q[0] += pc[0] * g[0] + pc[2] * g[1];
+        q[1] += pc[1] * g[0] + pc[3] * g[1];
+    }
+
+    // Row 0: the 2x2 Schur complement.
+    let s = [diag[0][0] - m[0], diag[0][1] - m[1], diag[0][2] - m[2]];
+    let r = [rhs[0][0] + q[0], rhs[0][1] + q[1]];
+    let det = s[0] * s[2] - s[1] * s[1];
+    let tr = s[0] + s[2];
+    let bound = T::of(SINGULAR_FACTOR) * T::epsilon() * tr * tr;
+    if !(det > bound && det.is_finite()) {
+        return Err(SolveFailure::Singular);
+    }
+    let d0 = [
+        (s[2] * r[0] - s[1] * r[1]) / det,
+        (s[0] * r[1] - s[1] * r[0]) / det,
+    ];
+    d[0] = d0;
+
+    // Back substitution: d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1}).
+    for j in (1..n).rev() {
+        let p = [sinv[j][0], sinv[j][1], sinv[j][2]];
+        let (g, c) = (d[j], z[j]);
+        let mut u = [
+            g[0] + c[0] * d0[0] + c[1] * d0[1],
+            g[1] + c[2] * d0[0] + c[3] * d0[1],
+        ];
+        if j < n - 1 {
+            let an = a(j + 1);
+            u = [u[0] + an * d[j + 1][0], u[1] + an * d[j + 1][1]];
+        }
+        d[j] = sym_mul(p, u);
+    }
+    Ok(())
+}

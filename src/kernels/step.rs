@@ -1,0 +1,268 @@
+//! CPU port of `shaders/step.wgsl`: one whole BGN step of one curve in two sweeps, the
+//! fusion of `assemble`, `solve` and `update` that the GPU runs by default.
+//!
+//! - Forward sweep over nodes `1 .. J-1`: assemble node `j` (`assemble::assemble_node`,
+//!   the very formulas of `assemble`) and eliminate it at once (the forward sweep of
+//!   `solve`, with the Schur sums of node 0).
+//! - Node 0: the 2x2 Schur complement gives `d_0`.
+//! - Backward sweep over nodes `J-1 .. 1`: the back substitution of `solve` gives `d_j`;
+//!   then, as in `update`, the curvature `kappa_j = -(d_j . w_j) / (tau l_j)` on the old
+//!   polygon, `X_j += d_j`, and the new edge `j+1` enters area, length and the extreme
+//!   edges. Node 0 and edge 1 come last.
+//!
+//! Nothing but the scratch of the forward sweep goes through memory: `sinv = (S_j^{-1},
+//! a_j)`, `z = c_j`, and `g_j` (in `d`). The old neighbours and the new `X_{j+1}` are carried
+//! from one node to the next, which is why the sums run in a different order than in
+//! `update::measure` (the values agree to rounding; `tests/reference.rs` and
+//! `tests/gpu.rs` check this port against the three-kernel reference).
+
+#![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
+
+use crate::kernels::assemble::assemble_edges;
+use crate::kernels::solve::{SINGULAR_FACTOR, SolveFailure, inverse_spd, sym_mul, sym_mul_mat};
+use crate::model::real::Real;
+use crate::model::record::StepDiagnostics;
+
+/// `b - a` of two positions, formed in the position precision `P` and rounded to the
+/// compute precision `T` (exact when `P = T`).
+#[inline]
+fn diff<T: Real, P: Real>(a: [P; 2], b: [P; 2]) -> [T; 2] {
+    [T::of((b[0] - a[0]).f64()), T::of((b[1] - a[1]).f64())]
+}
+
+#[inline]
+fn edge_length<T: Real, P: Real>(a: [P; 2], b: [P; 2]) -> T {
+    let e = diff::<T, P>(a, b);
+    e[0].hypot(e[1])
+}
+
+/// One step of one curve: `x <- x + d`; returns the diagnostics of the new polygon. On
+/// failure `x` is unchanged. `sinv`, `z`, `d` are scratch of one entry per node.
+///
+/// Positions are kept in `P`, everything else is computed in `T`: with `P = T` this is
+/// the plain f32 or f64 step; with `T = f32, P = f64` the increment is solved in f32 from
+/// edges formed in f64 and accumulated into f64 positions (the "f32, f64 positions"
+/// variant, which removes the rounding of `X + d` to f32 that dominates plain f32's error
+/// after thousands of steps).
+pub fn step<T: Real, P: Real>(
+    x: &mut [[P; 2]],
+    tau: T,
+    sinv: &mut [[T; 4]],
+    z: &mut [[T; 4]],
+    d: &mut [[T; 2]],
+) -> Result<StepDiagnostics<T>, SolveFailure> {
+    let n = x.len();
+    let zero = T::zero();
+    let half = T::of(0.5);
+    let (diag0, rhs0) = assemble_edges(diff(x[n - 1], x[0]), diff(x[0], x[1 % n]), tau);
+    let a0 = diag0[3];
+
+    // Forward sweep: assemble and eliminate node j; g in d, c in z, the Schur sums
+    // m = sum c^T S^{-1} c (xx, xy, yy) and q = sum c^T S^{-1} g.
+    let mut m = [zero; 3];
+    let mut q = [zero; 2];
+    let mut p_prev = [zero; 3];
+    let mut pg = [zero; 2];
+    let mut pc = [zero; 4];
+    for j in 1..n {
+        let (dj, bj) = assemble_edges(diff(x[j - 1], x[j]), diff(x[j], x[(j + 1) % n]), tau);
+        let aj = dj[3];
+        let mut s = [dj[0], dj[1], dj[2]];
+        let mut g = bj;
+        let mut c = [zero; 4];
+        if j == 1 {
+            c[0] += aj;
+            c[3] += aj;
+        }
+        if j == n - 1 {
+            c[0] += a0;
+            c[3] += a0;
+        }
+        if j > 1 {
+            s[0] -= aj * aj * p_prev[0];
+            s[1] -= aj * aj * p_prev[1];
+            s[2] -= aj * aj * p_prev[2];
+            g = [g[0] + aj * pg[0], g[1] + aj * pg[1]];
+            for k in 0..4 {
+                c[k] += aj * pc[k];
+            }
+        }
+        let Some(inv) = inverse_spd(s) else {
+            return Err(SolveFailure::Pivot { node: j });
+        };
+        p_prev = inv;
+        sinv[j] = [inv[0], inv[1], inv[2], aj];
+        d[j] = g;
+        z[j] = c;
+        pg = sym_mul(inv, g);
+        pc = sym_mul_mat(inv, c);
+        m[0] += c[0] * pc[0] + c[2] * pc[2];
+        m[1] += c[0] * pc[1] + c[2] * pc[3];
+        m[2] += c[1] * pc[1] + c[3] * pc[3];
+        q[0] += pc[0] * g[0] + pc[2] * g[1];
+        q[1] += pc[1] * g[0] + pc[3] * g[1];
+    }
+
+    // Node 0: the 2x2 Schur complement.
+    let s = [diag0[0] - m[0], diag0[1] - m[1], diag0[2] - m[2]];
+    let r = [rhs0[0] + q[0], rhs0[1] + q[1]];
+    let det = s[0] * s[2] - s[1] * s[1];
+    let tr = s[0] + s[2];
+    let bound = T::of(SINGULAR_FACTOR) * T::epsilon() * tr * tr;
+    if !(det > bound && det.is_finite()) {
+        return Err(SolveFailure::Singular);
+    }
+    let d0 = [
+        (s[2] * r[0] - s[1] * r[1]) / det,
+        (s[0] * r[1] - s[1] * r[0]) / det,
+    ];
+
+    // Backward sweep. Carried from node j+1: its old position, the old length of edge
+    // j+1, its new position, its increment and a_{j+1}.
+    let x0_old = x[0];
+    let x_last_old = x[n - 1];
+    let mut old_next = x0_old;
+    let mut len_next: T = edge_length(x[n - 1], x0_old);
+    let x0_new = [
+        x0_old[0] + P::of(d0[0].f64()),
+        x0_old[1] + P::of(d0[1].f64()),
+    ];
+    let mut new_next = x0_new;
+    let mut d_next = [zero; 2];
+    let mut a_next = zero;
+    let mut max_curvature = zero;
+    let mut area = zero;
+    let mut length = zero;
+    let mut min_edge = T::infinity();
+    let mut max_edge = zero;
+    // kappa of one node and the new edge ending at the next: shared by nodes j and 0.
+    let mut node = |prev: [P; 2],
+                    next: [P; 2],
+                    len_here: T,
+                    len_next: T,
+                    dj: [T; 2],
+                    new_here: [P; 2],
+                    new_next: [P; 2]| {
+        let wn = diff::<T, P>(prev, next);
+        let w = [half * wn[1], -half * wn[0]];
+        let l = half * (len_here + len_next);
+        let kappa = -(dj[0] * w[0] + dj[1] * w[1]) / (tau * l);
+        // NaN-propagating maximum, so that a broken step is visible.
+        if kappa.abs() > max_curvature || kappa.is_nan() {
+            max_curvature = kappa.abs();
+        }
+        area += T::of((new_here[0] * new_next[1] - new_here[1] * new_next[0]).f64());
+        let e: T = edge_length(new_here, new_next);
+        length += e;
+        if e < min_edge || e.is_nan() {
+            min_edge = e;
+        }
+        if e > max_edge || e.is_nan() {
+            max_edge = e;
+        }
+    };
+    for j in (1..n).rev() {
+        let p = sinv[j];
+        let (g, c) = (d[j], z[j]);
+        let mut u = [
+            g[0] + c[0] * d0[0] + c[1] * d0[1],
+            g[1] + c[2] * d0[0] + c[3] * d0[1],
+        ];
+        if j < n - 1 {
+            u = [u[0] + a_next * d_next[0], u[1] + a_next * d_next[1]];
+        }
+        let dj = sym_mul([p[0], p[1], p[2]], u);
+        let here = x[j];
+        let prev = x[j - 1];
+        let len_here: T = edge_length(prev, here);
+        let new_here = [here[0] + P::of(dj[0].f64()), here[1] + P::of(dj[1].f64())];
+        node(prev, old_next, len_here, len_next, dj, new_here, new_next);
+        x[j] = new_here;
+        old_next = here;
+        len_next = len_here;
+        new_next = new_here;
+        d_next = dj;
+        a_next = p[3];
+    }
+    let len0: T = edge_length(x_last_old, x0_old);
+    node(x_last_old, old_next, len0, len_next, d0, x0_new, new_next);
+    x[0] = x0_new;
+    d[0] = d0;
+    Ok(StepDiagnostics {
+        area: area * half,
+        length,
+        min_edge,
+        max_edge,
+        max_curvature,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::kernels::scheme;
+    use crate::model::shapes::Shape;
+
+    /// The fused step does the three kernels' arithmetic in the same order per node, so
+    /// the new polygon is bit-identical to `scheme::step`; only the diagnostics are summed
+    /// in another order (error <= n eps times the sum of |terms|, for each of the two).
+    fn check<T: Real>(n: usize, seed: u64) {
+        let shape = Shape::Star {
+            seed,
+            modes: 4,
+            amplitude: 0.3,
+        };
+        let x0: Vec<[T; 2]> = shape
+            .sample(n)
+            .iter()
+            .map(|p| [T::of(p[0] + 0.3), T::of(p[1] - 0.2)])
+            .collect();
+        let tau = T::of(1.0 / (n * n) as f64);
+        let mut a = x0.clone();
+        let da = scheme::step(&mut a, tau).unwrap();
+        let mut b = x0.clone();
+        let (mut sinv, mut z, mut d) = (
+            vec![[T::zero(); 4]; n],
+            vec![[T::zero(); 4]; n],
+            vec![[T::zero(); 2]; n],
+        );
+        let db = step(&mut b, tau, &mut sinv, &mut z, &mut d).unwrap();
+        assert_eq!(a, b, "J={n}: positions");
+        let tol = 2.0 * n as f64 * T::epsilon().f64();
+        let rel = |p: T, q: T, scale: f64| (p.f64() - q.f64()).abs() / scale;
+        let area_scale: f64 = b
+            .iter()
+            .map(|p| p[0].f64().abs() + p[1].f64().abs())
+            .map(|s| s * s)
+            .sum();
+        assert!(rel(da.area, db.area, area_scale) <= tol, "J={n}: area");
+        assert!(
+            rel(da.length, db.length, da.length.f64()) <= tol,
+            "J={n}: length"
+        );
+        assert_eq!(
+            (da.min_edge, da.max_edge),
+            (db.min_edge, db.max_edge),
+            "J={n}"
+        );
+        assert_eq!(da.max_curvature, db.max_curvature, "J={n}");
+    }
+
+    #[test]
+    fn fused_step_equals_the_three_kernels() {
+        for (k, n) in [3usize, 4, 5, 17, 64, 255, 1000].into_iter().enumerate() {
+            check::<f64>(n, k as u64);
+            check::<f32>(n, k as u64 + 100);
+        }
+    }
+
+    #[test]
+    fn failed_step_leaves_positions_unchanged() {
+        let mut x = vec![[0.0f64, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
+        let before = x.clone();
+        let n = x.len();
+        let (mut sinv, mut z, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+        assert!(step(&mut x, 1e-3, &mut sinv, &mut z, &mut d).is_err());
+        assert_eq!(x, before);
+    }
+}

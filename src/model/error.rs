@@ -1,0 +1,59 @@
+//! Typed errors of the library: what failed, on which curve, with which input.
+//!
+//! The binary adds context with `anyhow`; the library never panics on user input.
+
+use thiserror::Error;
+
+/// What is wrong with one input polygon.
+#[derive(Clone, Debug, Error, PartialEq)]
+pub enum CurveProblem {
+    #[error("has {nodes} nodes; a closed polygon needs at least 3")]
+    TooFewNodes { nodes: usize },
+    #[error("node {node} has a non-finite coordinate ({x}, {y})")]
+    NonFinite { node: usize, x: f64, y: f64 },
+    #[error(
+        "edge {edge} (from node {from} to node {to}) has zero length: remove the repeated node"
+    )]
+    ZeroLengthEdge { edge: usize, from: usize, to: usize },
+    #[error(
+        "is clockwise (signed area {signed_area:.6e}); BGN needs counterclockwise curves: reverse \
+         the node order (`bgn_ensemble::model::curve::reverse_orientation`, or `reverse = true` for a \
+         file curve in a sweep)"
+    )]
+    Clockwise { signed_area: f64 },
+    #[error("is self-intersecting: edge {edge_a} crosses edge {edge_b}")]
+    SelfIntersecting { edge_a: usize, edge_b: usize },
+}
+
+/// A bad time step.
+#[derive(Clone, Debug, Error, PartialEq)]
+#[error("time step tau = {tau} is invalid: it must be finite and > 0")]
+pub struct InvalidTau {
+    pub tau: f64,
+}
+
+/// Errors of the library.
+#[derive(Debug, Error)]
+pub enum Error {
+    #[error("curve {curve} {problem}")]
+    Curve { curve: usize, problem: CurveProblem },
+    #[error("curve {curve}: {source}")]
+    Tau { curve: usize, source: InvalidTau },
+    #[error("curve {curve}: {what} = {value} is invalid: {why}")]
+    Parameter {
+        curve: usize,
+        what: &'static str,
+        value: f64,
+        why: &'static str,
+    },
+    #[error("cannot read polygon file {path}: {reason}")]
+    PolygonFile { path: String, reason: String },
+    #[error("{0}")]
+    Gpu(String),
+    #[error("{0}")]
+    Unsupported(String),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}
+
+pub type Result<T, E = Error> = std::result::Result<T, E>;

@@ -1,0 +1,21 @@
+//! The model: what every other layer talks about and nothing below it.
+//!
+//! - [`real`]: the arithmetic precisions (`f32`, `f64`) behind one trait;
+//! - [`curve`]: ragged batches of closed polygons and their validation;
+//! - [`shapes`]: the initial curve families (circle, ellipse, flower, star, CSV file);
+//! - [`status`]: where a curve stands (codes shared with the WGSL kernels);
+//! - [`record`]: what a step reports and the status rules ([`record::classify`]);
+//! - [`state`]: per-curve time step, state and the [`state::Ensemble`];
+//! - [`diagnostics`]: area, length, mesh ratio, curvature, manifold distance;
+//! - [`error`]: the library's typed errors.
+//!
+//! This layer never imports another module of the crate.
+
+pub mod curve;
+pub mod diagnostics;
+pub mod error;
+pub mod real;
+pub mod record;
+pub mod shapes;
+pub mod state;
+pub mod status;

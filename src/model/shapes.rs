@@ -1,0 +1,311 @@
+//! Initial curves: smooth parametrisations `X_0(rho)`, `rho in [0, 1)`, and their nodal
+//! interpolants `X_h^0 = I_h X_0` (node `j` at `rho_j = j / J`, as the paper samples them).
+//!
+//! Smooth shapes also give their exact derivative `X_0'(rho)`, which the spectral
+//! reference flows need for their initial data. A polygon read from a file has no smooth
+//! parametrisation and is used as it is.
+
+use std::f64::consts::TAU;
+use std::path::Path;
+
+use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::{Rng, SeedableRng};
+
+use crate::model::error::{Error, Result};
+
+/// A smooth closed initial curve, counterclockwise.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Shape {
+    /// `c + r (cos 2 pi rho, sin 2 pi rho)`.
+    Circle { radius: f64, centre: [f64; 2] },
+    /// `(a cos 2 pi rho, b sin 2 pi rho)` (the paper's ellipse is a = 2, b = 1).
+    Ellipse { a: f64, b: f64 },
+    /// `r (1 + A cos(2 pi k rho)) (cos 2 pi rho, sin 2 pi rho)` (paper: r = 1, A = 0.1, k = 5).
+    Flower {
+        radius: f64,
+        amplitude: f64,
+        petals: u32,
+    },
+    /// Random smooth star-shaped curve: radius `1 + sum_k (a_k cos k theta + b_k sin k theta)`,
+    /// `k = 1..=modes`, coefficients drawn from `seed` and scaled so that
+    /// `sum_k |(a_k, b_k)| = amplitude < 1`: the radius stays in `[1 - A, 1 + A]`.
+    Star {
+        seed: u64,
+        modes: u32,
+        amplitude: f64,
+    },
+}
+
+impl Shape {
+    /// The paper's five-fold flower `(1 + 0.1 cos 10 pi rho)(cos 2 pi rho, sin 2 pi rho)`.
+    pub fn paper_flower() -> Shape {
+        Shape::Flower {
+            radius: 1.0,
+            amplitude: 0.1,
+            petals: 5,
+        }
+    }
+
+    /// The paper's ellipse `(2 cos 2 pi rho, sin 2 pi rho)`.
+    pub fn paper_ellipse() -> Shape {
+        Shape::Ellipse { a: 2.0, b: 1.0 }
+    }
+
+    /// The shape's family name as used in sweep files and outputs.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Shape::Circle { .. } => "circle",
+            Shape::Ellipse { .. } => "ellipse",
+            Shape::Flower { .. } => "flower",
+            Shape::Star { .. } => "star",
+        }
+    }
+
+    /// Checks the parameters; the message names the parameter.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v} must be finite and > 0"))
+            }
+        };
+        match *self {
+            Shape::Circle { radius, centre } => {
+                positive("radius", radius)?;
+                if !(centre[0].is_finite() && centre[1].is_finite()) {
+                    return Err(format!("centre = {centre:?} must be finite"));
+                }
+                Ok(())
+            }
+            Shape::Ellipse { a, b } => {
+                positive("a", a)?;
+                positive("b", b)
+            }
+            Shape::Flower {
+                radius,
+                amplitude,
+                petals,
+            } => {
+                positive("radius", radius)?;
+                if !(amplitude.is_finite() && amplitude.abs() < 1.0) {
+                    return Err(format!(
+                        "amplitude = {amplitude} must satisfy |amplitude| < 1 (else the radius \
+                         vanishes)"
+                    ));
+                }
+                if petals == 0 {
+                    return Err("petals = 0 must be at least 1".into());
+                }
+                Ok(())
+            }
+            Shape::Star {
+                modes, amplitude, ..
+            } => {
+                if !(amplitude.is_finite() && (0.0..1.0).contains(&amplitude)) {
+                    return Err(format!(
+                        "amplitude = {amplitude} must lie in [0, 1) so the curve stays \
+                         star-shaped"
+                    ));
+                }
+                if modes == 0 {
+                    return Err("modes = 0 must be at least 1".into());
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Point `X_0(rho)` and derivative `X_0'(rho)`.
+    pub fn eval(&self, rho: f64) -> ([f64; 2], [f64; 2]) {
+        let th = TAU * rho;
+        let (s, c) = th.sin_cos();
+        match *self {
+            Shape::Circle { radius, centre } => (
+                [centre[0] + radius * c, centre[1] + radius * s],
+                [-TAU * radius * s, TAU * radius * c],
+            ),
+            Shape::Ellipse { a, b } => ([a * c, b * s], [-TAU * a * s, TAU * b * c]),
+            Shape::Flower {
+                radius,
+                amplitude,
+                petals,
+            } => {
+                let k = petals as f64;
+                let r = radius * (1.0 + amplitude * (k * th).cos());
+                let dr = -radius * amplitude * k * TAU * (k * th).sin();
+                polar(r, dr, c, s)
+            }
+            Shape::Star { .. } => {
+                let coeffs = self.star_coefficients();
+                let mut r = 1.0;
+                let mut dr = 0.0;
+                for (m, (a, b)) in coeffs.iter().enumerate() {
+                    let k = (m + 1) as f64;
+                    let (sk, ck) = (k * th).sin_cos();
+                    r += a * ck + b * sk;
+                    dr += k * TAU * (-a * sk + b * ck);
+                }
+                polar(r, dr, c, s)
+            }
+        }
+    }
+
+    /// The nodal interpolant: node `j` at `rho_j = j / nodes`.
+    pub fn sample(&self, nodes: usize) -> Vec<[f64; 2]> {
+        (0..nodes)
+            .map(|j| self.eval(j as f64 / nodes as f64).0)
+            .collect()
+    }
+
+    /// Fourier coefficients `(a_k, b_k)`, `k = 1..=modes`, of a star's radius.
+    ///
+    /// Raw coefficients are uniform in `[-1, 1]` with a `1/k^2` decay (a smooth shape), then
+    /// scaled so that their magnitudes add up to `amplitude`.
+    pub fn star_coefficients(&self) -> Vec<(f64, f64)> {
+        let Shape::Star {
+            seed,
+            modes,
+            amplitude,
+        } = *self
+        else {
+            return Vec::new();
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut uniform = || (rng.next_u64() >> 11) as f64 * (2.0 / (1u64 << 53) as f64) - 1.0;
+        let raw: Vec<(f64, f64)> = (1..=modes)
+            .map(|k| {
+                let w = 1.0 / (k as f64 * k as f64);
+                (w * uniform(), w * uniform())
+            })
+            .collect();
+        let total: f64 = raw.iter().map(|(a, b)| a.hypot(*b)).sum();
+        if total == 0.0 {
+            return raw;
+        }
+        raw.iter()
+            .map(|(a, b)| (a * amplitude / total, b * amplitude / total))
+            .collect()
+    }
+}
+
+fn polar(r: f64, dr: f64, c: f64, s: f64) -> ([f64; 2], [f64; 2]) {
+    ([r * c, r * s], [dr * c - TAU * r * s, dr * s + TAU * r * c])
+}
+
+/// Reads a polygon from a CSV file: one `x,y` pair per line, an optional header line,
+/// blank lines and `#` comments ignored. Errors name the file and the line.
+pub fn read_polygon_csv(path: &Path) -> Result<Vec<[f64; 2]>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::PolygonFile {
+        path: path.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    parse_polygon_csv(&text).map_err(|reason| Error::PolygonFile {
+        path: path.display().to_string(),
+        reason,
+    })
+}
+
+/// Parses the CSV text of [`read_polygon_csv`].
+pub fn parse_polygon_csv(text: &str) -> std::result::Result<Vec<[f64; 2]>, String> {
+    let mut points = Vec::new();
+    let mut seen_data = false;
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let fields: Vec<&str> = line.split([',', ';', '\t']).map(str::trim).collect();
+        let parsed: Option<Vec<f64>> = fields.iter().map(|f| f.parse::<f64>().ok()).collect();
+        match parsed {
+            Some(v) if v.len() == 2 => {
+                points.push([v[0], v[1]]);
+                seen_data = true;
+            }
+            Some(v) => {
+                return Err(format!(
+                    "line {}: expected 2 numbers `x,y`, found {}",
+                    n + 1,
+                    v.len()
+                ));
+            }
+            None if !seen_data && points.is_empty() => {} // a header line
+            None => return Err(format!("line {}: `{line}` is not `x,y`", n + 1)),
+        }
+    }
+    Ok(points)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The analytic derivative of every shape agrees with a centred difference.
+    #[test]
+    fn derivatives_match_finite_differences() {
+        let shapes = [
+            Shape::Circle {
+                radius: 1.5,
+                centre: [0.3, -1.0],
+            },
+            Shape::paper_ellipse(),
+            Shape::paper_flower(),
+            Shape::Star {
+                seed: 7,
+                modes: 4,
+                amplitude: 0.3,
+            },
+        ];
+        let h = 1e-5;
+        for s in &shapes {
+            for k in 0..13 {
+                let rho = k as f64 / 13.0;
+                let (_, d) = s.eval(rho);
+                let (p, _) = s.eval(rho + h);
+                let (m, _) = s.eval(rho - h);
+                for c in 0..2 {
+                    let fd = (p[c] - m[c]) / (2.0 * h);
+                    // Centred difference error ~ h^2 |X'''| / 6 <= 1e-10 * (2 pi)^3 * 50.
+                    assert!(
+                        (fd - d[c]).abs() < 2e-6,
+                        "{s:?} rho={rho}: {fd} vs {}",
+                        d[c]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn star_radius_stays_within_amplitude() {
+        let s = Shape::Star {
+            seed: 3,
+            modes: 6,
+            amplitude: 0.4,
+        };
+        let total: f64 = s.star_coefficients().iter().map(|(a, b)| a.hypot(*b)).sum();
+        assert!((total - 0.4).abs() < 1e-12);
+        for p in s.sample(500) {
+            let r = p[0].hypot(p[1]);
+            assert!((0.6 - 1e-12..=1.4 + 1e-12).contains(&r));
+        }
+        // The same seed gives the same curve, another seed another one.
+        assert_eq!(s.sample(8), s.sample(8));
+        let t = Shape::Star {
+            seed: 4,
+            modes: 6,
+            amplitude: 0.4,
+        };
+        assert_ne!(s.sample(8), t.sample(8));
+    }
+
+    #[test]
+    fn csv_with_header_and_errors() {
+        let p = parse_polygon_csv("x,y\n0,0\n1,0\n\n# c\n0,1\n").unwrap();
+        assert_eq!(p, vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]);
+        let e = parse_polygon_csv("0,0\n1,zero\n").unwrap_err();
+        assert!(e.contains("line 2"), "{e}");
+        let e = parse_polygon_csv("0,0,3\n").unwrap_err();
+        assert!(e.contains("expected 2 numbers"), "{e}");
+    }
+}

@@ -1,0 +1,16 @@
+//! The paper's experiments: BGN against spectral reference flows from the backward error
+//! analysis, and the tables of the paper (`bgn paper`).
+//!
+//! - [`reference_flow`]: the spectral reference flow `Y^[0]` and its toolkit;
+//! - [`expansions`]: the expansions behind `Y^[2]` (SPEC §5);
+//! - [`reference_flow_y2`]: the second approximation flow `Y^[2]`;
+//! - [`measures`]: errors and defects against a reference flow;
+//! - [`tables`]: the paper's tables and their convergence rates;
+//! - [`plot`]: log-log convergence plots.
+
+pub mod expansions;
+pub mod measures;
+pub mod plot;
+pub mod reference_flow;
+pub mod reference_flow_y2;
+pub mod tables;

@@ -1,0 +1,514 @@
+//! Throughput of the full BGN step (SPEC §6) for every backend and precision, as
+//! node-steps per second, measured through the public [`Solver`] API: what `bgn bench`
+//! prints and what `benches/cpu.rs` reuses.
+//!
+//! A point `(backend, precision, B, J)` runs `B` curves of `J` nodes (the paper's flower
+//! and ellipse, alternating) with the paper's `tau = h^2`. A run covers at most
+//! [`T_BUDGET`] of simulated time from the initial curves, so they stay smooth; a point
+//! that needs more steps than that restarts from the initial curves.
+//! Timing uses the checkpoints of [`Solver::run_observed`]: the first checkpoint, one step
+//! after the start, absorbs loading the curves into the backend; after it, each of the
+//! `repeats` intervals between checkpoints is `steps` whole steps (assembly, solve,
+//! update, diagnostics and statuses) on data resident in the backend, and the point's rate
+//! is the median interval's. The observer's own bookkeeping is outside the intervals.
+//!
+//! Every point is time-boxed: the number of steps per repeat is sized from a short
+//! calibration run so that a repeat takes about [`BenchConfig::repeat_s`] (but is at least
+//! [`MIN_STEPS`] steps), and a point whose repeat of [`MIN_STEPS`] steps is predicted to
+//! take longer than [`BenchConfig::max_repeat_s`] is skipped and reported as such.
+
+use std::time::{Duration, Instant};
+
+use crate::backend::Backend;
+use crate::backend::solver::{Flow, RunConfig, Solver};
+use crate::model::curve::Batch;
+use crate::model::error::{Error, Result};
+use crate::model::real::Precision;
+use crate::model::shapes::Shape;
+use crate::model::state::{CurveParams, CurveState, Ensemble};
+use crate::model::status::Status;
+
+/// What to measure and how long to spend on it.
+#[derive(Clone, Debug)]
+pub struct BenchConfig {
+    pub backends: Vec<Backend>,
+    pub precisions: Vec<Precision>,
+    pub curves: Vec<usize>,
+    pub nodes: Vec<usize>,
+    /// Target wall time of one repeat.
+    pub repeat_s: f64,
+    /// Timed repeats per point (the median is reported).
+    pub repeats: usize,
+    /// A point whose shortest repeat ([`MIN_STEPS`] steps) is predicted to take longer is
+    /// skipped.
+    pub max_repeat_s: f64,
+    /// A point with more nodes than this in all is skipped (memory and set-up time).
+    pub max_total_nodes: usize,
+}
+
+impl BenchConfig {
+    /// The full grid of issue 7 (B = 1 .. 65536, plus the target point B = 4096;
+    /// J = 64, 256, 1024), every backend and precision.
+    pub fn full() -> Self {
+        BenchConfig {
+            backends: vec![Backend::Reference, Backend::Cpu, Backend::Gpu],
+            precisions: vec![Precision::F32, Precision::F64],
+            curves: vec![1, 64, 1024, 4096, 16384, 65536],
+            nodes: vec![64, 256, 1024],
+            repeat_s: 0.25,
+            repeats: 5,
+            max_repeat_s: 10.0,
+            max_total_nodes: 1 << 26,
+        }
+    }
+
+    /// The same grid with short repeats and a tight time box (`bgn bench --quick`).
+    pub fn quick() -> Self {
+        BenchConfig {
+            repeat_s: 0.1,
+            repeats: 3,
+            max_repeat_s: 1.2,
+            max_total_nodes: 1 << 24,
+            ..Self::full()
+        }
+    }
+}
+
+/// One measured point (a `records` entry of the JSON).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Record {
+    pub backend: Backend,
+    pub precision: Precision,
+    pub curves: usize,
+    pub nodes: usize,
+    pub node_steps_per_s: f64,
+    /// Node-steps per CPU-second of the process (all threads), over all repeats (absent
+    /// where they took under 50 ms in all: CPU time is accounted at scheduler ticks).
+    pub node_steps_per_cpu_s: Option<f64>,
+    /// This rate over the reference's at the same precision, B and J in the same run.
+    pub ratio_vs_reference: Option<f64>,
+    /// Median wall time of one repeat, and all of them.
+    pub median_s: f64,
+    pub repeat_s: Vec<f64>,
+    pub steps_per_repeat: u64,
+    pub tau: f64,
+    /// `Solver::device()`: which engine and device ran.
+    pub device: String,
+}
+
+/// A point that was not measured, and why.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Skipped {
+    pub backend: Backend,
+    pub precision: Precision,
+    pub curves: usize,
+    pub nodes: usize,
+    pub reason: String,
+}
+
+/// Everything `bgn bench --json` writes.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchReport {
+    pub records: Vec<Record>,
+    pub skipped: Vec<Skipped>,
+    /// CPU model and core count.
+    pub machine: String,
+    /// The GPU adapter, or why there is none.
+    pub adapter: String,
+    /// Threads of the fast CPU backend (rayon); the reference runs on one.
+    pub threads: usize,
+    pub quick: bool,
+}
+
+/// `model name` (with family and model) of `/proc/cpuinfo` and the number of cores
+/// available to this process.
+pub fn machine() -> String {
+    let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let field = |name: &str| {
+        info.lines()
+            .find(|l| l.split(':').next().is_some_and(|k| k.trim() == name))
+            .and_then(|l| l.split(':').nth(1))
+            .map(|m| m.trim().to_string())
+    };
+    let mut model = field("model name").unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    if let (Some(f), Some(m)) = (field("cpu family"), field("model")) {
+        model = format!("{model} (family {f}, model {m})");
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!("{model}, {cores} cores")
+}
+
+/// `curves` benchmark curves of `nodes` nodes: the paper's flower and ellipse, alternating,
+/// each validated once; every curve runs with step `tau` for `steps` steps.
+pub fn ensemble(curves: usize, nodes: usize, tau: f64, steps: u64) -> Result<Ensemble> {
+    let shapes = [Shape::paper_flower(), Shape::paper_ellipse()];
+    let mut protos = Vec::new();
+    for s in &shapes {
+        let p = s.sample(nodes);
+        Batch::new().push(&p)?;
+        let st = CurveState::initial(&p);
+        protos.push((p, st));
+    }
+    let mut batch = Batch::new();
+    let mut states = Vec::with_capacity(curves);
+    for i in 0..curves {
+        let (p, st) = &protos[i % protos.len()];
+        batch.push_unchecked(p);
+        states.push(*st);
+    }
+    Ok(Ensemble {
+        batch,
+        params: vec![CurveParams { tau, steps }; curves],
+        states,
+    })
+}
+
+/// CPU time of this process so far (all threads, from `/proc/self/task/*/schedstat`, in
+/// ns resolution), or `None` where that is not available. On a machine shared with other
+/// work the wall time of a point includes the time its threads wait for a core; node-steps
+/// per CPU-second shows what the backend does while it runs.
+pub fn process_cpu_time() -> Option<Duration> {
+    let mut ns: u64 = 0;
+    for task in std::fs::read_dir("/proc/self/task").ok()? {
+        let path = task.ok()?.path().join("schedstat");
+        let text = std::fs::read_to_string(path).ok()?;
+        ns += text.split_whitespace().next()?.parse::<u64>().ok()?;
+    }
+    Some(Duration::from_nanos(ns))
+}
+
+/// One timed interval: wall time, CPU time of the process (if known), node-steps done.
+#[derive(Clone, Copy, Debug)]
+pub struct Interval {
+    pub wall: Duration,
+    pub cpu: Option<Duration>,
+    pub node_steps: u64,
+}
+
+/// Runs `ens` through `solver` for one warm-up step and then `repeats` intervals of
+/// `steps` steps each; returns each interval. Every curve must still be running at the
+/// end (else the point says so).
+pub fn time_steps(
+    solver: &mut Solver,
+    ens: &mut Ensemble,
+    steps: u64,
+    repeats: usize,
+) -> Result<Vec<Interval>> {
+    // Curves that finished a previous call run on.
+    for s in &mut ens.states {
+        if s.status == Status::Done {
+            s.status = Status::Running;
+            s.status_step = 0;
+        }
+    }
+    let step0 = ens.states.iter().map(|s| s.step).min().unwrap_or(0);
+    let total = step0 + 1 + steps * repeats as u64;
+    for p in &mut ens.params {
+        p.steps = total;
+    }
+    let tau = ens.params.first().map_or(1.0, |p| p.tau);
+    let times: Vec<f64> = (0..=repeats)
+        .map(|k| (step0 + 1 + steps * k as u64) as f64 * tau)
+        .collect();
+    let cfg = RunConfig {
+        output_times: times,
+        ..RunConfig::default()
+    };
+    let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
+    let mut out = Vec::with_capacity(repeats);
+    let mut last: Option<(Instant, Option<Duration>, u64)> = None;
+    let mut stopped_early = None;
+    solver.run_observed(ens, &cfg, &mut |cp| {
+        let enter = Instant::now();
+        let cpu_enter = process_cpu_time();
+        let done: u64 = cp
+            .ensemble
+            .states
+            .iter()
+            .zip(&nodes)
+            .map(|(s, n)| s.step * n)
+            .sum();
+        if let Some((t, c, d)) = last {
+            out.push(Interval {
+                wall: enter - t,
+                cpu: cpu_enter.zip(c).map(|(a, b)| a.saturating_sub(b)),
+                node_steps: done - d,
+            });
+        }
+        if let Some(s) =
+            cp.ensemble.states.iter().find(|s| {
+                s.status != Status::Running && !(s.status == Status::Done && s.step == total)
+            })
+        {
+            stopped_early = Some(s.status);
+        }
+        let cpu_exit = process_cpu_time();
+        last = Some((Instant::now(), cpu_exit, done));
+        Flow::Continue
+    })?;
+    if let Some(status) = stopped_early {
+        return Err(Error::Unsupported(format!(
+            "a benchmark curve stopped early with status `{status}`"
+        )));
+    }
+    Ok(out)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n == 0 {
+        f64::NAN
+    } else if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+/// A first guess of node-steps/s before anything was measured (only sizes the
+/// calibration run).
+fn guess(backend: Backend) -> f64 {
+    match backend {
+        Backend::Reference => 5e6,
+        Backend::Cpu => 1e8,
+        Backend::Gpu => 2e7,
+    }
+}
+
+/// Simulated time a benchmark run may cover from the initial curves: a tenth of the
+/// flower's lifetime `A_0 / (2 pi) ~ 0.5`, so the curves stay smooth and far from
+/// extinction; a point that needs more steps restarts from the initial curves.
+pub const T_BUDGET: f64 = 0.05;
+
+/// Fewest steps in one timed repeat (where the time budget allows): a backend streams its
+/// resident state through the cache once per `advance` call, which a single step per call
+/// would exaggerate; a real run advances many steps per output time.
+pub const MIN_STEPS: u64 = 5;
+
+/// Steps after the warm-up step that fit into the time budget of one run at `tau = h^2`.
+pub fn room(nodes: usize) -> u64 {
+    ((T_BUDGET * (nodes * nodes) as f64).floor() as u64)
+        .saturating_sub(1)
+        .max(1)
+}
+
+/// Measures one point; `rate` is the best current estimate of this backend's rate.
+fn measure(
+    solver: &mut Solver,
+    cfg: &BenchConfig,
+    curves: usize,
+    nodes: usize,
+    rate: f64,
+) -> Result<Record> {
+    let work = (curves * nodes) as f64;
+    let h = 1.0 / nodes as f64;
+    let tau = h * h;
+    let room = room(nodes);
+    // Calibration: a warm-up step and about a quarter of a repeat.
+    let c = ((0.25 * cfg.repeat_s * rate / work).round() as u64).clamp(1, room);
+    let mut ens = ensemble(curves, nodes, tau, 0)?;
+    let cal = time_steps(solver, &mut ens, c, 1)?;
+    drop(ens);
+    let r = cal[0].node_steps as f64 / cal[0].wall.as_secs_f64().max(1e-9);
+    let steps = ((cfg.repeat_s * r / work).round() as u64).clamp(MIN_STEPS.min(room), room);
+    let per_run = ((room / steps) as usize).max(1);
+    let mut runs = Vec::with_capacity(cfg.repeats);
+    while runs.len() < cfg.repeats {
+        let k = per_run.min(cfg.repeats - runs.len());
+        let mut ens = ensemble(curves, nodes, tau, 0)?;
+        runs.extend(time_steps(solver, &mut ens, steps, k)?);
+    }
+    let secs: Vec<f64> = runs.iter().map(|i| i.wall.as_secs_f64()).collect();
+    let med = median(secs.clone());
+    let node_steps = runs[0].node_steps;
+    // CPU time is accounted at scheduler ticks: only trust it summed over >= 50 ms.
+    let cpu: Option<f64> = runs.iter().map(|i| i.cpu.map(|c| c.as_secs_f64())).sum();
+    let total_steps: u64 = runs.iter().map(|i| i.node_steps).sum();
+    let node_steps_per_cpu_s = cpu
+        .filter(|_| secs.iter().sum::<f64>() >= 0.05)
+        .map(|c| total_steps as f64 / c.max(1e-12));
+    Ok(Record {
+        backend: solver.backend(),
+        precision: solver.precision(),
+        curves,
+        nodes,
+        node_steps_per_s: node_steps as f64 / med.max(1e-12),
+        node_steps_per_cpu_s,
+        ratio_vs_reference: None,
+        median_s: med,
+        repeat_s: secs,
+        steps_per_repeat: steps,
+        tau,
+        device: solver.device(),
+    })
+}
+
+/// One line of progress or of the table.
+pub enum Row<'a> {
+    Measured(&'a Record),
+    Skipped(&'a Skipped),
+}
+
+/// Measures the grid of `cfg`; `progress` sees every point as soon as it is done.
+pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
+    let mut records: Vec<Record> = Vec::new();
+    let mut skipped = Vec::new();
+    let mut adapter = String::from("none (the GPU backend was not asked for)");
+    let mut skip = |s: Skipped, progress: &mut dyn FnMut(Row)| {
+        progress(Row::Skipped(&s));
+        skipped.push(s);
+    };
+    for &precision in &cfg.precisions {
+        for &backend in &cfg.backends {
+            let mut solver = match Solver::new(backend, precision) {
+                Ok(s) => s,
+                Err(e) => {
+                    if backend == Backend::Gpu {
+                        adapter = format!("unavailable: {e}");
+                    }
+                    for &curves in &cfg.curves {
+                        for &nodes in &cfg.nodes {
+                            let reason = format!("backend unavailable: {e}");
+                            skip(
+                                Skipped {
+                                    backend,
+                                    precision,
+                                    curves,
+                                    nodes,
+                                    reason,
+                                },
+                                progress,
+                            );
+                        }
+                    }
+                    continue;
+                }
+            };
+            if backend == Backend::Gpu {
+                adapter = solver.device();
+            }
+            let mut rate = guess(backend);
+            for &nodes in &cfg.nodes {
+                for &curves in &cfg.curves {
+                    let work = curves * nodes;
+                    let step_s = work as f64 / rate;
+                    let repeat_s = step_s * MIN_STEPS.min(room(nodes)) as f64;
+                    let reason = if work > cfg.max_total_nodes {
+                        Some(format!(
+                            "{work} nodes exceed this mode's {} node limit",
+                            cfg.max_total_nodes
+                        ))
+                    } else if repeat_s > cfg.max_repeat_s {
+                        Some(format!(
+                            "a repeat would take ~{repeat_s:.1} s (> {} s time box)",
+                            cfg.max_repeat_s
+                        ))
+                    } else {
+                        None
+                    };
+                    if let Some(reason) = reason {
+                        skip(
+                            Skipped {
+                                backend,
+                                precision,
+                                curves,
+                                nodes,
+                                reason,
+                            },
+                            progress,
+                        );
+                        continue;
+                    }
+                    match measure(&mut solver, cfg, curves, nodes, rate) {
+                        Ok(mut rec) => {
+                            rate = rec.node_steps_per_s;
+                            if backend == Backend::Reference {
+                                rec.ratio_vs_reference = Some(1.0);
+                            } else if let Some(r) = records.iter().find(|r| {
+                                r.backend == Backend::Reference
+                                    && r.precision == precision
+                                    && r.curves == curves
+                                    && r.nodes == nodes
+                            }) {
+                                rec.ratio_vs_reference =
+                                    Some(rec.node_steps_per_s / r.node_steps_per_s);
+                            }
+                            progress(Row::Measured(&rec));
+                            records.push(rec);
+                        }
+                        Err(e) => skip(
+                            Skipped {
+                                backend,
+                                precision,
+                                curves,
+                                nodes,
+                                reason: format!("failed: {e}"),
+                            },
+                            progress,
+                        ),
+                    }
+                }
+            }
+        }
+    }
+    BenchReport {
+        records,
+        skipped,
+        machine: machine(),
+        adapter,
+        threads: rayon::current_num_threads(),
+        quick: false,
+    }
+}
+
+/// The header of the table.
+pub fn table_header() -> String {
+    format!(
+        "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  {}",
+        "backend",
+        "prec",
+        "B",
+        "J",
+        "M nodestep/s",
+        "vs ref",
+        "M/CPU-s",
+        "steps",
+        "median s",
+        "device / note"
+    )
+}
+
+/// One line of the table.
+pub fn table_row(row: &Row) -> String {
+    match row {
+        Row::Measured(r) => format!(
+            "{:<10} {:<4} {:>6} {:>5} {:>12.2} {:>9} {:>10} {:>7} {:>9.4}  {}",
+            r.backend.name(),
+            r.precision.name(),
+            r.curves,
+            r.nodes,
+            r.node_steps_per_s / 1e6,
+            r.ratio_vs_reference
+                .map_or("-".to_string(), |x| format!("{x:.2}x")),
+            r.node_steps_per_cpu_s
+                .map_or("-".to_string(), |x| format!("{:.2}", x / 1e6)),
+            r.steps_per_repeat,
+            r.median_s,
+            r.device
+        ),
+        Row::Skipped(s) => format!(
+            "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  skipped: {}",
+            s.backend.name(),
+            s.precision.name(),
+            s.curves,
+            s.nodes,
+            "-",
+            "-",
+            "-",
+            "-",
+            "-",
+            s.reason
+        ),
+    }
+}

@@ -1,0 +1,16 @@
+//! Sweeps: the sweep file, the plan and the runner, their output files and plots, the
+//! merge of shards, and the benchmark driver (`bgn run`, `bgn merge`, `bgn bench`).
+//!
+//! - [`sweep`]: the sweep file (TOML) and its expansion into curves;
+//! - [`ensemble`]: the runner: builds the curves, drives a `Solver`, resumes;
+//! - [`tables`]: the output tables' names, columns and CSV reading and writing;
+//! - [`output`]: a run's output directory (tables, manifest, state) and the merge;
+//! - [`plots`]: the SVG plots of a run;
+//! - [`bench`]: node-steps/s of every backend (SPEC §6).
+
+pub mod bench;
+pub mod ensemble;
+pub mod output;
+pub mod plots;
+pub mod sweep;
+pub mod tables;

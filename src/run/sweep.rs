@@ -1,0 +1,1144 @@
+//! Sweep files: the TOML that describes an ensemble run, and its expansion into curves.
+//!
+//! A sweep has top-level run settings (`t_end`, `lambda` or `tau`, `output_every`, ...) and
+//! a list of curve families (`[[curves]]`). Inside a family every list-valued or
+//! range-valued key is swept, and the family is the Cartesian product of its keys, the
+//! first written key varying slowest (nested loops in the order the keys are written).
+//! `curve_id` is the position of a curve in that expansion, families in file order.
+//!
+//! Every problem is a [`SweepError`] that names the key, its line and its column (1-based,
+//! columns counted in characters), using the spans of `toml`'s span-preserving parser
+//! (`toml::de::DeTable`). This module never reads polygon files or touches the solver: it
+//! only says which curves a sweep asks for.
+
+use std::fmt;
+use std::ops::Range;
+
+use serde_json::json;
+use toml::Spanned;
+use toml::de::{DeTable, DeValue};
+
+use crate::model::shapes::Shape;
+
+/// The built-in default sweep (`bgn run` without a file, printed by `bgn example-sweep`).
+pub const DEFAULT_SWEEP: &str = include_str!("default_sweep.toml");
+
+/// At most this many curves in one sweep (the expansion is held in memory).
+pub const MAX_CURVES: usize = 10_000_000;
+
+/// A problem with a sweep file, at a key, line and column.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub struct SweepError {
+    /// Dotted path of the key, e.g. `curves[1].amplitude` (empty for a TOML syntax error
+    /// outside any key).
+    pub key: String,
+    /// 1-based line.
+    pub line: usize,
+    /// 1-based column, in characters.
+    pub column: usize,
+    pub message: String,
+}
+
+impl fmt::Display for SweepError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.key.is_empty() {
+            write!(
+                f,
+                "line {}, column {}: {}",
+                self.line, self.column, self.message
+            )
+        } else {
+            write!(
+                f,
+                "line {}, column {}: key `{}`: {}",
+                self.line, self.column, self.key, self.message
+            )
+        }
+    }
+}
+
+/// One value of a sweep key.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Value {
+    Int(i64),
+    Float(f64),
+    Str(String),
+    Bool(bool),
+}
+
+impl Value {
+    fn to_json(&self) -> serde_json::Value {
+        match self {
+            Value::Int(v) => json!(v),
+            Value::Float(v) => json!(v),
+            Value::Str(v) => json!(v),
+            Value::Bool(v) => json!(v),
+        }
+    }
+
+    fn float(&self) -> f64 {
+        match *self {
+            Value::Float(v) => v,
+            Value::Int(v) => v as f64,
+            _ => f64::NAN,
+        }
+    }
+
+    fn int(&self) -> i64 {
+        match *self {
+            Value::Int(v) => v,
+            _ => 0,
+        }
+    }
+
+    fn str(&self) -> &str {
+        match self {
+            Value::Str(s) => s,
+            _ => "",
+        }
+    }
+
+    fn bool(&self) -> bool {
+        matches!(self, Value::Bool(true))
+    }
+}
+
+/// How each curve's time step is chosen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum StepRule {
+    /// `tau = lambda / J^2` (SPEC §2, `tau = lambda h^2`).
+    Lambda(f64),
+    /// A fixed `tau`.
+    Tau(f64),
+}
+
+impl StepRule {
+    /// The time step of a curve with `nodes` nodes.
+    pub fn tau(self, nodes: usize) -> f64 {
+        match self {
+            StepRule::Lambda(l) => l / (nodes as f64 * nodes as f64),
+            StepRule::Tau(t) => t,
+        }
+    }
+
+    /// `lambda` when the step follows the mesh.
+    pub fn lambda(self) -> Option<f64> {
+        match self {
+            StepRule::Lambda(l) => Some(l),
+            StepRule::Tau(_) => None,
+        }
+    }
+}
+
+/// The initial curve of one sweep entry.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ShapeSpec {
+    /// A smooth shape sampled at `nodes` nodes.
+    Smooth { shape: Shape, nodes: usize },
+    /// A polygon from a CSV file (`path` relative to the sweep file's directory), reversed
+    /// first when `reverse`.
+    File { path: String, reverse: bool },
+}
+
+impl ShapeSpec {
+    /// The shape's name as written in sweep files: circle, ellipse, flower, star, file.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            ShapeSpec::Smooth { shape, .. } => shape.kind(),
+            ShapeSpec::File { .. } => "file",
+        }
+    }
+}
+
+/// One curve of an expanded sweep.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CurveSpec {
+    /// Index of its `[[curves]]` family in the file (0-based).
+    pub family: usize,
+    /// The family's `name` (default: the shape name).
+    pub name: String,
+    pub shape: ShapeSpec,
+    pub step: StepRule,
+    pub t_end: f64,
+}
+
+/// The kind of values a key takes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kind {
+    Float,
+    Int,
+    Str,
+    Bool,
+}
+
+impl Kind {
+    fn name(self) -> &'static str {
+        match self {
+            Kind::Float => "a number",
+            Kind::Int => "an integer",
+            Kind::Str => "a string",
+            Kind::Bool => "a boolean",
+        }
+    }
+}
+
+type Check = fn(&Value) -> Result<(), String>;
+
+/// What a key accepts.
+struct KeySpec {
+    key: &'static str,
+    kind: Kind,
+    /// May it be a list or range (swept)?
+    sweepable: bool,
+    default: Option<Dflt>,
+    check: Check,
+}
+
+/// A key's default value.
+#[derive(Clone, Copy)]
+enum Dflt {
+    F(f64),
+    I(i64),
+    B(bool),
+}
+
+impl Dflt {
+    fn value(self) -> Value {
+        match self {
+            Dflt::F(v) => Value::Float(v),
+            Dflt::I(v) => Value::Int(v),
+            Dflt::B(v) => Value::Bool(v),
+        }
+    }
+}
+
+fn positive(v: &Value) -> Result<(), String> {
+    let x = v.float();
+    if x.is_finite() && x > 0.0 {
+        Ok(())
+    } else {
+        Err(format!("must be finite and > 0, found {}", show(v)))
+    }
+}
+
+fn finite(v: &Value) -> Result<(), String> {
+    if v.float().is_finite() {
+        Ok(())
+    } else {
+        Err(format!("must be finite, found {}", show(v)))
+    }
+}
+
+fn fraction(v: &Value) -> Result<(), String> {
+    let x = v.float();
+    if x.is_finite() && x > 0.0 && x < 1.0 {
+        Ok(())
+    } else {
+        Err(format!("must lie in (0, 1), found {}", show(v)))
+    }
+}
+
+fn any(_: &Value) -> Result<(), String> {
+    Ok(())
+}
+
+fn at_least(v: &Value, min: i64, why: &str) -> Result<(), String> {
+    if v.int() >= min {
+        Ok(())
+    } else {
+        Err(format!("must be at least {min}{why}, found {}", v.int()))
+    }
+}
+
+fn nodes_ok(v: &Value) -> Result<(), String> {
+    at_least(v, 3, " (a closed polygon needs 3 nodes)")?;
+    if v.int() > 1 << 20 {
+        return Err(format!("must be at most 2^20 = 1048576, found {}", v.int()));
+    }
+    Ok(())
+}
+
+fn one_or_more(v: &Value) -> Result<(), String> {
+    at_least(v, 1, "")
+}
+
+fn seed_ok(v: &Value) -> Result<(), String> {
+    at_least(v, 0, "")
+}
+
+fn flower_amplitude(v: &Value) -> Result<(), String> {
+    let a = v.float();
+    if a.is_finite() && a.abs() < 1.0 {
+        Ok(())
+    } else {
+        Err(format!(
+            "must satisfy |amplitude| < 1 (else the radius vanishes), found {}",
+            show(v)
+        ))
+    }
+}
+
+fn star_amplitude(v: &Value) -> Result<(), String> {
+    let a = v.float();
+    if a.is_finite() && (0.0..1.0).contains(&a) {
+        Ok(())
+    } else {
+        Err(format!(
+            "must lie in [0, 1) so the curve stays star-shaped, found {}",
+            show(v)
+        ))
+    }
+}
+
+fn backend_ok(v: &Value) -> Result<(), String> {
+    v.str().parse::<crate::backend::Backend>().map(|_| ())
+}
+
+fn precision_ok(v: &Value) -> Result<(), String> {
+    v.str().parse::<crate::model::real::Precision>().map(|_| ())
+}
+
+fn shape_ok(v: &Value) -> Result<(), String> {
+    match v.str() {
+        "circle" | "ellipse" | "flower" | "star" | "file" => Ok(()),
+        other => Err(format!(
+            "unknown shape `{other}` (expected circle, ellipse, flower, star or file)"
+        )),
+    }
+}
+
+fn show(v: &Value) -> String {
+    match v {
+        Value::Int(i) => i.to_string(),
+        Value::Float(f) => format!("{f:?}"),
+        Value::Str(s) => format!("{s:?}"),
+        Value::Bool(b) => b.to_string(),
+    }
+}
+
+const fn key(
+    key: &'static str,
+    kind: Kind,
+    sweepable: bool,
+    default: Option<Dflt>,
+    check: Check,
+) -> KeySpec {
+    KeySpec {
+        key,
+        kind,
+        sweepable,
+        default,
+        check,
+    }
+}
+
+const TOP: &[KeySpec] = &[
+    key("t_end", Kind::Float, false, None, positive),
+    key("lambda", Kind::Float, false, None, positive),
+    key("tau", Kind::Float, false, None, positive),
+    key("output_every", Kind::Float, false, None, positive),
+    key("backend", Kind::Str, false, None, backend_ok),
+    key("precision", Kind::Str, false, None, precision_ok),
+    key("min_edge_fraction", Kind::Float, false, None, fraction),
+    key(
+        "extinction_area_fraction",
+        Kind::Float,
+        false,
+        None,
+        fraction,
+    ),
+];
+
+/// Keys of every family. `lambda`, `tau` and `t_end` default to the top-level settings.
+const COMMON: &[KeySpec] = &[
+    key("shape", Kind::Str, false, None, shape_ok),
+    key("name", Kind::Str, false, None, any),
+    key("t_end", Kind::Float, true, None, positive),
+    key("lambda", Kind::Float, true, None, positive),
+    key("tau", Kind::Float, true, None, positive),
+];
+
+const NODES: KeySpec = key("nodes", Kind::Int, true, Some(Dflt::I(128)), nodes_ok);
+
+fn shape_keys(shape: &str) -> Vec<KeySpec> {
+    let f = |v: f64| Some(Dflt::F(v));
+    match shape {
+        "circle" => vec![
+            key("radius", Kind::Float, true, f(1.0), positive),
+            key("centre_x", Kind::Float, true, f(0.0), finite),
+            key("centre_y", Kind::Float, true, f(0.0), finite),
+            NODES,
+        ],
+        "ellipse" => vec![
+            key("a", Kind::Float, true, f(2.0), positive),
+            key("b", Kind::Float, true, f(1.0), positive),
+            NODES,
+        ],
+        "flower" => vec![
+            key("radius", Kind::Float, true, f(1.0), positive),
+            key("petals", Kind::Int, true, Some(Dflt::I(5)), one_or_more),
+            key("amplitude", Kind::Float, true, f(0.1), flower_amplitude),
+            NODES,
+        ],
+        "star" => vec![
+            key("seed", Kind::Int, true, Some(Dflt::I(0)), seed_ok),
+            key("modes", Kind::Int, true, Some(Dflt::I(4)), one_or_more),
+            key("amplitude", Kind::Float, true, f(0.15), star_amplitude),
+            NODES,
+        ],
+        "file" => vec![
+            key("path", Kind::Str, true, None, any),
+            key("reverse", Kind::Bool, true, Some(Dflt::B(false)), any),
+        ],
+        _ => Vec::new(),
+    }
+}
+
+/// The run settings at the top of a sweep file, defaults filled in.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settings {
+    pub t_end: f64,
+    pub step: StepRule,
+    pub output_every: f64,
+    pub backend: Option<crate::backend::Backend>,
+    pub precision: Option<crate::model::real::Precision>,
+    pub limits: crate::model::record::Limits,
+}
+
+/// One swept key of a family: its values in order (a single value when not swept).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Param {
+    pub key: String,
+    pub values: Vec<Value>,
+    /// Written in the file (as opposed to a default).
+    pub given: bool,
+}
+
+/// One `[[curves]]` table.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Family {
+    pub index: usize,
+    pub shape: String,
+    pub name: String,
+    /// Swept keys in the order written, then the defaults.
+    pub params: Vec<Param>,
+    /// Number of curves (product of the value counts).
+    pub len: usize,
+}
+
+impl Family {
+    fn get(&self, key: &str) -> Option<&Param> {
+        self.params.iter().find(|p| p.key == key)
+    }
+}
+
+/// A parsed, checked sweep.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sweep {
+    pub settings: Settings,
+    pub families: Vec<Family>,
+    /// The TOML text it was parsed from.
+    pub source: String,
+}
+
+/// Byte span -> 1-based (line, column in characters).
+pub fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(text.len());
+    let before = &text[..floor_char_boundary(text, offset)];
+    let line = before.matches('\n').count() + 1;
+    let line_start = before.rfind('\n').map_or(0, |i| i + 1);
+    let column = before[line_start..].chars().count() + 1;
+    (line, column)
+}
+
+fn floor_char_boundary(s: &str, mut i: usize) -> usize {
+    while i > 0 && !s.is_char_boundary(i) {
+        i -= 1;
+    }
+    i
+}
+
+struct Ctx<'t> {
+    text: &'t str,
+}
+
+impl Ctx<'_> {
+    fn err(&self, key: &str, span: &Range<usize>, message: impl Into<String>) -> SweepError {
+        let (line, column) = line_col(self.text, span.start);
+        SweepError {
+            key: key.to_string(),
+            line,
+            column,
+            message: message.into(),
+        }
+    }
+}
+
+fn type_name(v: &DeValue) -> &'static str {
+    match v {
+        DeValue::String(_) => "a string",
+        DeValue::Integer(_) => "an integer",
+        DeValue::Float(_) => "a float",
+        DeValue::Boolean(_) => "a boolean",
+        DeValue::Datetime(_) => "a date-time",
+        DeValue::Array(_) => "a list",
+        DeValue::Table(_) => "a table",
+    }
+}
+
+fn parse_int(v: &toml::de::DeInteger) -> Option<i64> {
+    i64::from_str_radix(v.as_str(), v.radix()).ok()
+}
+
+impl Ctx<'_> {
+    /// One scalar of `kind` (integers are accepted where numbers are).
+    fn scalar(&self, path: &str, v: &Spanned<DeValue>, kind: Kind) -> Result<Value, SweepError> {
+        let span = v.span();
+        let wrong = || {
+            self.err(
+                path,
+                &span,
+                format!("expected {}, found {}", kind.name(), type_name(v.get_ref())),
+            )
+        };
+        match (kind, v.get_ref()) {
+            (Kind::Float, DeValue::Float(f)) => f
+                .as_str()
+                .parse::<f64>()
+                .map(Value::Float)
+                .map_err(|_| self.err(path, &span, "not a number")),
+            (Kind::Float, DeValue::Integer(i)) => parse_int(i)
+                .map(|i| Value::Float(i as f64))
+                .ok_or_else(|| self.err(path, &span, "integer out of range")),
+            (Kind::Int, DeValue::Integer(i)) => parse_int(i)
+                .map(Value::Int)
+                .ok_or_else(|| self.err(path, &span, "integer out of range")),
+            (Kind::Str, DeValue::String(s)) => Ok(Value::Str(s.to_string())),
+            (Kind::Bool, DeValue::Boolean(b)) => Ok(Value::Bool(*b)),
+            _ => Err(wrong()),
+        }
+    }
+
+    fn checked(
+        &self,
+        path: &str,
+        v: &Spanned<DeValue>,
+        spec: &KeySpec,
+    ) -> Result<Value, SweepError> {
+        let value = self.scalar(path, v, spec.kind)?;
+        (spec.check)(&value).map_err(|m| self.err(path, &v.span(), m))?;
+        Ok(value)
+    }
+
+    /// A key's values: a scalar, a list, or a range table.
+    fn values(
+        &self,
+        path: &str,
+        v: &Spanned<DeValue>,
+        spec: &KeySpec,
+    ) -> Result<Vec<Value>, SweepError> {
+        let span = v.span();
+        match v.get_ref() {
+            DeValue::Array(items) if spec.sweepable => {
+                if items.is_empty() {
+                    return Err(self.err(path, &span, "empty list: give at least one value"));
+                }
+                items
+                    .iter()
+                    .enumerate()
+                    .map(|(i, item)| self.checked(&format!("{path}[{i}]"), item, spec))
+                    .collect()
+            }
+            DeValue::Table(t) if spec.sweepable => self.range(path, &span, t, spec),
+            DeValue::Array(_) | DeValue::Table(_) => Err(self.err(
+                path,
+                &span,
+                format!(
+                    "expected a single value ({}), found {}; {}",
+                    spec.kind.name(),
+                    type_name(v.get_ref()),
+                    if path.starts_with("curves[") {
+                        "this key is not swept"
+                    } else {
+                        "only keys inside a [[curves]] family are swept"
+                    }
+                ),
+            )),
+            _ => Ok(vec![self.checked(path, v, spec)?]),
+        }
+    }
+
+    /// `{ from, to, count }`, `{ from, count [, step] }` or `{ from, to [, step] }`.
+    fn range(
+        &self,
+        path: &str,
+        span: &Range<usize>,
+        t: &DeTable,
+        spec: &KeySpec,
+    ) -> Result<Vec<Value>, SweepError> {
+        if !matches!(spec.kind, Kind::Float | Kind::Int) {
+            return Err(self.err(
+                path,
+                span,
+                format!(
+                    "a range needs a numeric key; give a list of {}s",
+                    spec.kind.name()
+                ),
+            ));
+        }
+        let mut from = None;
+        let mut to = None;
+        let mut count = None;
+        let mut step = None;
+        for (k, v) in sorted(t) {
+            let sub = format!("{path}.{}", k.get_ref());
+            // Bounds of an integer key are integers, of a float key any number.
+            let num = if spec.kind == Kind::Int {
+                Kind::Int
+            } else {
+                Kind::Float
+            };
+            match k.get_ref().as_ref() {
+                "from" => from = Some(self.scalar(&sub, v, num)?),
+                "to" => to = Some((self.scalar(&sub, v, num)?, v.span())),
+                "step" => step = Some((self.scalar(&sub, v, num)?, v.span())),
+                "count" => {
+                    let c = self.scalar(&sub, v, Kind::Int)?.int();
+                    if c <= 0 {
+                        return Err(self.err(
+                            &sub,
+                            &v.span(),
+                            format!("empty range: count = {c} must be at least 1"),
+                        ));
+                    }
+                    if c as u64 > MAX_CURVES as u64 {
+                        return Err(self.err(
+                            &sub,
+                            &v.span(),
+                            format!("count = {c} is more than the {MAX_CURVES} curves of a sweep"),
+                        ));
+                    }
+                    count = Some(c as u64);
+                }
+                other => {
+                    return Err(self.err(
+                        &sub,
+                        &k.span(),
+                        format!("unknown range key `{other}` (expected from, to, count, step)"),
+                    ));
+                }
+            }
+        }
+        let Some(from) = from else {
+            return Err(self.err(path, span, "a range needs `from`"));
+        };
+        let int = spec.kind == Kind::Int;
+        let f0 = from.float();
+        let raw: Vec<f64> = match (&to, count, &step) {
+            (Some(_), Some(_), Some((_, s))) => {
+                return Err(self.err(
+                    &format!("{path}.step"),
+                    s,
+                    "give two of `to`, `count` and `step`, not all three",
+                ));
+            }
+            (Some((to, _)), Some(n), None) => {
+                // Evenly spaced, both ends included (numpy.linspace).
+                let f1 = to.float();
+                (0..n)
+                    .map(|k| {
+                        if k + 1 == n && n > 1 {
+                            f1
+                        } else if n == 1 {
+                            f0
+                        } else {
+                            f0 + (f1 - f0) * (k as f64 / (n - 1) as f64)
+                        }
+                    })
+                    .collect()
+            }
+            (None, Some(n), s) => {
+                let d = s.as_ref().map_or(1.0, |(v, _)| v.float());
+                (0..n).map(|k| f0 + k as f64 * d).collect()
+            }
+            (Some((to, to_span)), None, s) => {
+                let d = s.as_ref().map_or(1.0, |(v, _)| v.float());
+                if !(d.is_finite() && d > 0.0) {
+                    let sspan = s.as_ref().map_or(span.clone(), |(_, sp)| sp.clone());
+                    return Err(self.err(
+                        &format!("{path}.step"),
+                        &sspan,
+                        format!("step = {d} must be finite and > 0"),
+                    ));
+                }
+                let f1 = to.float();
+                if f1 < f0 {
+                    return Err(self.err(
+                        &format!("{path}.to"),
+                        to_span,
+                        format!(
+                            "empty range: to = {} is below from = {}",
+                            show(to),
+                            show(&from)
+                        ),
+                    ));
+                }
+                let n = ((f1 - f0) / d * (1.0 + 1e-12) + 1e-9).floor() as u64 + 1;
+                if n as usize > MAX_CURVES {
+                    return Err(self.err(path, span, format!("range has {n} values")));
+                }
+                (0..n).map(|k| f0 + k as f64 * d).collect()
+            }
+            (None, None, _) => {
+                return Err(self.err(path, span, "a range needs `to` or `count` next to `from`"));
+            }
+        };
+        raw.into_iter()
+            .map(|x| {
+                let value = if int {
+                    if x.fract() != 0.0 || !x.is_finite() || x.abs() > 9.0e15 {
+                        return Err(self.err(
+                            path,
+                            span,
+                            format!("range value {x} is not an integer (this key takes integers)"),
+                        ));
+                    }
+                    Value::Int(x as i64)
+                } else {
+                    Value::Float(tidy(x))
+                };
+                (spec.check)(&value)
+                    .map_err(|m| self.err(path, span, format!("range value {m}")))?;
+                Ok(value)
+            })
+            .collect()
+    }
+}
+
+/// A computed range value rounded to 15 significant digits (every decimal with 15 digits
+/// survives the round trip through `f64`), so that `{ from = 0.0, to = 0.3, count = 4 }`
+/// gives the 0.1 one means rather than 0.09999999999999999; this moves a value by at most
+/// a few units in the last place.
+fn tidy(x: f64) -> f64 {
+    format!("{x:.14e}").parse().unwrap_or(x)
+}
+
+/// Table entries in the order they are written (the parser keeps them sorted by name).
+fn sorted<'a, 'i>(
+    t: &'a DeTable<'i>,
+) -> Vec<(
+    &'a Spanned<toml::de::DeString<'i>>,
+    &'a Spanned<DeValue<'i>>,
+)> {
+    let mut v: Vec<_> = t.iter().collect();
+    v.sort_by_key(|(k, _)| k.span().start);
+    v
+}
+
+impl Sweep {
+    /// The built-in default sweep.
+    pub fn default_sweep() -> Sweep {
+        Sweep::parse(DEFAULT_SWEEP).expect("the embedded default sweep is valid")
+    }
+
+    /// Parses and checks a sweep file.
+    pub fn parse(text: &str) -> Result<Sweep, SweepError> {
+        let ctx = Ctx { text };
+        let doc = DeTable::parse(text).map_err(|e| {
+            let span = e.span().unwrap_or(0..0);
+            let mut err = ctx.err("", &span, format!("TOML syntax error: {}", e.message()));
+            err.message = err.message.trim_end().to_string();
+            err
+        })?;
+        let root = doc.get_ref();
+        let mut top: Vec<(String, Value, Range<usize>)> = Vec::new();
+        let mut curves = None;
+        for (k, v) in sorted(root) {
+            let name = k.get_ref().as_ref();
+            if name == "curves" {
+                curves = Some(v);
+                continue;
+            }
+            let Some(spec) = TOP.iter().find(|s| s.key == name) else {
+                return Err(ctx.err(
+                    name,
+                    &k.span(),
+                    format!(
+                        "unknown key `{name}` (top-level keys: t_end, lambda, tau, output_every, \
+                         backend, precision, min_edge_fraction, extinction_area_fraction, and \
+                         [[curves]] tables)"
+                    ),
+                ));
+            };
+            let value = ctx.values(name, v, spec)?.remove(0);
+            top.push((name.to_string(), value, k.span()));
+        }
+        let get = |k: &str| top.iter().find(|(n, _, _)| n == k);
+        let Some((_, t_end, _)) = get("t_end") else {
+            return Err(ctx.err(
+                "t_end",
+                &(0..0),
+                "missing: the final time `t_end` is required",
+            ));
+        };
+        let t_end = t_end.float();
+        let step = match (get("lambda"), get("tau")) {
+            (Some(_), Some((_, _, span))) => {
+                return Err(ctx.err("tau", span, "give either `lambda` or `tau`, not both"));
+            }
+            (Some((_, l, _)), None) => StepRule::Lambda(l.float()),
+            (None, Some((_, t, _))) => StepRule::Tau(t.float()),
+            (None, None) => StepRule::Lambda(1.0),
+        };
+        let defaults = crate::model::record::Limits::default();
+        let settings = Settings {
+            t_end,
+            step,
+            output_every: get("output_every").map_or(t_end / 16.0, |(_, v, _)| v.float()),
+            backend: get("backend").and_then(|(_, v, _)| v.str().parse().ok()),
+            precision: get("precision").and_then(|(_, v, _)| v.str().parse().ok()),
+            limits: crate::model::record::Limits {
+                min_edge_fraction: get("min_edge_fraction")
+                    .map_or(defaults.min_edge_fraction, |(_, v, _)| v.float()),
+                extinction_area_fraction: get("extinction_area_fraction")
+                    .map_or(defaults.extinction_area_fraction, |(_, v, _)| v.float()),
+            },
+        };
+        let Some(curves) = curves else {
+            return Err(ctx.err(
+                "curves",
+                &(text.len()..text.len()),
+                "missing: give at least one [[curves]] family",
+            ));
+        };
+        let DeValue::Array(tables) = curves.get_ref() else {
+            return Err(ctx.err(
+                "curves",
+                &curves.span(),
+                format!(
+                    "expected [[curves]] tables, found {}",
+                    type_name(curves.get_ref())
+                ),
+            ));
+        };
+        if tables.is_empty() {
+            return Err(ctx.err("curves", &curves.span(), "empty: give at least one family"));
+        }
+        let mut families = Vec::new();
+        let mut total = 0usize;
+        for (index, table) in tables.iter().enumerate() {
+            let fam = ctx.family(index, table)?;
+            total = total.saturating_add(fam.len);
+            if total > MAX_CURVES {
+                return Err(ctx.err(
+                    &format!("curves[{index}]"),
+                    &table.span(),
+                    format!("the sweep expands to more than {MAX_CURVES} curves"),
+                ));
+            }
+            families.push(fam);
+        }
+        Ok(Sweep {
+            settings,
+            families,
+            source: text.to_string(),
+        })
+    }
+
+    /// Number of curves.
+    pub fn len(&self) -> usize {
+        self.families.iter().map(|f| f.len).sum()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Every curve in `curve_id` order: families in file order, each the Cartesian product
+    /// of its keys with the first written key varying slowest.
+    pub fn expand(&self) -> Vec<CurveSpec> {
+        let mut out = Vec::with_capacity(self.len());
+        for fam in &self.families {
+            let counts: Vec<usize> = fam.params.iter().map(|p| p.values.len()).collect();
+            let mut idx = vec![0usize; counts.len()];
+            for _ in 0..fam.len {
+                let pick = |k: &str| -> Option<&Value> {
+                    fam.params
+                        .iter()
+                        .position(|p| p.key == k)
+                        .map(|i| &fam.params[i].values[idx[i]])
+                };
+                out.push(self.curve(fam, &pick));
+                // Odometer: the last key varies fastest.
+                for i in (0..idx.len()).rev() {
+                    idx[i] += 1;
+                    if idx[i] < counts[i] {
+                        break;
+                    }
+                    idx[i] = 0;
+                }
+            }
+        }
+        out
+    }
+
+    fn curve<'a>(&self, fam: &Family, pick: &dyn Fn(&str) -> Option<&'a Value>) -> CurveSpec
+    where
+        Self: 'a,
+    {
+        let f = |k: &str| pick(k).map_or(f64::NAN, Value::float);
+        let i = |k: &str| pick(k).map_or(0, Value::int);
+        let nodes = || i("nodes") as usize;
+        let shape = match fam.shape.as_str() {
+            "circle" => ShapeSpec::Smooth {
+                shape: Shape::Circle {
+                    radius: f("radius"),
+                    centre: [f("centre_x"), f("centre_y")],
+                },
+                nodes: nodes(),
+            },
+            "ellipse" => ShapeSpec::Smooth {
+                shape: Shape::Ellipse {
+                    a: f("a"),
+                    b: f("b"),
+                },
+                nodes: nodes(),
+            },
+            "flower" => ShapeSpec::Smooth {
+                shape: Shape::Flower {
+                    radius: f("radius"),
+                    amplitude: f("amplitude"),
+                    petals: i("petals") as u32,
+                },
+                nodes: nodes(),
+            },
+            "star" => ShapeSpec::Smooth {
+                shape: Shape::Star {
+                    seed: i("seed") as u64,
+                    modes: i("modes") as u32,
+                    amplitude: f("amplitude"),
+                },
+                nodes: nodes(),
+            },
+            _ => ShapeSpec::File {
+                path: pick("path").map_or("", Value::str).to_string(),
+                reverse: pick("reverse").is_some_and(Value::bool),
+            },
+        };
+        let step = match (pick("lambda"), pick("tau")) {
+            (Some(l), _) => StepRule::Lambda(l.float()),
+            (None, Some(t)) => StepRule::Tau(t.float()),
+            (None, None) => self.settings.step,
+        };
+        CurveSpec {
+            family: fam.index,
+            name: fam.name.clone(),
+            shape,
+            step,
+            t_end: pick("t_end").map_or(self.settings.t_end, Value::float),
+        }
+    }
+
+    /// Output times: `k * output_every` up to the latest end time, plus every family's end
+    /// time (so that every shard of a sweep stops at the same times).
+    pub fn output_times(&self) -> Vec<f64> {
+        let mut ends: Vec<f64> = vec![self.settings.t_end];
+        for fam in &self.families {
+            if let Some(p) = fam.get("t_end") {
+                ends.extend(p.values.iter().map(Value::float));
+            }
+        }
+        let t_max = ends.iter().copied().fold(0.0, f64::max);
+        let mut times =
+            crate::backend::solver::RunConfig::every(Some(self.settings.output_every), t_max);
+        times.extend(ends);
+        times.sort_by(f64::total_cmp);
+        times.dedup();
+        times
+    }
+
+    /// The sweep as run, defaults filled in, as JSON (for `manifest.json`). A key with one
+    /// value is written as that value, a swept key as the list of its values.
+    pub fn to_json(&self) -> serde_json::Value {
+        let s = &self.settings;
+        let mut top = serde_json::Map::new();
+        top.insert("t_end".into(), json!(s.t_end));
+        match s.step {
+            StepRule::Lambda(l) => top.insert("lambda".into(), json!(l)),
+            StepRule::Tau(t) => top.insert("tau".into(), json!(t)),
+        };
+        top.insert("output_every".into(), json!(s.output_every));
+        top.insert(
+            "backend".into(),
+            s.backend
+                .map_or(serde_json::Value::Null, |b| json!(b.name())),
+        );
+        top.insert(
+            "precision".into(),
+            s.precision
+                .map_or(serde_json::Value::Null, |p| json!(p.name())),
+        );
+        top.insert(
+            "min_edge_fraction".into(),
+            json!(s.limits.min_edge_fraction),
+        );
+        top.insert(
+            "extinction_area_fraction".into(),
+            json!(s.limits.extinction_area_fraction),
+        );
+        let fams: Vec<serde_json::Value> = self
+            .families
+            .iter()
+            .map(|f| {
+                let mut m = serde_json::Map::new();
+                m.insert("shape".into(), json!(f.shape));
+                m.insert("name".into(), json!(f.name));
+                for p in &f.params {
+                    let v = if p.values.len() == 1 {
+                        p.values[0].to_json()
+                    } else {
+                        serde_json::Value::Array(p.values.iter().map(Value::to_json).collect())
+                    };
+                    m.insert(p.key.clone(), v);
+                }
+                m.insert("curves".into(), json!(f.len));
+                serde_json::Value::Object(m)
+            })
+            .collect();
+        top.insert("curves".into(), serde_json::Value::Array(fams));
+        top.insert("total_curves".into(), json!(self.len()));
+        serde_json::Value::Object(top)
+    }
+}
+
+impl Ctx<'_> {
+    fn family(&self, index: usize, table: &Spanned<DeValue>) -> Result<Family, SweepError> {
+        let fpath = format!("curves[{index}]");
+        let DeValue::Table(t) = table.get_ref() else {
+            return Err(self.err(
+                &fpath,
+                &table.span(),
+                format!("expected a table, found {}", type_name(table.get_ref())),
+            ));
+        };
+        let entries = sorted(t);
+        let Some((_, shape_v)) = entries.iter().find(|(k, _)| k.get_ref() == "shape") else {
+            return Err(self.err(
+                &format!("{fpath}.shape"),
+                &table.span(),
+                "missing: every family needs `shape = \"circle\" | \"ellipse\" | \"flower\" | \
+                 \"star\" | \"file\"`",
+            ));
+        };
+        let shape = self.checked(&format!("{fpath}.shape"), shape_v, &COMMON[0])?;
+        let shape = shape.str().to_string();
+        let specific = shape_keys(&shape);
+        let mut params: Vec<Param> = Vec::new();
+        let mut name = shape.clone();
+        let mut step_key: Option<(&str, Range<usize>)> = None;
+        for (k, v) in &entries {
+            let kname: &str = k.get_ref().as_ref();
+            let path = format!("{fpath}.{kname}");
+            let spec = COMMON
+                .iter()
+                .chain(specific.iter())
+                .find(|s| s.key == kname);
+            let Some(spec) = spec else {
+                let allowed: Vec<&str> = COMMON
+                    .iter()
+                    .chain(specific.iter())
+                    .map(|s| s.key)
+                    .collect();
+                return Err(self.err(
+                    &path,
+                    &k.span(),
+                    format!(
+                        "unknown key `{kname}` for shape `{shape}` (allowed: {})",
+                        allowed.join(", ")
+                    ),
+                ));
+            };
+            match kname {
+                "shape" => continue,
+                "name" => {
+                    name = self.checked(&path, v, spec)?.str().to_string();
+                    continue;
+                }
+                "lambda" | "tau" => {
+                    if let Some((other, _)) = &step_key {
+                        return Err(self.err(
+                            &path,
+                            &k.span(),
+                            format!("give either `lambda` or `tau`, not both (`{other}` is set)"),
+                        ));
+                    }
+                    step_key = Some((if kname == "lambda" { "lambda" } else { "tau" }, k.span()));
+                }
+                _ => {}
+            }
+            params.push(Param {
+                key: kname.to_string(),
+                values: self.values(&path, v, spec)?,
+                given: true,
+            });
+        }
+        for spec in &specific {
+            if params.iter().any(|p| p.key == spec.key) {
+                continue;
+            }
+            match spec.default {
+                Some(d) => params.push(Param {
+                    key: spec.key.to_string(),
+                    values: vec![d.value()],
+                    given: false,
+                }),
+                None => {
+                    return Err(self.err(
+                        &format!("{fpath}.{}", spec.key),
+                        &table.span(),
+                        format!("missing: shape `{shape}` needs `{}`", spec.key),
+                    ));
+                }
+            }
+        }
+        let len = params
+            .iter()
+            .map(|p| p.values.len())
+            .try_fold(1usize, |acc, n| acc.checked_mul(n))
+            .filter(|n| *n <= MAX_CURVES)
+            .ok_or_else(|| {
+                self.err(
+                    &fpath,
+                    &table.span(),
+                    format!("the family expands to more than {MAX_CURVES} curves"),
+                )
+            })?;
+        Ok(Family {
+            index,
+            shape,
+            name,
+            params,
+            len,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn line_col_counts_characters() {
+        let t = "a = 1\nbé = [2, 3]\n";
+        assert_eq!(line_col(t, 0), (1, 1));
+        let off = t.find('[').unwrap();
+        assert_eq!(line_col(t, off), (2, 6));
+    }
+
+    #[test]
+    fn default_sweep_parses() {
+        let s = Sweep::default_sweep();
+        assert!(s.len() >= 2000, "{}", s.len());
+        assert_eq!(s.expand().len(), s.len());
+    }
+}
