@@ -1,4 +1,4 @@
-//! `bgn`: the command-line front end of bgn-ensemble. See README.md.
+//! `bgn`: the command-line front end of bgn-ensemble. See README.md and docs/.
 
 mod cli;
 

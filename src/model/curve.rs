@@ -9,6 +9,20 @@ use crate::model::error::{CurveProblem, Error, Result};
 use crate::model::real::Real;
 
 /// A batch of closed polygons with per-curve node counts.
+///
+/// ```
+/// use bgn_ensemble::{Batch, Shape};
+///
+/// let mut batch = Batch::new();
+/// batch.push(&Shape::Circle { radius: 1.0, centre: [0.0, 0.0] }.sample(3))?;
+/// batch.push(&[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])?;
+/// assert_eq!((batch.len(), batch.nodes(1)), (2, 4));
+/// assert_eq!(batch.offsets(), &[0, 3, 7]);
+/// // A clockwise polygon is refused with the curve's index and the reason.
+/// let err = batch.push(&[[0.0, 0.0], [0.0, 1.0], [1.0, 1.0]]).unwrap_err();
+/// assert!(err.to_string().starts_with("curve 2 is clockwise"));
+/// # Ok::<(), bgn_ensemble::Error>(())
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct Batch<T> {
     points: Vec<[T; 2]>,
