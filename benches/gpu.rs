@@ -15,6 +15,7 @@ use std::time::{Duration, Instant};
 use bgn_ensemble::backend::Engine;
 use bgn_ensemble::backend::gpu::GpuEngine;
 use bgn_ensemble::backend::reference::ReferenceEngine;
+use bgn_ensemble::kernels::sequence::Sequence;
 use bgn_ensemble::model::record::Limits;
 use bgn_ensemble::model::state::{CurveParams, Ensemble};
 use bgn_ensemble::{Batch, Shape};
@@ -135,7 +136,7 @@ fn benches(c: &mut Criterion) {
     // The three-kernel path, to show what the fused `step` kernel gains.
     let unfused = || match GpuEngine::<f32>::new() {
         Ok(mut e) => {
-            e.fused = false;
+            e.sequence = Sequence::Unfused;
             Some(Box::new(e) as Box<dyn Engine>)
         }
         Err(_) => None,

@@ -18,6 +18,7 @@ use bgn_ensemble::backend::Engine;
 use bgn_ensemble::backend::gpu::context::ErrorScope;
 use bgn_ensemble::backend::gpu::{GpuContext, GpuEngine};
 use bgn_ensemble::backend::solver::{RunConfig, Solver};
+use bgn_ensemble::kernels::sequence::Sequence;
 use bgn_ensemble::kernels::wgsl::Kernel;
 use bgn_ensemble::kernels::{assemble, solve, step, update};
 use bgn_ensemble::model::curve::Batch;
@@ -565,7 +566,7 @@ fn thousand_steps_f64_match_reference() {
     );
     // The unfused path (assemble, solve, update as three dispatches), same bound.
     let mut e = GpuEngine::<f64>::with_context(ctx.clone()).unwrap();
-    e.fused = false;
+    e.sequence = Sequence::Unfused;
     let mut states = ens_copy.states.clone();
     let mut b = ens_copy.batch.clone();
     scoped(&ctx, "1000 unfused steps", || {

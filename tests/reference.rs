@@ -1,17 +1,20 @@
-//! The CPU reference against mathematics (issue: foundation). Every tolerance is derived in
+//! The CPU reference against mathematics. Every tolerance is derived in
 //! a comment; every test can fail if the scheme or the solver is wrong.
 
 use std::f64::consts::PI;
 
-use bgn_ensemble::backend::Backend;
+use bgn_ensemble::backend::reference::ReferenceEngine;
 use bgn_ensemble::backend::solver::{RunConfig, Solver};
+use bgn_ensemble::backend::{Backend, Engine};
 use bgn_ensemble::kernels::scheme::{self, SolveFailure, Workspace};
+use bgn_ensemble::kernels::sequence::Sequence;
 use bgn_ensemble::kernels::{assemble, solve};
 use bgn_ensemble::model::curve::{Batch, reverse_orientation};
 use bgn_ensemble::model::diagnostics;
 use bgn_ensemble::model::error::{CurveProblem, Error};
+use bgn_ensemble::model::record::Limits;
 use bgn_ensemble::model::state::{CurveParams, Ensemble};
-use bgn_ensemble::{Precision, Shape, Status};
+use bgn_ensemble::{Precision, Real, Shape, Status};
 use nalgebra::{DMatrix, DVector};
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
@@ -435,4 +438,76 @@ fn f32_step_agrees_with_f64() {
             assert!((p[c] - q[c] as f64).abs() < 1e-6, "{p:?} vs {q:?}");
         }
     }
+}
+
+/// The fused `step` port played by the reference engine ([`Sequence::Fused`]) against the
+/// unfused sequence, 300 steps of a mixed batch in f64 and f32.
+///
+/// Per node the fused port does the very arithmetic of `assemble`, `solve` and `update`
+/// in the same order (it calls the same `assemble_edges`, `Sweep::eliminate`,
+/// `Sweep::schur` and `back_substitute`), so the positions are bit-identical after every
+/// step. Only the diagnostics are summed in another order (the backward sweep visits the
+/// edges J-1 .. 0): each is a sum of J terms, so the two differ by at most J eps times
+/// the sum of |terms| (twice, for two summations); the statuses follow from them and
+/// agree unless a curve sits on a threshold, which this batch does not.
+#[test]
+fn fused_sequence_on_the_cpu_equals_the_unfused_one() {
+    fn check<T: Real>(ens: &Ensemble) {
+        let run = |seq: Sequence| {
+            let mut e = ReferenceEngine::<T>::with_sequence(false, seq);
+            let mut ens = ens.clone();
+            e.load(&ens, &Limits::default()).unwrap();
+            let stop: Vec<u64> = ens.params.iter().map(|p| p.steps).collect();
+            e.advance(&stop, &mut ens.states).unwrap();
+            e.positions(&mut ens.batch).unwrap();
+            ens
+        };
+        let (a, b) = (run(Sequence::Unfused), run(Sequence::Fused));
+        assert_eq!(
+            a.batch.points(),
+            b.batch.points(),
+            "{}: positions",
+            T::PRECISION
+        );
+        let eps = T::epsilon().f64();
+        for (i, (s, t)) in a.states.iter().zip(&b.states).enumerate() {
+            assert_eq!(
+                (s.status, s.step, s.status_step),
+                (t.status, t.step, t.status_step)
+            );
+            let n = a.batch.nodes(i) as f64;
+            // Sum of |terms|: the length for length; for the area the terms
+            // |x_{j-1} y_j - y_{j-1} x_j| / 2 are bounded by |X|^2 per node.
+            let r2 = a
+                .batch
+                .curve(i)
+                .iter()
+                .map(|p| p[0] * p[0] + p[1] * p[1])
+                .fold(0.0, f64::max);
+            let tol = |scale: f64| 2.0 * n * eps * scale;
+            assert!((s.area - t.area).abs() <= tol(n * r2), "curve {i}: area");
+            assert!(
+                (s.length - t.length).abs() <= tol(s.length),
+                "curve {i}: length"
+            );
+            // Maxima and minima of the same numbers: exact.
+            assert_eq!(
+                (s.min_edge, s.max_edge, s.max_curvature),
+                (t.min_edge, t.max_edge, t.max_curvature)
+            );
+        }
+    }
+    let mut batch = Batch::new();
+    for (k, n) in [3usize, 5, 16, 64, 257].into_iter().enumerate() {
+        let shape = Shape::Star {
+            seed: k as u64,
+            modes: 3,
+            amplitude: 0.25,
+        };
+        batch.push(&shape.sample(n)).unwrap();
+    }
+    batch.push(&Shape::paper_flower().sample(128)).unwrap();
+    let ens = Ensemble::uniform(batch, 1e-4, 0.03).unwrap();
+    check::<f64>(&ens);
+    check::<f32>(&ens);
 }

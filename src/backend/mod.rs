@@ -25,7 +25,8 @@ pub use solver::Solver;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
-    /// The clear CPU reference (`src/cpu/`), one curve after another on one thread.
+    /// The clear CPU reference (`backend::reference`, the kernel ports of `src/kernels/`),
+    /// one curve after another on one thread.
     Reference,
     /// The fast CPU backend, all cores.
     Cpu,

@@ -1,54 +1,51 @@
-//! The clear CPU reference as an [`Engine`]: each curve stepped on its own by the kernel
-//! ports (`kernels::scheme::Workspace`), in precision `T`. Every other engine is tested
-//! against it.
+//! The clear CPU reference as an [`Engine`]: each curve stepped on its own by the CPU
+//! player of a [`Sequence`] (`kernels::sequence`) over the kernel ports, in precision
+//! `T`. Every other engine is tested against it; by default it plays the unfused
+//! sequence, and [`ReferenceEngine::sequence`] may choose the fused `step` port instead.
 
 use rayon::prelude::*;
 
 use crate::backend::Engine;
 use crate::kernels::scheme::Workspace;
+use crate::kernels::sequence::Sequence;
 use crate::model::curve::Batch;
 use crate::model::error::Result;
 use crate::model::real::Real;
 use crate::model::record::Limits;
 use crate::model::state::{CurveParams, CurveState, Ensemble};
 
-/// The CPU reference as an engine: each curve stepped by `scheme::Workspace`, in
-/// precision `T`; with `parallel`, curves are spread over all cores.
+/// The CPU reference as an engine: each curve stepped by the CPU player of
+/// [`Self::sequence`], in precision `T`; with `parallel`, curves are spread over all
+/// cores.
 pub struct ReferenceEngine<T> {
     batch: Batch<T>,
     params: Vec<CurveParams>,
     limits: Limits,
     parallel: bool,
+    /// The time step played on every curve: [`Sequence::Unfused`] (the default, the
+    /// clear reference) or [`Sequence::Fused`] (the port of the GPU's fused kernel).
+    pub sequence: Sequence,
 }
 
 impl<T: Real> ReferenceEngine<T> {
+    /// The reference engine playing [`Sequence::Unfused`].
     pub fn new(parallel: bool) -> Self {
         ReferenceEngine {
             batch: Batch::new(),
             params: Vec::new(),
             limits: Limits::default(),
             parallel,
+            sequence: Sequence::Unfused,
         }
     }
-}
 
-/// Advances one curve (the reference loop shared by both CPU engines).
-pub fn advance_curve<T: Real>(
-    x: &mut [[T; 2]],
-    ws: &mut Workspace<T>,
-    params: &CurveParams,
-    state: &mut CurveState,
-    stop: u64,
-    limits: &Limits,
-) {
-    let tau = T::of(params.tau);
-    while state.takes_step(params, stop) {
-        match ws.step(x, tau) {
-            Ok(d) => state.record(&d, x.len(), params, limits),
-            Err(_) => state.fail_solve(),
+    /// The reference engine playing `sequence`.
+    pub fn with_sequence(parallel: bool, sequence: Sequence) -> Self {
+        ReferenceEngine {
+            sequence,
+            ..Self::new(parallel)
         }
     }
-    state.finish_at_end(params.steps);
 }
 
 impl<T: Real> Engine for ReferenceEngine<T> {
@@ -70,10 +67,11 @@ impl<T: Real> Engine for ReferenceEngine<T> {
             curves.push(head);
             rest = tail;
         }
-        let params = &self.params;
+        let (params, sequence) = (&self.params, self.sequence);
         let work = |i: usize, x: &mut [[T; 2]], state: &mut CurveState| {
             let mut ws = Workspace::new(x.len());
-            advance_curve(x, &mut ws, &params[i], state, stop[i], &limits);
+            ws.buffers(x)
+                .advance(sequence, &params[i], state, stop[i], &limits);
         };
         if self.parallel {
             curves
@@ -97,10 +95,14 @@ impl<T: Real> Engine for ReferenceEngine<T> {
     }
 
     fn device(&self) -> String {
-        if self.parallel {
-            format!("cpu ({} threads)", rayon::current_num_threads())
+        let threads = if self.parallel {
+            format!("{} threads", rayon::current_num_threads())
         } else {
-            "cpu (1 thread)".into()
+            "1 thread".into()
+        };
+        match self.sequence {
+            Sequence::Unfused => format!("cpu ({threads})"),
+            Sequence::Fused => format!("cpu ({threads}, fused step)"),
         }
     }
 }

@@ -77,6 +77,30 @@ impl Report {
 }
 
 /// The front door: one API for every backend and precision.
+///
+/// A circle of radius `R0` shrinks under curve-shortening flow with radius
+/// `R(t) = sqrt(R0^2 - 2t)`. Here `J = 64` nodes and `tau = 1e-3` to `t = 0.1`:
+///
+/// ```
+/// use bgn_ensemble::{Backend, Batch, Ensemble, Precision, RunConfig, Shape, Solver, Status};
+///
+/// let (r0, t_end) = (1.0, 0.1);
+/// let mut batch = Batch::new();
+/// batch.push(&Shape::Circle { radius: r0, centre: [0.5, -0.25] }.sample(64))?;
+/// let mut ens = Ensemble::uniform(batch, 1e-3, t_end)?;
+/// let mut solver = Solver::new(Backend::Reference, Precision::F64)?;
+/// solver.run(&mut ens, &RunConfig::default())?;
+/// assert_eq!(ens.states[0].status, Status::Done);
+///
+/// // The radius from the mean distance of the nodes to the centre.
+/// let x = ens.batch.curve(0);
+/// let r = x.iter().map(|p| (p[0] - 0.5).hypot(p[1] + 0.25)).sum::<f64>() / x.len() as f64;
+/// let exact = (r0 * r0 - 2.0 * t_end).sqrt();
+/// // The scheme is O(h^2) in space and O(tau) in time: with h = 2 pi R / J ~ 0.1 and
+/// // tau = 1e-3 both errors are of order 1e-3 relative; 1% leaves room for the constants.
+/// assert!((r - exact).abs() <= 0.01 * exact, "r = {r}, exact {exact}");
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub struct Solver {
     backend: Backend,
     precision: Precision,
@@ -85,6 +109,7 @@ pub struct Solver {
 }
 
 impl Solver {
+    /// A solver on `backend` computing in `precision` (positions in the same precision).
     pub fn new(backend: Backend, precision: Precision) -> Result<Self> {
         let engine: Box<dyn Engine> = match (backend, precision) {
             (Backend::Reference, Precision::F64) => Box::new(ReferenceEngine::<f64>::new(false)),
@@ -149,14 +174,17 @@ impl Solver {
         self.positions
     }
 
+    /// The backend that runs.
     pub fn backend(&self) -> Backend {
         self.backend
     }
 
+    /// The arithmetic precision.
     pub fn precision(&self) -> Precision {
         self.precision
     }
 
+    /// The device the engine runs on.
     pub fn device(&self) -> String {
         self.engine.device()
     }

@@ -4,12 +4,16 @@
 //! bindings and loops: [`assemble`], [`solve`], [`update`] and the fused [`step`]. The
 //! ports are the reference every GPU test compares against. [`wgsl`] holds the kernel
 //! list, each kernel's bindings, the `#[repr(C)]` records shared with WGSL and the
-//! f32/f64 preprocessing; [`scheme`] runs the unfused ports on one curve.
+//! f32/f64 preprocessing with the include step for `shaders/shared/`; [`sequence`]
+//! describes a time step once, as the ordered dispatches that every engine plays (and
+//! plays it on the CPU ports); [`scheme`] is the unfused step of one curve, a thin API
+//! over that player.
 //!
 //! This layer depends only on `model`.
 
 pub mod assemble;
 pub mod scheme;
+pub mod sequence;
 pub mod solve;
 pub mod step;
 pub mod update;

@@ -1,13 +1,16 @@
 //! One BGN time step of one curve (SPEC §2, increment form), the clear reference: the
-//! three CPU kernels `assemble`, `solve`, `update` run in order on one curve.
+//! unfused [`Sequence`] (`assemble`, `solve`, `update`) played on one curve by the CPU
+//! player of `kernels::sequence`. A thin API for tests and `paper`.
 
-use crate::kernels::{assemble, solve, update};
+use crate::kernels::sequence::{Buffers, Sequence};
+use crate::kernels::{assemble, solve};
 use crate::model::real::Real;
 
 pub use crate::kernels::solve::SolveFailure;
 pub use crate::model::record::StepDiagnostics;
 
-/// Per-node scratch of one curve, reused across steps.
+/// Per-node scratch of one curve, reused across steps: the buffers of a [`Sequence`]
+/// besides the positions, named like the GPU buffers.
 #[derive(Clone, Debug, Default)]
 pub struct Workspace<T> {
     pub diag: Vec<[T; 4]>,
@@ -18,6 +21,7 @@ pub struct Workspace<T> {
 }
 
 impl<T: Real> Workspace<T> {
+    /// Scratch for a curve of `nodes` nodes.
     pub fn new(nodes: usize) -> Self {
         let mut w = Workspace {
             diag: Vec::new(),
@@ -40,8 +44,23 @@ impl<T: Real> Workspace<T> {
         self.d.resize(n, z2);
     }
 
-    /// Assembles and solves the BGN system on `x` for step `tau`; the increment is left in
-    /// `self.d`, and `x` is not changed.
+    /// The buffers of the curve `x` (resized to its node count).
+    pub fn buffers<'a>(&'a mut self, x: &'a mut [[T; 2]]) -> Buffers<'a, T> {
+        let n = x.len();
+        self.resize(n);
+        Buffers {
+            x,
+            diag: &mut self.diag[..n],
+            rhs: &mut self.rhs[..n],
+            sinv: &mut self.sinv[..n],
+            z: &mut self.z[..n],
+            d: &mut self.d[..n],
+        }
+    }
+
+    /// Assembles and solves the BGN system on `x` for step `tau` (the first two kernels
+    /// of [`Sequence::Unfused`]); the increment is left in `self.d`, and `x` is not
+    /// changed.
     pub fn increment(&mut self, x: &[[T; 2]], tau: T) -> Result<&[[T; 2]], SolveFailure> {
         let n = x.len();
         self.resize(n);
@@ -56,11 +75,10 @@ impl<T: Real> Workspace<T> {
         Ok(&self.d[..n])
     }
 
-    /// One full step: `x <- x + d`; returns the diagnostics of the new polygon.
+    /// One full step of [`Sequence::Unfused`]: `x <- x + d`; returns the diagnostics of
+    /// the new polygon.
     pub fn step(&mut self, x: &mut [[T; 2]], tau: T) -> Result<StepDiagnostics<T>, SolveFailure> {
-        let n = x.len();
-        self.increment(x, tau)?;
-        Ok(update::update(x, &self.d[..n], tau))
+        self.buffers(x).play(Sequence::Unfused, tau)
     }
 }
 

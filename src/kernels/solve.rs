@@ -23,7 +23,7 @@
 //!    `d_{J-1} = S_{J-1}^{-1} (g_{J-1} + c_{J-1} d_0)`,
 //!    `d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1})`.
 //!
-//! Scratch per node: `sinv = S_j^{-1}` (xx, xy, yy, 0), `z = c_j` (row-major xx, xy, yx,
+//! Scratch per node: `sinv = (S_j^{-1}, a_j)` (xx, xy, yy, a), `z = c_j` (row-major xx, xy, yx,
 //! yy) and `g_j`, kept in `d` until the back substitution overwrites it.
 
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
@@ -77,6 +77,126 @@ pub fn sym_mul_mat<T: Real>(s: [T; 3], z: [T; 4]) -> [T; 4] {
     ]
 }
 
+/// The running state of the forward sweep over nodes `1 .. J-1` (shared by [`solve`] and
+/// the fused `step::step`, as `Sweep` in `shaders/shared/algebra.wgsl`): the two Schur
+/// sums `m = sum c^T S^{-1} c` (symmetric: xx, xy, yy) and `q = sum c^T S^{-1} g`, and of
+/// node `j-1` its `S^{-1}`, `S^{-1} g` and `S^{-1} c`.
+#[derive(Clone, Copy, Debug)]
+pub struct Sweep<T> {
+    m: [T; 3],
+    q: [T; 2],
+    p_prev: [T; 3],
+    pg: [T; 2],
+    pc: [T; 4],
+}
+
+/// What the forward sweep stores of node `j`: `sinv = (S_j^{-1}, a_j)`, `g_j` (kept in
+/// `d`) and `c_j` (in `z`).
+pub type Pivot<T> = ([T; 4], [T; 2], [T; 4]);
+
+impl<T: Real> Default for Sweep<T> {
+    fn default() -> Self {
+        let zero = T::zero();
+        Sweep {
+            m: [zero; 3],
+            q: [zero; 2],
+            p_prev: [zero; 3],
+            pg: [zero; 2],
+            pc: [zero; 4],
+        }
+    }
+}
+
+impl<T: Real> Sweep<T> {
+    /// Eliminates node `j` (`1 <= j < n`) with its entries `dj` (`a_j` in `dj[3]`) and
+    /// `bj`; `a0 = a_0` couples node `n-1` to node 0. `None` where the pivot is not SPD.
+    #[inline]
+    pub fn eliminate(
+        &mut self,
+        j: usize,
+        n: usize,
+        dj: [T; 4],
+        bj: [T; 2],
+        a0: T,
+    ) -> Option<Pivot<T>> {
+        let aj = dj[3];
+        let mut s = [dj[0], dj[1], dj[2]];
+        let mut g = bj;
+        // Right-hand side columns of the coupling to node 0.
+        let mut c = [T::zero(); 4];
+        if j == 1 {
+            c[0] += aj;
+            c[3] += aj;
+        }
+        if j == n - 1 {
+            c[0] += a0;
+            c[3] += a0;
+        }
+        if j > 1 {
+            let p = self.p_prev;
+            s[0] -= aj * aj * p[0];
+            s[1] -= aj * aj * p[1];
+            s[2] -= aj * aj * p[2];
+            g = [g[0] + aj * self.pg[0], g[1] + aj * self.pg[1]];
+            for k in 0..4 {
+                c[k] += aj * self.pc[k];
+            }
+        }
+        let inv = inverse_spd(s)?;
+        self.p_prev = inv;
+        let pc = sym_mul_mat(inv, c);
+        self.pg = sym_mul(inv, g);
+        self.pc = pc;
+        // c^T (S^{-1} c) and c^T (S^{-1} g); c is row-major (xx, xy, yx, yy).
+        self.m[0] += c[0] * pc[0] + c[2] * pc[2];
+        self.m[1] += c[0] * pc[1] + c[2] * pc[3];
+        self.m[2] += c[1] * pc[1] + c[3] * pc[3];
+        self.q[0] += pc[0] * g[0] + pc[2] * g[1];
+        self.q[1] += pc[1] * g[0] + pc[3] * g[1];
+        Some(([inv[0], inv[1], inv[2], aj], g, c))
+    }
+
+    /// `d_0` from the 2x2 Schur complement of node 0 with entries `diag0`, `rhs0`.
+    #[inline]
+    pub fn schur(&self, diag0: [T; 4], rhs0: [T; 2]) -> Result<[T; 2], SolveFailure> {
+        let m = self.m;
+        let s = [diag0[0] - m[0], diag0[1] - m[1], diag0[2] - m[2]];
+        let r = [rhs0[0] + self.q[0], rhs0[1] + self.q[1]];
+        let det = s[0] * s[2] - s[1] * s[1];
+        let tr = s[0] + s[2];
+        let bound = T::of(SINGULAR_FACTOR) * T::epsilon() * tr * tr;
+        if !(det > bound && det.is_finite()) {
+            return Err(SolveFailure::Singular);
+        }
+        Ok([
+            (s[2] * r[0] - s[1] * r[1]) / det,
+            (s[0] * r[1] - s[1] * r[0]) / det,
+        ])
+    }
+}
+
+/// Back substitution of node `j`: `d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1})`, the
+/// last term only where `coupled` (below node `J-1`). `p = sinv[j]`.
+#[inline]
+pub fn back_substitute<T: Real>(
+    p: [T; 4],
+    g: [T; 2],
+    c: [T; 4],
+    d0: [T; 2],
+    coupled: bool,
+    a_next: T,
+    d_next: [T; 2],
+) -> [T; 2] {
+    let mut u = [
+        g[0] + c[0] * d0[0] + c[1] * d0[1],
+        g[1] + c[2] * d0[0] + c[3] * d0[1],
+    ];
+    if coupled {
+        u = [u[0] + a_next * d_next[0], u[1] + a_next * d_next[1]];
+    }
+    sym_mul([p[0], p[1], p[2]], u)
+}
+
 /// Solves one curve's system. `diag` and `rhs` are what `assemble` wrote; `sinv` and `z`
 /// are scratch (one entry per node); the increment is written to `d`.
 pub fn solve<T: Real>(
@@ -87,84 +207,25 @@ pub fn solve<T: Real>(
     d: &mut [[T; 2]],
 ) -> Result<(), SolveFailure> {
     let n = diag.len();
-    let zero = T::zero();
-    let a = |j: usize| diag[j % n][3];
-
-    // Forward sweep over nodes 1 .. n-1: g in d, c in z, and the two Schur sums
-    // m = sum c^T S^{-1} c (symmetric: xx, xy, yy) and q = sum c^T S^{-1} g.
-    // `pg` and `pc` are S_{j-1}^{-1} g_{j-1} and S_{j-1}^{-1} c_{j-1}.
-    let mut m = [zero; 3];
-    let mut q = [zero; 2];
-    let mut pg = [zero; 2];
-    let mut pc = [zero; 4];
+    // Forward sweep over nodes 1 .. n-1: g in d, c in z, the Schur sums in `sweep`.
+    let mut sweep = Sweep::default();
     for j in 1..n {
-        let mut s = [diag[j][0], diag[j][1], diag[j][2]];
-        let mut g = rhs[j];
-        // Right-hand side columns of the coupling to node 0.
-        let mut c = [zero; 4];
-        if j == 1 {
-            c[0] += a(1);
-            c[3] += a(1);
-        }
-        if j == n - 1 {
-            c[0] += a(0);
-            c[3] += a(0);
-        }
-        if j > 1 {
-            let aj = a(j);
-            let p = [sinv[j - 1][0], sinv[j - 1][1], sinv[j - 1][2]];
-            s[0] -= aj * aj * p[0];
-            s[1] -= aj * aj * p[1];
-            s[2] -= aj * aj * p[2];
-            g = [g[0] + aj * pg[0], g[1] + aj * pg[1]];
-            for k in 0..4 {
-                c[k] += aj * pc[k];
-            }
-        }
-        let Some(inv) = inverse_spd(s) else {
+        let Some((p, g, c)) = sweep.eliminate(j, n, diag[j], rhs[j], diag[0][3]) else {
             return Err(SolveFailure::Pivot { node: j });
         };
-        sinv[j] = [inv[0], inv[1], inv[2], zero];
+        sinv[j] = p;
         d[j] = g;
         z[j] = c;
-        pg = sym_mul(inv, g);
-        pc = sym_mul_mat(inv, c);
-        // c^T (S^{-1} c) and c^T (S^{-1} g); c is row-major (xx, xy, yx, yy).
-        m[0] += c[0] * pc[0] + c[2] * pc[2];
-        m[1] += c[0] * pc[1] + c[2] * pc[3];
-        m[2] += c[1] * pc[1] + c[3] * pc[3];
-        q[0] += pc[0] * g[0] + pc[2] * g[1];
-        q[1] += pc[1] * g[0] + pc[3] * g[1];
     }
 
     // Row 0: the 2x2 Schur complement.
-    let s = [diag[0][0] - m[0], diag[0][1] - m[1], diag[0][2] - m[2]];
-    let r = [rhs[0][0] + q[0], rhs[0][1] + q[1]];
-    let det = s[0] * s[2] - s[1] * s[1];
-    let tr = s[0] + s[2];
-    let bound = T::of(SINGULAR_FACTOR) * T::epsilon() * tr * tr;
-    if !(det > bound && det.is_finite()) {
-        return Err(SolveFailure::Singular);
-    }
-    let d0 = [
-        (s[2] * r[0] - s[1] * r[1]) / det,
-        (s[0] * r[1] - s[1] * r[0]) / det,
-    ];
+    let d0 = sweep.schur(diag[0], rhs[0])?;
     d[0] = d0;
 
     // Back substitution: d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1}).
     for j in (1..n).rev() {
-        let p = [sinv[j][0], sinv[j][1], sinv[j][2]];
-        let (g, c) = (d[j], z[j]);
-        let mut u = [
-            g[0] + c[0] * d0[0] + c[1] * d0[1],
-            g[1] + c[2] * d0[0] + c[3] * d0[1],
-        ];
-        if j < n - 1 {
-            let an = a(j + 1);
-            u = [u[0] + an * d[j + 1][0], u[1] + an * d[j + 1][1]];
-        }
-        d[j] = sym_mul(p, u);
+        let (an, dn) = (diag[(j + 1) % n][3], d[(j + 1) % n]);
+        d[j] = back_substitute(sinv[j], d[j], z[j], d0, j < n - 1, an, dn);
     }
     Ok(())
 }

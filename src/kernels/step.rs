@@ -19,7 +19,7 @@
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
 
 use crate::kernels::assemble::assemble_edges;
-use crate::kernels::solve::{SINGULAR_FACTOR, SolveFailure, inverse_spd, sym_mul, sym_mul_mat};
+use crate::kernels::solve::{SolveFailure, Sweep, back_substitute};
 use crate::model::real::Real;
 use crate::model::record::StepDiagnostics;
 
@@ -55,67 +55,21 @@ pub fn step<T: Real, P: Real>(
     let zero = T::zero();
     let half = T::of(0.5);
     let (diag0, rhs0) = assemble_edges(diff(x[n - 1], x[0]), diff(x[0], x[1 % n]), tau);
-    let a0 = diag0[3];
 
-    // Forward sweep: assemble and eliminate node j; g in d, c in z, the Schur sums
-    // m = sum c^T S^{-1} c (xx, xy, yy) and q = sum c^T S^{-1} g.
-    let mut m = [zero; 3];
-    let mut q = [zero; 2];
-    let mut p_prev = [zero; 3];
-    let mut pg = [zero; 2];
-    let mut pc = [zero; 4];
+    // Forward sweep: assemble and eliminate node j (the sweep of `solve`); g in d, c in z.
+    let mut sweep = Sweep::default();
     for j in 1..n {
         let (dj, bj) = assemble_edges(diff(x[j - 1], x[j]), diff(x[j], x[(j + 1) % n]), tau);
-        let aj = dj[3];
-        let mut s = [dj[0], dj[1], dj[2]];
-        let mut g = bj;
-        let mut c = [zero; 4];
-        if j == 1 {
-            c[0] += aj;
-            c[3] += aj;
-        }
-        if j == n - 1 {
-            c[0] += a0;
-            c[3] += a0;
-        }
-        if j > 1 {
-            s[0] -= aj * aj * p_prev[0];
-            s[1] -= aj * aj * p_prev[1];
-            s[2] -= aj * aj * p_prev[2];
-            g = [g[0] + aj * pg[0], g[1] + aj * pg[1]];
-            for k in 0..4 {
-                c[k] += aj * pc[k];
-            }
-        }
-        let Some(inv) = inverse_spd(s) else {
+        let Some((p, g, c)) = sweep.eliminate(j, n, dj, bj, diag0[3]) else {
             return Err(SolveFailure::Pivot { node: j });
         };
-        p_prev = inv;
-        sinv[j] = [inv[0], inv[1], inv[2], aj];
+        sinv[j] = p;
         d[j] = g;
         z[j] = c;
-        pg = sym_mul(inv, g);
-        pc = sym_mul_mat(inv, c);
-        m[0] += c[0] * pc[0] + c[2] * pc[2];
-        m[1] += c[0] * pc[1] + c[2] * pc[3];
-        m[2] += c[1] * pc[1] + c[3] * pc[3];
-        q[0] += pc[0] * g[0] + pc[2] * g[1];
-        q[1] += pc[1] * g[0] + pc[3] * g[1];
     }
 
     // Node 0: the 2x2 Schur complement.
-    let s = [diag0[0] - m[0], diag0[1] - m[1], diag0[2] - m[2]];
-    let r = [rhs0[0] + q[0], rhs0[1] + q[1]];
-    let det = s[0] * s[2] - s[1] * s[1];
-    let tr = s[0] + s[2];
-    let bound = T::of(SINGULAR_FACTOR) * T::epsilon() * tr * tr;
-    if !(det > bound && det.is_finite()) {
-        return Err(SolveFailure::Singular);
-    }
-    let d0 = [
-        (s[2] * r[0] - s[1] * r[1]) / det,
-        (s[0] * r[1] - s[1] * r[0]) / det,
-    ];
+    let d0 = sweep.schur(diag0, rhs0)?;
 
     // Backward sweep. Carried from node j+1: its old position, the old length of edge
     // j+1, its new position, its increment and a_{j+1}.
@@ -163,15 +117,7 @@ pub fn step<T: Real, P: Real>(
     };
     for j in (1..n).rev() {
         let p = sinv[j];
-        let (g, c) = (d[j], z[j]);
-        let mut u = [
-            g[0] + c[0] * d0[0] + c[1] * d0[1],
-            g[1] + c[2] * d0[0] + c[3] * d0[1],
-        ];
-        if j < n - 1 {
-            u = [u[0] + a_next * d_next[0], u[1] + a_next * d_next[1]];
-        }
-        let dj = sym_mul([p[0], p[1], p[2]], u);
+        let dj = back_substitute(p, d[j], z[j], d0, j < n - 1, a_next, d_next);
         let here = x[j];
         let prev = x[j - 1];
         let len_here: T = edge_length(prev, here);

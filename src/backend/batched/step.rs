@@ -1,7 +1,7 @@
 //! One BGN step (SPEC §2) of a chunk of `W` curves with the same node count, lane = curve.
 //!
 //! The same algorithm, and as far as possible the same operations in the same order, as
-//! the clear reference `cpu::{assemble, solve, update}`: assembly fused into the forward
+//! the clear reference `kernels::{assemble, solve, update}`: assembly fused into the forward
 //! sweep of the bordered block-Thomas solve, back substitution, the 2x2 Schur complement
 //! of node 0, then the increment applied, the curvature and the new polygon's
 //! diagnostics in one last sweep. Only three things differ, each by rounding:
@@ -118,7 +118,7 @@ pub fn prepare<T: Real, const W: usize>(x: &[Row<T, W>], y: &[Row<T, W>], s: &mu
     }
 }
 
-/// `cpu::assemble::assemble_node` for lane `l` of node `j` (previous `jp`, next `jn`):
+/// `kernels::assemble::assemble_node` for lane `l` of node `j` (previous `jp`, next `jn`):
 /// `([D_xx, D_xy, D_yy], rhs, 1/(tau l_j))`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
@@ -162,7 +162,7 @@ struct Rows<'a, T, const W: usize> {
     z: &'a mut [[Row<T, W>; 4]],
 }
 
-/// Forward sweep at node `j` (cpu::solve): `S_j = D_j - a_j^2 S_{j-1}^{-1}`,
+/// Forward sweep at node `j` (kernels::solve): `S_j = D_j - a_j^2 S_{j-1}^{-1}`,
 /// `g_j = r_j + a_j S_{j-1}^{-1} g_{j-1}`, `C_j = a_j S_{j-1}^{-1} C_{j-1}`, plus `a_1 I`
 /// at `j = 1` (`FIRST`, no elimination) and `a_0 I` at `j = n-1` (`LAST`).
 #[inline(always)]
@@ -212,7 +212,7 @@ fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
             c[0] += r.a[0][l];
             c[3] += r.a[0][l];
         }
-        // cpu::solve::inverse_spd; a failed pivot only marks its lane.
+        // kernels::solve::inverse_spd; a failed pivot only marks its lane.
         let det = s[0] * s[2] - s[1] * s[1];
         let ok = det > zero && s[0] > zero && finite(det);
         bad[l] |= !ok;
@@ -283,7 +283,7 @@ struct Acc<T, const W: usize> {
     nan_e: [bool; W],
 }
 
-/// Last sweep at node `j` (cpu::update): `d_j = y_j + Z_j d_0` (`d_0` itself at `j = 0`),
+/// Last sweep at node `j` (kernels::update): `d_j = y_j + Z_j d_0` (`d_0` itself at `j = 0`),
 /// `kappa_j = -(d_j . w_j)/(tau l_j)` on the old polygon (`prev_old`, the old `X_j`, and
 /// `next_old`), `X_j += d_j` where the lane applies, and, unless `FIRST`, edge `j` of the
 /// new polygon from `prev_new`. `prev_old` and `prev_new` are advanced to node `j`.
@@ -490,7 +490,7 @@ pub fn step<T: Real, const W: usize>(
         a0[l] = T::one() / e;
         area[l] = (acc.area[l] + (px * ny - py * nx)) * half;
         acc.length[l] += e;
-        // NaN-propagating extremes, as in cpu::update.
+        // NaN-propagating extremes, as in kernels::update.
         let nan_e = acc.nan_e[l] || e.is_nan();
         let nan = T::nan();
         acc.min_edge[l] = if nan_e { nan } else { acc.min_edge[l].min(e) };

@@ -14,7 +14,6 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use crate::kernels::wgsl::{self, Kernel, Variant};
 use crate::model::error::{Error, Result};
-use crate::model::real::Precision;
 
 /// One bind group layout and compute pipeline per kernel, for one variant (`None` for a
 /// kernel that the variant does not have, see [`Kernel::supports`]).
@@ -174,11 +173,6 @@ impl GpuContext {
             )));
         }
         Ok(())
-    }
-
-    /// Fails with a clear message when `precision` cannot run on this adapter.
-    pub fn check_precision(&self, precision: Precision) -> Result<()> {
-        self.check_variant(Variant::new(precision, precision).unwrap_or(Variant::F32))
     }
 
     /// The pipelines of one variant, compiled on first use.

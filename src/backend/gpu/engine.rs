@@ -1,5 +1,8 @@
-//! The GPU [`Engine`]: the whole ragged batch resident in device buffers, advanced by the
-//! kernels `assemble`, `solve`, `update` (one dispatch each per time step).
+//! The GPU [`Engine`]: the whole ragged batch resident in device buffers, advanced by
+//! playing a [`Sequence`] per time step: by default the fused `step` kernel (one dispatch
+//! per step), or `assemble`, `solve`, `update` (three) with [`Sequence::Unfused`]. The
+//! passes are recorded by iterating [`Sequence::dispatches`]; each dispatch binds the
+//! chunk's buffers by the names of [`Kernel::bindings`].
 //!
 //! `advance` uploads only the per-curve stop steps, records up to
 //! [`GpuEngine::steps_per_submit`] time steps per command buffer, submits them all, and
@@ -16,6 +19,7 @@ use std::sync::Arc;
 
 use crate::backend::Engine;
 use crate::backend::gpu::context::{ErrorScope, GpuContext, Pipelines};
+use crate::kernels::sequence::{Dispatch, Sequence};
 use crate::kernels::wgsl::{GpuCurve, GpuState, Kernel, Variant, WORKGROUP_SIZE, curve_real, diag};
 use crate::model::curve::Batch;
 use crate::model::error::{CurveProblem, Error, Result};
@@ -87,7 +91,7 @@ pub struct Scratch<T, P = T> {
 
 /// The wgpu backend computing in precision `T` (`f32` or `f64`) with positions stored in
 /// `P` (by default `T`; `GpuEngine<f32, f64>` is f32 arithmetic on f64 positions, see
-/// `cpu::step`).
+/// `kernels::step`).
 pub struct GpuEngine<T, P = T> {
     ctx: Arc<GpuContext>,
     pipes: Arc<Pipelines>,
@@ -97,9 +101,9 @@ pub struct GpuEngine<T, P = T> {
     offsets: Vec<u32>,
     /// Time steps recorded per command buffer.
     pub steps_per_submit: u32,
-    /// Run each time step as the fused `step` kernel (default) rather than `assemble`,
-    /// `solve`, `update`.
-    pub fused: bool,
+    /// The dispatches of one time step: [`Sequence::Fused`] (default) or
+    /// [`Sequence::Unfused`].
+    pub sequence: Sequence,
     /// Largest node count of one chunk (defaults to what the storage binding limit allows).
     pub max_chunk_nodes: usize,
     _real: PhantomData<(T, P)>,
@@ -142,7 +146,7 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
             states: Vec::new(),
             offsets: vec![0],
             steps_per_submit: 128,
-            fused: true,
+            sequence: Sequence::Fused,
             max_chunk_nodes,
             _real: PhantomData,
         })
@@ -221,7 +225,7 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
                 (i - first_curve) as u32,
                 ens.batch.nodes(i),
             ));
-            // As in cpu::update::classify, in the run's precision.
+            // As in model::record::classify, in the run's precision.
             let tau = T::of(p.tau);
             let extinct_below = (T::of(limits.extinction_area_fraction) * T::of(s.area0))
                 .max(T::of(4.0) * T::PI() * tau);
@@ -328,8 +332,10 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
         Ok(())
     }
 
-    /// Records kernel `k` over every chunk (checked by [`Self::check_kernel`]).
-    fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>, k: Kernel) {
+    /// Records one dispatch over every chunk (its kernel checked by
+    /// [`Self::check_kernel`]).
+    fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>, dispatch: Dispatch) {
+        let k = dispatch.kernel;
         let Some(pipeline) = self.pipes.pipeline(k) else {
             return;
         };
@@ -347,15 +353,11 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
         }
     }
 
-    /// Records and submits `steps` time steps (no waiting).
+    /// Records and submits `steps` time steps of [`Self::sequence`] (no waiting).
     fn submit_steps(&self, steps: u64) -> Result<()> {
-        let kernels: &[Kernel] = if self.fused {
-            &Kernel::FUSED
-        } else {
-            &Kernel::UNFUSED
-        };
-        for &k in kernels {
-            self.check_kernel(k)?;
+        let dispatches = self.sequence.dispatches();
+        for d in dispatches {
+            self.check_kernel(d.kernel)?;
         }
         let mut left = steps;
         let mut submissions = 0u64;
@@ -373,8 +375,8 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
                     timestamp_writes: None,
                 });
                 for _ in 0..m {
-                    for &k in kernels {
-                        self.dispatch(&mut pass, k);
+                    for &d in dispatches {
+                        self.dispatch(&mut pass, d);
                     }
                 }
             }
@@ -393,8 +395,9 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
         Ok(())
     }
 
-    /// Runs one kernel once over the batch (for the per-kernel cross-checks). The stop
-    /// steps of [`Self::set_stops`] decide which curves are active.
+    /// Runs one kernel once over the batch, as one dispatch of a [`Sequence`] (for the
+    /// per-kernel cross-checks). The stop steps of [`Self::set_stops`] decide which
+    /// curves are active.
     pub fn run_kernel(&mut self, k: Kernel) -> Result<()> {
         self.check_kernel(k)?;
         let scope = ErrorScope::push(&self.ctx.device);
@@ -409,7 +412,7 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
                 label: Some(k.name()),
                 timestamp_writes: None,
             });
-            self.dispatch(&mut pass, k);
+            self.dispatch(&mut pass, Dispatch { kernel: k });
         }
         self.ctx.queue.submit([enc.finish()]);
         scope.pop(&format!("running {}", k.name()))

@@ -1,15 +1,18 @@
 //! The wgpu backend: WGSL kernels in `shaders/` that advance a whole ragged batch of
-//! curves, one dispatch sequence per time step, with the data resident on the device.
+//! curves, one [`Sequence`](crate::kernels::sequence::Sequence) of dispatches per time
+//! step, with the data resident on the device.
 //!
 //! - [`context`]: adapter and device from the environment, compiled pipelines;
-//! - [`shaders`]: kernel sources, the f32/f64 preamble, bind group layouts, shared structs;
-//! - [`engine`]: [`GpuEngine`], the `solver::Engine` that runs the kernels.
+//! - [`engine`]: [`GpuEngine`], the [`Engine`](crate::backend::Engine) that plays the
+//!   sequence.
 //!
-//! Every kernel has a CPU port of the same name in `src/cpu/` (same bindings, same loops);
-//! `tests/gpu.rs` checks one against the other. A time step is one dispatch of the fused
-//! `step` kernel (`cpu::step`), or, with `GpuEngine::fused = false`, the three dispatches
-//! `assemble`, `solve`, `update`. Kernels are built in the variants of
-//! [`shaders::Variant`]: f32, f64, and f32 arithmetic on f64 positions (`step` only).
+//! Kernel sources, the include step, the f32/f64 preamble, bind group lists and shared
+//! structs are in `kernels::wgsl`; every kernel has a CPU port of the same name in
+//! `src/kernels/` (same bindings, same loops), and `tests/gpu.rs` checks one against the
+//! other. A time step is one dispatch of the fused `step` kernel (`kernels::step`), or,
+//! with `GpuEngine::sequence = Sequence::Unfused`, the three dispatches `assemble`,
+//! `solve`, `update`. Kernels are built in the variants of [`Variant`]: f32, f64, and f32
+//! arithmetic on f64 positions (`step` only).
 
 pub mod context;
 pub mod engine;

@@ -1,0 +1,114 @@
+// algebra: the 2x2 (symmetric) block algebra of the periodic block-tridiagonal solve,
+// port `kernels::solve` (read it for the derivation). Symmetric S = (xx, xy, yy) is
+// stored in .xyz, a row-major Z = (xx, xy, yx, yy) in a real4.
+
+// S v for symmetric S.
+fn sym_mul(s: real4, v: real2) -> real2 {
+    return real2(s.x * v.x + s.y * v.y, s.y * v.x + s.z * v.y);
+}
+
+// S Z for symmetric S and a row-major Z.
+fn sym_mul_mat(s: real4, m: real4) -> real4 {
+    return real4(
+        s.x * m.x + s.y * m.z,
+        s.x * m.y + s.y * m.w,
+        s.y * m.x + s.z * m.z,
+        s.y * m.y + s.z * m.w,
+    );
+}
+
+// The running state of the forward sweep over nodes 1 .. n-1: the Schur sums
+// m = sum c^T S^{-1} c (xx, xy, yy) and q = sum c^T S^{-1} g, and of node j-1 its
+// (S^{-1}, a), S^{-1} g and S^{-1} c.
+struct Sweep {
+    m: vec3<real>,
+    q: real2,
+    p_prev: real4,
+    pg: real2,
+    pc: real4,
+}
+
+fn sweep_start() -> Sweep {
+    let zero = real(0.0);
+    return Sweep(vec3<real>(zero), real2(zero), real4(zero), real2(zero), real4(zero));
+}
+
+// What the forward sweep stores of node j: sinv = (S_j^{-1}, a_j), g_j (kept in d) and
+// c_j (in z); ok is false where the pivot is not SPD and finite.
+struct Pivot {
+    ok: bool,
+    sinv: real4,
+    g: real2,
+    cz: real4,
+}
+
+// Eliminates node j (1 <= j < n) with the entries `dj` (diag, a_j in .w) and `bj` (rhs);
+// a0 = a_0 couples node n-1 to node 0.
+fn eliminate(sw: ptr<function, Sweep>, j: u32, n: u32, dj: real4, bj: real2, a0: real) -> Pivot {
+    let zero = real(0.0);
+    let aj = dj.w;
+    var s = dj.xyz;
+    var g = bj;
+    // Right-hand side columns of the coupling to node 0.
+    var cz = real4(zero);
+    if j == 1u {
+        cz.x += aj;
+        cz.w += aj;
+    }
+    if j == n - 1u {
+        cz.x += a0;
+        cz.w += a0;
+    }
+    if j > 1u {
+        s -= aj * aj * (*sw).p_prev.xyz;
+        g = real2(g.x + aj * (*sw).pg.x, g.y + aj * (*sw).pg.y);
+        cz += aj * (*sw).pc;
+    }
+    // inverse_spd: the pivot must be SPD and finite.
+    let det = s.x * s.z - s.y * s.y;
+    if !(det > zero && s.x > zero && is_finite(det)) {
+        return Pivot(false, real4(zero), g, cz);
+    }
+    let r = real(1.0) / det;
+    let p = real4(s.z * r, -s.y * r, s.x * r, aj);
+    (*sw).p_prev = p;
+    let pg = sym_mul(p, g);
+    let pc = sym_mul_mat(p, cz);
+    (*sw).pg = pg;
+    (*sw).pc = pc;
+    (*sw).m.x += cz.x * pc.x + cz.z * pc.z;
+    (*sw).m.y += cz.x * pc.y + cz.z * pc.w;
+    (*sw).m.z += cz.y * pc.y + cz.w * pc.w;
+    (*sw).q.x += pc.x * g.x + pc.z * g.y;
+    (*sw).q.y += pc.y * g.x + pc.w * g.y;
+    return Pivot(true, p, g, cz);
+}
+
+// d_0 from the 2x2 Schur complement of node 0 (entries d0diag, b0); ok is false where it
+// is singular to working precision (SINGULAR_FACTOR).
+struct Schur {
+    ok: bool,
+    d0: real2,
+}
+
+fn schur(sw: Sweep, d0diag: real4, b0: real2) -> Schur {
+    let s = d0diag.xyz - sw.m;
+    let rr = real2(b0.x + sw.q.x, b0.y + sw.q.y);
+    let det = s.x * s.z - s.y * s.y;
+    let tr = s.x + s.z;
+    let bound = singular_factor_eps() * tr * tr;
+    if !(det > bound && is_finite(det)) {
+        return Schur(false, real2(real(0.0)));
+    }
+    return Schur(true, real2((s.z * rr.x - s.y * rr.y) / det, (s.x * rr.y - s.y * rr.x) / det));
+}
+
+// Back substitution of node j: d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1}), the last
+// term only below node n-1 (`coupled`).
+fn back_substitute(p: real4, g: real2, cz: real4, d0: real2, coupled: bool, a_next: real, d_next: real2) -> real2 {
+    var u = real2(g.x + cz.x * d0.x + cz.y * d0.y, g.y + cz.z * d0.x + cz.w * d0.y);
+    if coupled {
+        u = real2(u.x + a_next * d_next.x, u.y + a_next * d_next.y);
+    }
+    return sym_mul(p, u);
+}

@@ -1,0 +1,32 @@
+// batch: which invocation is which, and whether a curve takes a step. Included by every
+// kernel (see src/kernels/wgsl.rs for the include directive).
+
+// The flat invocation index of a 2-D dispatch (the engine splits more than 65535
+// workgroups over y).
+fn invocation(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return gid.x + gid.y * nwg.x * WORKGROUP_SIZE;
+}
+
+// CurveState::takes_step: running and short of this advance's stop step.
+fn takes_step(cu: Curve, st: State) -> bool {
+    return st.status == STATUS_RUNNING && st.step < cu.stop;
+}
+
+// The periodic neighbours of node j of a curve of n nodes.
+fn prev_node(j: u32, n: u32) -> u32 {
+    return select(j - 1u, n - 1u, j == 0u);
+}
+
+fn next_node(j: u32, n: u32) -> u32 {
+    return select(j + 1u, 0u, j + 1u == n);
+}
+
+// b - a of two positions, formed in `pos` and rounded to `real` (exact when pos = real).
+fn diff(a: pos2, b: pos2) -> real2 {
+    return real2(b - a);
+}
+
+fn edge_length(a: pos2, b: pos2) -> real {
+    let e = diff(a, b);
+    return sqrt(e.x * e.x + e.y * e.y);
+}

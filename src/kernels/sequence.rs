@@ -1,0 +1,302 @@
+//! A BGN time step described once: the ordered dispatches of one step, each a [`Kernel`]
+//! over the named buffers of its bindings, apart from where it runs (as vello's
+//! `Recording` is a list of commands played by separate engines).
+//!
+//! A step is one of two [`Sequence`]s: [`Sequence::Unfused`] = `[assemble, solve,
+//! update]` or [`Sequence::Fused`] = `[step]`. The GPU engine
+//! (`backend::gpu::engine`) records its passes by iterating [`Sequence::dispatches`];
+//! the CPU player here plays the same list through the kernels' CPU ports over host
+//! buffers named like the GPU buffers ([`Buffers`], one curve; [`HostBatch`], a whole
+//! batch laid out like the GPU's), so a CPU/GPU cross-check plays one sequence on both
+//! and compares each buffer.
+//!
+//! The player follows the kernels' per-curve rules (`model::state`): a kernel skips a
+//! curve that does not take a step; a failed solve freezes it; the kernel that writes
+//! `diagnostics` records the step.
+
+use crate::kernels::wgsl::{Binding, Kernel};
+use crate::kernels::{assemble, solve, step, update};
+use crate::model::curve::Batch;
+use crate::model::real::Real;
+use crate::model::record::{Limits, StepDiagnostics};
+use crate::model::state::{CurveParams, CurveState, Ensemble};
+
+pub use crate::kernels::solve::SolveFailure;
+
+/// One dispatch of a step: a kernel, over the buffers its bindings name.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dispatch {
+    pub kernel: Kernel,
+}
+
+impl Dispatch {
+    /// The buffers of group 0, in `@binding` order ([`Kernel::bindings`]).
+    pub fn bindings(self) -> &'static [Binding] {
+        self.kernel.bindings()
+    }
+
+    /// The names of the buffers the dispatch writes.
+    pub fn writes(self) -> impl Iterator<Item = &'static str> {
+        self.bindings()
+            .iter()
+            .filter(|b| !b.read_only)
+            .map(|b| b.name)
+    }
+}
+
+/// The dispatches of one BGN time step.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Sequence {
+    /// `assemble`, `solve`, `update`: three dispatches, the system and the increment in
+    /// memory between them (the clear reference).
+    Unfused,
+    /// The fused `step` kernel: one dispatch, only the forward scratch in memory (the
+    /// GPU's default).
+    #[default]
+    Fused,
+}
+
+impl Sequence {
+    pub const ALL: [Sequence; 2] = [Sequence::Unfused, Sequence::Fused];
+
+    /// The dispatches, in order.
+    pub fn dispatches(self) -> &'static [Dispatch] {
+        const UNFUSED: &[Dispatch] = &[
+            Dispatch {
+                kernel: Kernel::Assemble,
+            },
+            Dispatch {
+                kernel: Kernel::Solve,
+            },
+            Dispatch {
+                kernel: Kernel::Update,
+            },
+        ];
+        const FUSED: &[Dispatch] = &[Dispatch {
+            kernel: Kernel::Step,
+        }];
+        match self {
+            Sequence::Unfused => UNFUSED,
+            Sequence::Fused => FUSED,
+        }
+    }
+
+    /// The kernels of the dispatches, in order.
+    pub fn kernels(self) -> impl Iterator<Item = Kernel> {
+        self.dispatches().iter().map(|d| d.kernel)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Sequence::Unfused => "unfused",
+            Sequence::Fused => "fused",
+        }
+    }
+
+    /// Every buffer a dispatch names, in order of first use.
+    pub fn buffers(self) -> Vec<&'static str> {
+        let mut v: Vec<&'static str> = Vec::new();
+        for d in self.dispatches() {
+            for b in d.bindings() {
+                if !v.contains(&b.name) {
+                    v.push(b.name);
+                }
+            }
+        }
+        v
+    }
+}
+
+impl std::fmt::Display for Sequence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The node buffers of one curve, named like the GPU buffers (`x`, `diag`, `rhs`, `sinv`,
+/// `z`, `d`; each one entry per node).
+pub struct Buffers<'a, T> {
+    pub x: &'a mut [[T; 2]],
+    pub diag: &'a mut [[T; 4]],
+    pub rhs: &'a mut [[T; 2]],
+    pub sinv: &'a mut [[T; 4]],
+    pub z: &'a mut [[T; 4]],
+    pub d: &'a mut [[T; 2]],
+}
+
+impl<T: Real> Buffers<'_, T> {
+    /// Runs kernel `k`'s CPU port on the curve: `Some` diagnostics from the kernel that
+    /// writes them (`update`, `step`), an error from a failed solve.
+    pub fn run_kernel(
+        &mut self,
+        k: Kernel,
+        tau: T,
+    ) -> Result<Option<StepDiagnostics<T>>, SolveFailure> {
+        match k {
+            Kernel::Assemble => {
+                assemble::assemble(self.x, tau, self.diag, self.rhs);
+                Ok(None)
+            }
+            Kernel::Solve => {
+                solve::solve(self.diag, self.rhs, self.sinv, self.z, self.d)?;
+                Ok(None)
+            }
+            Kernel::Update => Ok(Some(update::update(self.x, self.d, tau))),
+            Kernel::Step => step::step(self.x, tau, self.sinv, self.z, self.d).map(Some),
+        }
+    }
+
+    /// Plays one time step of `seq`: `x <- x + d`; returns the diagnostics of the new
+    /// polygon. On failure `x` is unchanged.
+    pub fn play(&mut self, seq: Sequence, tau: T) -> Result<StepDiagnostics<T>, SolveFailure> {
+        let mut out = None;
+        for k in seq.kernels() {
+            out = self.run_kernel(k, tau)?.or(out);
+        }
+        Ok(out.expect("every sequence ends with a kernel that writes the diagnostics"))
+    }
+
+    /// Kernel `k` on the curve under the per-curve rules: skipped unless the curve takes
+    /// a step towards `stop`; a failed solve freezes it; diagnostics are recorded.
+    pub fn run_kernel_on(
+        &mut self,
+        k: Kernel,
+        params: &CurveParams,
+        state: &mut CurveState,
+        stop: u64,
+        limits: &Limits,
+    ) {
+        if !state.takes_step(params, stop) {
+            return;
+        }
+        match self.run_kernel(k, T::of(params.tau)) {
+            Ok(None) => {}
+            Ok(Some(d)) => state.record(&d, self.x.len(), params, limits),
+            Err(_) => state.fail_solve(),
+        }
+    }
+
+    /// Advances the curve until it has completed `stop` steps or is frozen, one time step
+    /// of `seq` after another (the loop of the reference engine).
+    pub fn advance(
+        &mut self,
+        seq: Sequence,
+        params: &CurveParams,
+        state: &mut CurveState,
+        stop: u64,
+        limits: &Limits,
+    ) {
+        while state.takes_step(params, stop) {
+            for k in seq.kernels() {
+                self.run_kernel_on(k, params, state, stop, limits);
+            }
+        }
+        state.finish_at_end(params.steps);
+    }
+}
+
+/// A whole batch on the host, laid out like the GPU's buffers (flat node arrays in curve
+/// order, per-curve states): the CPU player of a [`Sequence`] for cross-checks.
+#[derive(Clone, Debug)]
+pub struct HostBatch<T> {
+    pub offsets: Vec<u32>,
+    pub x: Vec<[T; 2]>,
+    pub diag: Vec<[T; 4]>,
+    pub rhs: Vec<[T; 2]>,
+    pub sinv: Vec<[T; 4]>,
+    pub z: Vec<[T; 4]>,
+    pub d: Vec<[T; 2]>,
+    pub params: Vec<CurveParams>,
+    pub states: Vec<CurveState>,
+    pub limits: Limits,
+}
+
+impl<T: Real> HostBatch<T> {
+    /// The ensemble's positions (rounded to `T`) and states, with zeroed scratch.
+    pub fn new(ens: &Ensemble, limits: &Limits) -> Self {
+        let batch: Batch<T> = ens.batch.convert();
+        let n = batch.points().len();
+        HostBatch {
+            offsets: batch.offsets().to_vec(),
+            x: batch.points().to_vec(),
+            diag: vec![[T::zero(); 4]; n],
+            rhs: vec![[T::zero(); 2]; n],
+            sinv: vec![[T::zero(); 4]; n],
+            z: vec![[T::zero(); 4]; n],
+            d: vec![[T::zero(); 2]; n],
+            params: ens.params.clone(),
+            states: ens.states.clone(),
+            limits: *limits,
+        }
+    }
+
+    /// The node range of curve `i`.
+    pub fn range(&self, i: usize) -> std::ops::Range<usize> {
+        self.offsets[i] as usize..self.offsets[i + 1] as usize
+    }
+
+    /// The buffers of curve `i`.
+    pub fn curve(&mut self, i: usize) -> Buffers<'_, T> {
+        let r = self.range(i);
+        Buffers {
+            x: &mut self.x[r.clone()],
+            diag: &mut self.diag[r.clone()],
+            rhs: &mut self.rhs[r.clone()],
+            sinv: &mut self.sinv[r.clone()],
+            z: &mut self.z[r.clone()],
+            d: &mut self.d[r],
+        }
+    }
+
+    /// One dispatch of kernel `k` over every curve, `stop[i]` the stop step of curve `i`.
+    pub fn run_kernel(&mut self, k: Kernel, stop: &[u64]) {
+        let limits = self.limits;
+        for (i, &stop) in stop.iter().enumerate().take(self.params.len()) {
+            let (params, mut state) = (self.params[i], self.states[i]);
+            self.curve(i)
+                .run_kernel_on(k, &params, &mut state, stop, &limits);
+            self.states[i] = state;
+        }
+    }
+
+    /// One time step of `seq` over every curve.
+    pub fn play(&mut self, seq: Sequence, stop: &[u64]) {
+        for k in seq.kernels() {
+            self.run_kernel(k, stop);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_sequence_ends_with_the_kernel_that_records_the_step() {
+        for seq in Sequence::ALL {
+            let last = *seq.dispatches().last().unwrap();
+            assert!(last.writes().any(|b| b == "diagnostics"), "{seq}");
+            // Only the last dispatch writes the diagnostics and advances the state's
+            // step (solve may only freeze a curve).
+            for d in &seq.dispatches()[..seq.dispatches().len() - 1] {
+                assert!(!d.writes().any(|b| b == "diagnostics"), "{seq}");
+            }
+        }
+        assert_eq!(
+            Sequence::Unfused.buffers(),
+            [
+                "curves",
+                "curve_real",
+                "state",
+                "node_curve",
+                "x",
+                "diag",
+                "rhs",
+                "sinv",
+                "z",
+                "d",
+                "diagnostics"
+            ]
+        );
+    }
+}
