@@ -4,18 +4,12 @@
 //
 // `real`, `real2`, `real4`, `pos2`, the structs and the status codes come from the
 // preamble that src/kernels/wgsl.rs appends (f32 or f64 from this one source).
-// Bindings: the batch (0-3), then the arguments of `kernels::assemble::assemble` in order.
+// Bindings (declared by src/kernels/wgsl.rs from `Kernel::bindings`): the batch
+// (curves, curve_real, state, node_curve), then the arguments of
+// `kernels::assemble::assemble` in order (x, diag, rhs).
 
 //!include shared/batch.wgsl
 //!include shared/assembly.wgsl
-
-@group(0) @binding(0) var<storage, read> curves: array<Curve>;
-@group(0) @binding(1) var<storage, read> curve_real: array<CurveReal>;
-@group(0) @binding(2) var<storage, read> state: array<State>;
-@group(0) @binding(3) var<storage, read> node_curve: array<u32>;
-@group(0) @binding(4) var<storage, read> x: array<pos2>;
-@group(0) @binding(5) var<storage, read_write> diag: array<real4>;
-@group(0) @binding(6) var<storage, read_write> rhs: array<real2>;
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {

@@ -7,31 +7,22 @@
 // One invocation per curve. The CPU port reads back sinv[j-1] and d[j+1] from the
 // scratch arrays; here the same values are carried in registers, which is the same
 // arithmetic with fewer loads.
-// Bindings: the batch (0-1), then the arguments of `kernels::solve::solve` in order.
+// Bindings (declared by src/kernels/wgsl.rs from `Kernel::bindings`): the batch
+// (curves, state), then the arguments of `kernels::solve::solve` in order (diag, rhs,
+// sinv, z, d).
 // A failed solve freezes the curve (shared/fail.wgsl); update then skips it.
 
 //!include shared/batch.wgsl
 //!include shared/algebra.wgsl
 //!include shared/fail.wgsl
 
-@group(0) @binding(0) var<storage, read> curves: array<Curve>;
-@group(0) @binding(1) var<storage, read_write> state: array<State>;
-@group(0) @binding(2) var<storage, read> diag: array<real4>;
-@group(0) @binding(3) var<storage, read> rhs: array<real2>;
-@group(0) @binding(4) var<storage, read_write> sinv: array<real4>;
-@group(0) @binding(5) var<storage, read_write> z: array<real4>;
-@group(0) @binding(6) var<storage, read_write> d: array<real2>;
-
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let c = invocation(gid, nwg);
-    if c >= arrayLength(&curves) {
+    let c = stepping_curve(gid, nwg);
+    if c == NO_CURVE {
         return;
     }
     let cu = curves[c];
-    if !takes_step(cu, state[c]) {
-        return;
-    }
     let n = cu.nodes;
     let o = cu.offset;
     let a0 = diag[o].w;

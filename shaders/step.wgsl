@@ -8,7 +8,9 @@
 // j+1 in the diagnostics (shared/record.wgsl); node 0 and edge 1 last; then the status
 // rules. Only the forward scratch goes through memory: sinv = (S_j^{-1}, a_j), z = c_j,
 // g_j in d.
-// Bindings: the batch (0-3), then the arguments of `kernels::step::step` in order.
+// Bindings (declared by src/kernels/wgsl.rs from `Kernel::bindings`): the batch
+// (curves, curve_real, state, diagnostics), then the arguments of `kernels::step::step`
+// in order (x, sinv, z, d).
 // Positions are `pos` (= real, or f64 in the "f32, f64 positions" variant); every
 // difference of positions is formed in `pos` and then rounded to `real`.
 
@@ -18,25 +20,13 @@
 //!include shared/fail.wgsl
 //!include shared/record.wgsl
 
-@group(0) @binding(0) var<storage, read> curves: array<Curve>;
-@group(0) @binding(1) var<storage, read> curve_real: array<CurveReal>;
-@group(0) @binding(2) var<storage, read_write> state: array<State>;
-@group(0) @binding(3) var<storage, read_write> diagnostics: array<Diagnostics>;
-@group(0) @binding(4) var<storage, read_write> x: array<pos2>;
-@group(0) @binding(5) var<storage, read_write> sinv: array<real4>;
-@group(0) @binding(6) var<storage, read_write> z: array<real4>;
-@group(0) @binding(7) var<storage, read_write> d: array<real2>;
-
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let c = invocation(gid, nwg);
-    if c >= arrayLength(&curves) {
+    let c = stepping_curve(gid, nwg);
+    if c == NO_CURVE {
         return;
     }
     let cu = curves[c];
-    if !takes_step(cu, state[c]) {
-        return;
-    }
     let n = cu.nodes;
     let o = cu.offset;
     let cr = curve_real[c];

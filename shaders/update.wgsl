@@ -5,28 +5,20 @@
 // One invocation per curve: kappa_j = -(d_j . w_j) / (tau l_j) on the old polygon
 // (SPEC §2), X_j += d_j, then area, length and extreme edge lengths (SPEC §3), then the
 // status checks; the formulas are in shared/record.wgsl.
-// Bindings: the batch (0-3), then the arguments of `kernels::update::update`.
+// Bindings (declared by src/kernels/wgsl.rs from `Kernel::bindings`): the batch
+// (curves, curve_real, state, diagnostics), then the arguments of
+// `kernels::update::update` (x, d).
 
 //!include shared/batch.wgsl
 //!include shared/record.wgsl
 
-@group(0) @binding(0) var<storage, read> curves: array<Curve>;
-@group(0) @binding(1) var<storage, read> curve_real: array<CurveReal>;
-@group(0) @binding(2) var<storage, read_write> state: array<State>;
-@group(0) @binding(3) var<storage, read_write> diagnostics: array<Diagnostics>;
-@group(0) @binding(4) var<storage, read_write> x: array<pos2>;
-@group(0) @binding(5) var<storage, read> d: array<real2>;
-
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let c = invocation(gid, nwg);
-    if c >= arrayLength(&curves) {
+    let c = stepping_curve(gid, nwg);
+    if c == NO_CURVE {
         return;
     }
     let cu = curves[c];
-    if !takes_step(cu, state[c]) {
-        return;
-    }
     let n = cu.nodes;
     let o = cu.offset;
     let cr = curve_real[c];

@@ -12,6 +12,18 @@ fn takes_step(cu: Curve, st: State) -> bool {
     return st.status == STATUS_RUNNING && st.step < cu.stop;
 }
 
+const NO_CURVE: u32 = 0xffffffffu;
+
+// The curve of a one-invocation-per-curve kernel, or NO_CURVE where the invocation is
+// past the batch or its curve takes no step (needs the `curves` and `state` bindings).
+fn stepping_curve(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    let c = invocation(gid, nwg);
+    if c >= arrayLength(&curves) || !takes_step(curves[c], state[c]) {
+        return NO_CURVE;
+    }
+    return c;
+}
+
 // The periodic neighbours of node j of a curve of n nodes.
 fn prev_node(j: u32, n: u32) -> u32 {
     return select(j - 1u, n - 1u, j == 0u);

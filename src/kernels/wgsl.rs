@@ -12,7 +12,8 @@
 //! so a naga message names `shaders/<file>:<line>` of the file the error is in.
 //!
 //! Each kernel's bindings are declared once, here, as an ordered list ([`Kernel::bindings`],
-//! list index = `@binding`), and the tests check every shader against its list with naga.
+//! list index = `@binding`); [`bindings_wgsl`] writes the WGSL declarations from it, and
+//! the tests check every assembled shader's bindings against the list with naga.
 //!
 //! On f64 the kernels use only `+ - * /`, `sqrt`, `abs`, `select` and comparisons:
 //! lavapipe returns garbage for f64 transcendentals (PLATFORM.md). Finiteness is tested on
@@ -95,6 +96,8 @@ pub enum Kernel {
 }
 
 /// One entry of a bind group layout: the WGSL variable name and whether it is written.
+/// The kernel files do not declare their bindings: [`bindings_wgsl`] generates the
+/// declarations from this list, so it is the only place a binding is named.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Binding {
     pub name: &'static str,
@@ -332,6 +335,36 @@ fn status_const_name(s: Status) -> &'static str {
     }
 }
 
+/// The WGSL element type of the batch buffer `name` (every buffer is an array of it).
+pub fn element_type(name: &str) -> &'static str {
+    match name {
+        "curves" => "Curve",
+        "curve_real" => "CurveReal",
+        "state" => "State",
+        "diagnostics" => "Diagnostics",
+        "node_curve" => "u32",
+        "x" => "pos2",
+        "diag" | "sinv" | "z" => "real4",
+        "rhs" | "d" => "real2",
+        other => panic!("no batch buffer named {other}"),
+    }
+}
+
+/// The `@group(0) @binding(i)` declarations of `kernel`, generated from
+/// [`Kernel::bindings`] (list index = `@binding`).
+pub fn bindings_wgsl(kernel: Kernel) -> String {
+    let mut s = String::new();
+    for (i, b) in kernel.bindings().iter().enumerate() {
+        let access = if b.read_only { "read" } else { "read_write" };
+        s.push_str(&format!(
+            "@group(0) @binding({i}) var<storage, {access}> {}: array<{}>;\n",
+            b.name,
+            element_type(b.name)
+        ));
+    }
+    s
+}
+
 /// The shared WGSL files of `shaders/shared/` that kernels include, by the path an
 /// include directive names (relative to `shaders/`).
 pub const SHARED: &[(&str, &str)] = &[
@@ -495,10 +528,15 @@ fn shared(name: &str) -> Option<&'static str> {
     SHARED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
 }
 
-/// The kernel file with its includes resolved, then the preamble of `variant`.
+/// The kernel file with its includes resolved, then its binding declarations and the
+/// preamble of `variant`.
 pub fn assembled(kernel: Kernel, variant: Variant) -> Assembled {
     let mut a =
         Assembled::new(kernel.file(), kernel.text(), &shared).unwrap_or_else(|e| panic!("{e}"));
+    a.push_generated(
+        &format!("<bindings of {}, src/kernels/wgsl.rs>", kernel.name()),
+        &bindings_wgsl(kernel),
+    );
     a.push_generated(
         &format!("<preamble {variant}, src/kernels/wgsl.rs>"),
         &preamble(variant),
@@ -506,7 +544,8 @@ pub fn assembled(kernel: Kernel, variant: Variant) -> Assembled {
     a
 }
 
-/// The full WGSL of `kernel` in `variant`: the file with its includes, then the preamble.
+/// The full WGSL of `kernel` in `variant`: the file with its includes, its bindings, then
+/// the preamble.
 pub fn source(kernel: Kernel, variant: Variant) -> String {
     assembled(kernel, variant).text
 }
