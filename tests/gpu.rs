@@ -1,4 +1,4 @@
-//! The GPU backend against its CPU ports (issue 3). Every kernel is compared with the CPU
+//! The GPU backend against its CPU ports. Every kernel is compared with the CPU
 //! port of the same name on the same input; whole runs are compared with the reference
 //! engine. Every tolerance is derived in a comment.
 //!
@@ -18,7 +18,7 @@ use bgn_ensemble::backend::Engine;
 use bgn_ensemble::backend::gpu::context::ErrorScope;
 use bgn_ensemble::backend::gpu::{GpuContext, GpuEngine};
 use bgn_ensemble::backend::solver::{RunConfig, Solver};
-use bgn_ensemble::kernels::sequence::Sequence;
+use bgn_ensemble::kernels::sequence::{HostBatch, Sequence};
 use bgn_ensemble::kernels::wgsl::Kernel;
 use bgn_ensemble::kernels::{assemble, solve, step, update};
 use bgn_ensemble::model::curve::Batch;
@@ -338,23 +338,54 @@ fn kernels_match_cpu_ports_f64_on_a_random_ragged_batch() {
     );
 }
 
-/// The fused `step` kernel (the default) against its CPU port `cpu::step`, one step, f64.
+/// Loads `ens`, runs one dispatch of kernel `k` (stop step 1) and reads the states and the
+/// positions back.
+fn one_dispatch<T: Real, P: Real>(
+    ctx: &Arc<GpuContext>,
+    ens: &Ensemble,
+    k: Kernel,
+) -> (GpuEngine<T, P>, Vec<CurveState>, Batch<f64>) {
+    let mut gpu = GpuEngine::<T, P>::with_context(ctx.clone()).unwrap();
+    let mut states = ens.states.clone();
+    let mut after = ens.batch.clone();
+    scoped(ctx, &format!("one {} dispatch", k.name()), || {
+        gpu.load(ens, &Limits::default()).unwrap();
+        gpu.set_stops(&vec![1; ens.len()]).unwrap();
+        gpu.run_kernel(k).unwrap();
+        gpu.read_states(&mut states).unwrap();
+        gpu.positions(&mut after).unwrap();
+    });
+    (gpu, states, after)
+}
+
+fn sub(a: &[[f64; 2]], b: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| [p[0] - q[0], p[1] - q[1]])
+        .collect()
+}
+
+/// `2 cond(A) * 4 J eps`: two backward-stable solves of the system of curve `x` (the
+/// same elimination with different rounding, each within cond * c J eps of the exact
+/// solution, c = 4 for the few flops per node and entry) differ by at most this,
+/// relative; cond from power iteration on the CPU-assembled system.
+fn two_solves_bound(x: &[[f64; 2]], tau: f64, eps: f64) -> f64 {
+    let n = x.len();
+    let (mut diag, mut rhs) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+    assemble::assemble(x, tau, &mut diag, &mut rhs);
+    let (lmax, lmin) = extreme_eigenvalues(&diag);
+    2.0 * lmax / lmin * 4.0 * n as f64 * eps
+}
+
+/// The fused `step` kernel (the default) against its CPU port `kernels::step`, one step,
+/// f64.
 #[test]
 fn fused_step_kernel_matches_cpu_port_f64() {
     let Some(ctx) = context(true) else { return };
     let batch = random_batch(17, &mixed_nodes(13, 10));
     let params = params_h2(&batch, 1e-3, 5);
     let ens = ensemble(batch.clone(), params.clone());
-    let mut gpu = GpuEngine::<f64>::with_context(ctx.clone()).unwrap();
-    let mut states = ens.states.clone();
-    let mut after = batch.clone();
-    scoped(&ctx, "one fused step", || {
-        gpu.load(&ens, &Limits::default()).unwrap();
-        gpu.set_stops(&vec![1; ens.len()]).unwrap();
-        gpu.run_kernel(Kernel::Step).unwrap();
-        gpu.read_states(&mut states).unwrap();
-        gpu.positions(&mut after).unwrap();
-    });
+    let (_, states, after) = one_dispatch::<f64, f64>(&ctx, &ens, Kernel::Step);
     let eps = f64::EPSILON;
     let mut worst = 0.0f64;
     for i in 0..batch.len() {
@@ -362,23 +393,12 @@ fn fused_step_kernel_matches_cpu_port_f64() {
         let mut x = batch.curve(i).to_vec();
         let (mut sinv, mut z, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
         let cd = step::step(&mut x, params[i].tau, &mut sinv, &mut z, &mut d).unwrap();
-        // The two increments agree to 2 cond * 4 J eps relative (as in the kernel-by-kernel
-        // test; cond of the CPU-assembled system); both are recovered from the positions
-        // here, which adds the rounding of x + d (eps |x| per node, twice).
-        let (mut diag, mut rhs) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
-        assemble::assemble(batch.curve(i), params[i].tau, &mut diag, &mut rhs);
-        let (lmax, lmin) = extreme_eigenvalues(&diag);
-        let sub = |a: &[[f64; 2]], b: &[[f64; 2]]| -> Vec<[f64; 2]> {
-            a.iter()
-                .zip(b)
-                .map(|(p, q)| [p[0] - q[0], p[1] - q[1]])
-                .collect()
-        };
+        // The two increments agree to `two_solves_bound`; both are recovered from the
+        // positions here, which adds the rounding of x + d (eps |x| per node, twice).
         let inc = sub(&x, batch.curve(i));
-        let diff = sub(after.curve(i), &x);
-        let xscale = norm(batch.curve(i));
-        let e = norm(&diff) / norm(&inc);
-        let bound = 2.0 * lmax / lmin * 4.0 * n as f64 * eps + 4.0 * eps * xscale / norm(&inc);
+        let e = norm(&sub(after.curve(i), &x)) / norm(&inc);
+        let bound = two_solves_bound(batch.curve(i), params[i].tau, eps)
+            + 4.0 * eps * norm(batch.curve(i)) / norm(&inc);
         worst = worst.max(e);
         assert!(
             e <= bound,
@@ -405,27 +425,18 @@ fn fused_step_kernel_matches_cpu_port_f64() {
         assert_eq!((s.step, s.status), (1, Status::Running), "curve {i}");
     }
     eprintln!(
-        "one fused step, f64 GPU vs cpu::step: worst increment difference {worst:.2e} (relative)"
+        "one fused step, f64 GPU vs kernels::step: worst increment difference {worst:.2e} (relative)"
     );
 }
 
-/// The f32 kernel with f64 positions against its CPU port `cpu::step::<f32, f64>`.
+/// The f32 kernel with f64 positions against its CPU port `kernels::step::<f32, f64>`.
 #[test]
 fn f64_positions_variant_matches_cpu_port() {
     let Some(ctx) = context(true) else { return };
     let batch = random_batch(23, &mixed_nodes(29, 4));
     let params = params_h2(&batch, 1e-3, 5);
     let ens = ensemble(batch.clone(), params.clone());
-    let mut gpu = GpuEngine::<f32, f64>::with_context(ctx.clone()).unwrap();
-    let mut states = ens.states.clone();
-    let mut after = batch.clone();
-    scoped(&ctx, "one mixed step", || {
-        gpu.load(&ens, &Limits::default()).unwrap();
-        gpu.set_stops(&vec![1; ens.len()]).unwrap();
-        gpu.run_kernel(Kernel::Step).unwrap();
-        gpu.read_states(&mut states).unwrap();
-        gpu.positions(&mut after).unwrap();
-    });
+    let (mut gpu, states, after) = one_dispatch::<f32, f64>(&ctx, &ens, Kernel::Step);
     assert!(
         gpu.run_kernel(Kernel::Solve).is_err(),
         "no unfused kernels in this variant"
@@ -442,19 +453,10 @@ fn f64_positions_variant_matches_cpu_port() {
         );
         step::step::<f32, f64>(&mut x, params[i].tau as f32, &mut sinv, &mut z, &mut d).unwrap();
         // Both increments are f32 solves of the same f32 system (edges from the same f64
-        // positions): they agree to 2 cond * 4 J eps_f32, cond of the system.
-        let (mut diag, mut rhs) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
-        assemble::assemble(batch.curve(i), params[i].tau, &mut diag, &mut rhs);
-        let (lmax, lmin) = extreme_eigenvalues(&diag);
-        let sub = |a: &[[f64; 2]], b: &[[f64; 2]]| -> Vec<[f64; 2]> {
-            a.iter()
-                .zip(b)
-                .map(|(p, q)| [p[0] - q[0], p[1] - q[1]])
-                .collect()
-        };
+        // positions): they agree to `two_solves_bound` in eps_f32.
         let inc = sub(&x, batch.curve(i));
         let e = norm(&sub(after.curve(i), &x)) / norm(&inc);
-        let bound = 2.0 * lmax / lmin * 4.0 * n as f64 * eps;
+        let bound = two_solves_bound(batch.curve(i), params[i].tau, eps);
         worst = worst.max(e);
         assert!(e <= bound, "curve {i} (J={n}): {e:e} > {bound:e}");
         assert_eq!(
@@ -464,8 +466,108 @@ fn f64_positions_variant_matches_cpu_port() {
         );
     }
     eprintln!(
-        "one step, f32 with f64 positions, GPU vs cpu::step: worst increment difference {worst:.2e}"
+        "one step, f32 with f64 positions, GPU vs kernels::step: worst increment difference {worst:.2e}"
     );
+}
+
+/// Both sequences played dispatch by dispatch on the GPU and on the CPU player
+/// (`HostBatch`, the kernels' ports over buffers named like the GPU's), f64, one step;
+/// after every dispatch each buffer it writes is compared.
+///
+/// Tolerances: `diag` and `rhs` are a handful of flops on O(1) data, within 16 eps of
+/// the entry scale (see the kernel-by-kernel test). The increment `d` solves systems
+/// that differ by that much: relative change cond * (16 eps + 16 eps sqrt(2J) / ||b||)
+/// (perturbation of A, of b entrywise), plus `two_solves_bound`; it is checked per
+/// curve. `x` moves by d, so `x` differs by that times ||d|| plus one rounding (eps |x|,
+/// twice). `sinv` and `z` are scratch whose error reaches the result through `d`.
+/// States (step, status) are equal; the diagnostics are checked through the states
+/// (1e-12 relative, as for the fused kernel).
+#[test]
+fn sequences_played_on_gpu_and_cpu_agree_buffer_by_buffer() {
+    let Some(ctx) = context(true) else { return };
+    let batch = random_batch(41, &mixed_nodes(43, 4));
+    let params = params_h2(&batch, 1e-3, 5);
+    let ens = ensemble(batch.clone(), params.clone());
+    let eps = f64::EPSILON;
+    let stop = vec![1; ens.len()];
+    for seq in Sequence::ALL {
+        let mut gpu = GpuEngine::<f64>::with_context(ctx.clone()).unwrap();
+        let mut host = HostBatch::<f64>::new(&ens, &Limits::default());
+        scoped(&ctx, "load", || {
+            gpu.load(&ens, &Limits::default()).unwrap();
+            gpu.set_stops(&stop).unwrap();
+        });
+        for dispatch in seq.dispatches() {
+            scoped(&ctx, dispatch.kernel.name(), || {
+                gpu.run_kernel(dispatch.kernel).unwrap()
+            });
+            host.run_kernel(dispatch.kernel, &stop);
+            let g = gpu.scratch().unwrap();
+            let mut states = ens.states.clone();
+            gpu.read_states(&mut states).unwrap();
+            let what = format!("{seq} {}", dispatch.kernel.name());
+            for name in dispatch.writes() {
+                for i in 0..batch.len() {
+                    let r = host.range(i);
+                    let n = r.len();
+                    let at = |j: usize| r.start + j;
+                    match name {
+                        "diag" => (0..n).for_each(|j| {
+                            let (a, b) = (g.diag[at(j)], host.diag[at(j)]);
+                            let scale = b[0].abs() + b[2].abs();
+                            for k in 0..4 {
+                                let e = (a[k] - b[k]).abs() / scale.max(b[3]);
+                                assert!(e <= 16.0 * eps, "{what} curve {i} diag[{j}][{k}]: {e:e}");
+                            }
+                        }),
+                        "rhs" => (0..n).for_each(|j| {
+                            for k in 0..2 {
+                                let e = (g.rhs[at(j)][k] - host.rhs[at(j)][k]).abs();
+                                assert!(e <= 16.0 * eps, "{what} curve {i} rhs[{j}]: {e:e}");
+                            }
+                        }),
+                        "d" | "x" => {
+                            let x0 = batch.curve(i);
+                            let cond_bound = two_solves_bound(x0, params[i].tau, eps);
+                            let (mut diag, mut rhs) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+                            assemble::assemble(x0, params[i].tau, &mut diag, &mut rhs);
+                            let (lmax, lmin) = extreme_eigenvalues(&diag);
+                            let perturbed = lmax / lmin
+                                * 16.0
+                                * eps
+                                * (1.0 + (2.0 * n as f64).sqrt() / norm(&rhs));
+                            let hd = &host.d[r.clone()];
+                            let rel = norm(&sub(&g.d[r.clone()], hd)) / norm(hd);
+                            let bound = cond_bound + perturbed;
+                            assert!(rel <= bound, "{what} curve {i}: d {rel:e} > {bound:e}");
+                            if name == "x" {
+                                let dx = norm(&sub(&g.x[r.clone()], &host.x[r.clone()]));
+                                let bound = bound * norm(hd) + 2.0 * eps * norm(x0);
+                                assert!(dx <= bound, "{what} curve {i}: x {dx:e} > {bound:e}");
+                            }
+                        }
+                        "state" | "diagnostics" => {
+                            let (s, h) = (&states[i], &host.states[i]);
+                            assert_eq!((s.step, s.status), (h.step, h.status), "{what} {i}");
+                            for (q, a, b) in [
+                                ("area", s.area, h.area),
+                                ("length", s.length, h.length),
+                                ("min_edge", s.min_edge, h.min_edge),
+                                ("max_edge", s.max_edge, h.max_edge),
+                                ("max_curvature", s.max_curvature, h.max_curvature),
+                            ] {
+                                let e = (a - b).abs() / b.abs().max(f64::MIN_POSITIVE);
+                                assert!(e <= 1e-12, "{what} curve {i}: {q} {a} vs {b}");
+                            }
+                        }
+                        "sinv" | "z" => {}
+                        other => panic!("{what}: no comparison for buffer {other}"),
+                    }
+                }
+            }
+        }
+        assert!(host.states.iter().all(|s| s.step == 1), "{seq}");
+    }
 }
 
 /// Per-curve residual of the GPU solve against the GPU-assembled system.
