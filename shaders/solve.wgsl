@@ -10,19 +10,15 @@
 // Bindings (declared by src/kernels/wgsl.rs from `Kernel::bindings`): the batch
 // (curves, state), then the arguments of `kernels::solve::solve` in order (diag, rhs,
 // sinv, z, d).
-// A failed solve freezes the curve (shared/fail.wgsl); update then skips it.
+// A failed solve freezes the curve (shared/pivot.wgsl); update then skips it.
 
 //!include shared/batch.wgsl
+//!include shared/per_curve.wgsl
 //!include shared/algebra.wgsl
-//!include shared/fail.wgsl
+//!include shared/pivot.wgsl
 
-@compute @workgroup_size(WORKGROUP_SIZE)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let c = stepping_curve(gid, nwg);
-    if c == NO_CURVE {
-        return;
-    }
-    let cu = curves[c];
+// One curve c that takes a step (the entry point is shared/per_curve.wgsl).
+fn run(c: u32, cu: Curve) {
     let n = cu.nodes;
     let o = cu.offset;
     let a0 = diag[o].w;
@@ -30,14 +26,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     // Forward sweep over nodes 1 .. n-1: g in d, c in z, the Schur sums in `sw`.
     var sw = sweep_start();
     for (var j = 1u; j < n; j++) {
-        let pv = eliminate(&sw, j, n, diag[o + j], rhs[o + j], a0);
-        if !pv.ok {
-            fail(c);
+        if !store_pivot(c, o + j, eliminate(&sw, j, n, diag[o + j], rhs[o + j], a0)) {
             return;
         }
-        sinv[o + j] = pv.sinv;
-        d[o + j] = pv.g;
-        z[o + j] = pv.cz;
     }
 
     // Row 0: the 2x2 Schur complement.

@@ -15,18 +15,14 @@
 // difference of positions is formed in `pos` and then rounded to `real`.
 
 //!include shared/batch.wgsl
+//!include shared/per_curve.wgsl
 //!include shared/assembly.wgsl
 //!include shared/algebra.wgsl
-//!include shared/fail.wgsl
+//!include shared/pivot.wgsl
 //!include shared/record.wgsl
 
-@compute @workgroup_size(WORKGROUP_SIZE)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let c = stepping_curve(gid, nwg);
-    if c == NO_CURVE {
-        return;
-    }
-    let cu = curves[c];
+// One curve c that takes a step (the entry point is shared/per_curve.wgsl).
+fn run(c: u32, cu: Curve) {
     let n = cu.nodes;
     let o = cu.offset;
     let cr = curve_real[c];
@@ -45,14 +41,9 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         let nd = assemble_edges(diff(prev, here), diff(here, next), tau);
         prev = here;
         here = next;
-        let pv = eliminate(&sw, j, n, nd.diag, nd.rhs, node0.diag.w);
-        if !pv.ok {
-            fail(c);
+        if !store_pivot(c, o + j, eliminate(&sw, j, n, nd.diag, nd.rhs, node0.diag.w)) {
             return;
         }
-        sinv[o + j] = pv.sinv;
-        d[o + j] = pv.g;
-        z[o + j] = pv.cz;
     }
 
     // Node 0: the 2x2 Schur complement.

@@ -10,15 +10,11 @@
 // `kernels::update::update` (x, d).
 
 //!include shared/batch.wgsl
+//!include shared/per_curve.wgsl
 //!include shared/record.wgsl
 
-@compute @workgroup_size(WORKGROUP_SIZE)
-fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let c = stepping_curve(gid, nwg);
-    if c == NO_CURVE {
-        return;
-    }
-    let cu = curves[c];
+// One curve c that takes a step (the entry point is shared/per_curve.wgsl).
+fn run(c: u32, cu: Curve) {
     let n = cu.nodes;
     let o = cu.offset;
     let cr = curve_real[c];

@@ -373,6 +373,10 @@ pub const SHARED: &[(&str, &str)] = &[
         include_str!("../../shaders/shared/batch.wgsl"),
     ),
     (
+        "shared/per_curve.wgsl",
+        include_str!("../../shaders/shared/per_curve.wgsl"),
+    ),
+    (
         "shared/assembly.wgsl",
         include_str!("../../shaders/shared/assembly.wgsl"),
     ),
@@ -381,8 +385,8 @@ pub const SHARED: &[(&str, &str)] = &[
         include_str!("../../shaders/shared/algebra.wgsl"),
     ),
     (
-        "shared/fail.wgsl",
-        include_str!("../../shaders/shared/fail.wgsl"),
+        "shared/pivot.wgsl",
+        include_str!("../../shaders/shared/pivot.wgsl"),
     ),
     (
         "shared/record.wgsl",
