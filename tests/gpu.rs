@@ -1249,10 +1249,9 @@ fn child_f64_missing() {
 // ---------------------------------------------------------------------------------------
 // f32 arithmetic with f64 positions through the Solver API
 
-/// `Solver::with_positions(Gpu, F32, F64)` is the f32 fix of the GPU issue: on the paper's
-/// flower at J = 256 to T = 13/128 (6656 steps, the paper's finest level) it must sit
-/// much closer to the f64
-/// reference than plain f32 does, and the CPU backends refuse the combination with a
+/// `Solver::with_positions(Gpu, F32, F64)` is the fix for plain f32's accuracy: on the
+/// paper's flower at J = 256 to T = 13/128 (6656 steps, the paper's finest level) it must
+/// sit much closer to the f64 reference than plain f32 does, and the CPU backends refuse the combination with a
 /// clear error instead of silently running something else.
 #[test]
 fn f64_positions_through_the_solver_beat_plain_f32() {

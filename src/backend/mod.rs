@@ -1,13 +1,15 @@
 //! The backends: engines that advance an [`Ensemble`] of curves, and the [`Solver`] that
 //! picks one.
 //!
-//! - [`reference`]: the clear CPU reference, one curve at a time through the kernel ports;
+//! - [`reference`](mod@reference): the clear CPU reference, one curve at a time, playing a
+//!   [`Sequence`](crate::kernels::sequence::Sequence) through the kernel ports;
 //! - [`batched`]: the fast CPU backend, interleaved chunks of curves on all cores;
 //! - [`gpu`]: the wgpu backend, the WGSL kernels of `shaders/`;
 //! - [`solver`]: [`Solver`], one API over all of them.
 //!
 //! Every engine obeys the same per-curve rules (`model::state`) and plays the kernels of
-//! `kernels/`; an engine never reaches into another.
+//! `kernels/` (the GPU and reference engines through `kernels::sequence`); an engine never
+//! reaches into another.
 
 pub mod batched;
 pub mod gpu;

@@ -96,9 +96,11 @@ impl Report {
 /// let x = ens.batch.curve(0);
 /// let r = x.iter().map(|p| (p[0] - 0.5).hypot(p[1] + 0.25)).sum::<f64>() / x.len() as f64;
 /// let exact = (r0 * r0 - 2.0 * t_end).sqrt();
-/// // The scheme is O(h^2) in space and O(tau) in time: with h = 2 pi R / J ~ 0.1 and
-/// // tau = 1e-3 both errors are of order 1e-3 relative; 1% leaves room for the constants.
-/// assert!((r - exact).abs() <= 0.01 * exact, "r = {r}, exact {exact}");
+/// // The scheme is O(h^2) in space and O(tau) in time: with h = 2 pi R / J ~ 0.09 and
+/// // tau = 1e-3 neither error exceeds about 1e-3 relative (measured: 9e-5, the polygon
+/// // stays equidistributed on a circle). A wrong rate (R^2 = R0^2 - c t, c != 2) would
+/// // miss by 1e-2 or more.
+/// assert!((r - exact).abs() <= 1e-3 * exact, "r = {r}, exact {exact}");
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
 pub struct Solver {

@@ -1,20 +1,22 @@
 //! CPU port of `shaders/step.wgsl`: one whole BGN step of one curve in two sweeps, the
-//! fusion of `assemble`, `solve` and `update` that the GPU runs by default.
+//! fusion of `assemble`, `solve` and `update` that the GPU runs by default
+//! ([`Sequence::Fused`](crate::kernels::sequence::Sequence::Fused)).
 //!
-//! - Forward sweep over nodes `1 .. J-1`: assemble node `j` (`assemble::assemble_node`,
-//!   the very formulas of `assemble`) and eliminate it at once (the forward sweep of
-//!   `solve`, with the Schur sums of node 0).
-//! - Node 0: the 2x2 Schur complement gives `d_0`.
-//! - Backward sweep over nodes `J-1 .. 1`: the back substitution of `solve` gives `d_j`;
-//!   then, as in `update`, the curvature `kappa_j = -(d_j . w_j) / (tau l_j)` on the old
-//!   polygon, `X_j += d_j`, and the new edge `j+1` enters area, length and the extreme
-//!   edges. Node 0 and edge 1 come last.
+//! - Forward sweep over nodes `1 .. J-1`: assemble node `j` (`assemble::assemble_edges`,
+//!   the very formulas of `assemble`) and eliminate it at once (`solve::Sweep::eliminate`,
+//!   the forward sweep of `solve`, with the Schur sums of node 0).
+//! - Node 0: the 2x2 Schur complement gives `d_0` (`solve::Sweep::schur`).
+//! - Backward sweep over nodes `J-1 .. 1`: the back substitution of `solve`
+//!   (`solve::back_substitute`) gives `d_j`; then, as in `update`, the curvature
+//!   `kappa_j = -(d_j . w_j) / (tau l_j)` on the old polygon, `X_j += d_j`, and the new
+//!   edge `j+1` enters area, length and the extreme edges. Node 0 and edge 1 come last.
 //!
 //! Nothing but the scratch of the forward sweep goes through memory: `sinv = (S_j^{-1},
 //! a_j)`, `z = c_j`, and `g_j` (in `d`). The old neighbours and the new `X_{j+1}` are carried
 //! from one node to the next, which is why the sums run in a different order than in
-//! `update::measure` (the values agree to rounding; `tests/reference.rs` and
-//! `tests/gpu.rs` check this port against the three-kernel reference).
+//! `model::record::measure` (the values agree to rounding; the positions are
+//! bit-identical; `tests/reference.rs` and `tests/gpu.rs` check this port against the
+//! unfused sequence).
 
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
 

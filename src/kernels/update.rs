@@ -3,7 +3,8 @@
 //!
 //! Per curve: `kappa_j = -(d_j . w_j) / (tau l_j)` on the old polygon (SPEC §2), then
 //! `X_j += d_j`, then area, length and the extreme edge lengths of the new polygon
-//! (SPEC §3) and the status checks of [`classify`].
+//! (SPEC §3) by [`measure`]; the status checks are `model::record::classify`, applied by
+//! `CurveState::record` (the WGSL kernel does both, in `shaders/shared/record.wgsl`).
 
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
 

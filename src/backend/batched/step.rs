@@ -440,46 +440,30 @@ pub fn step<T: Real, const W: usize>(
         max_edge: [zero; W],
         nan_e: [false; W],
     };
-    let next = [x[1], y[1]];
-    final_node::<T, W, true>(
-        x,
-        y,
-        &mut r,
-        &d0,
-        &apply,
-        &next,
-        &mut prev_old,
-        &mut prev_new,
-        &mut acc,
-        0,
-    );
-    for j in 1..n - 1 {
-        let next = [x[j + 1], y[j + 1]];
-        final_node::<T, W, false>(
-            x,
-            y,
-            &mut r,
-            &d0,
-            &apply,
-            &next,
-            &mut prev_old,
-            &mut prev_new,
-            &mut acc,
-            j,
-        );
+    // One node of the last sweep: node `j` with the old position `next` of node j+1
+    // (node 0 first, as FIRST; node n-1 reads the old X_0).
+    macro_rules! node {
+        ($first:literal, $j:expr, $next:expr) => {{
+            let next = $next;
+            final_node::<T, W, $first>(
+                x,
+                y,
+                &mut r,
+                &d0,
+                &apply,
+                &next,
+                &mut prev_old,
+                &mut prev_new,
+                &mut acc,
+                $j,
+            );
+        }};
     }
-    final_node::<T, W, false>(
-        x,
-        y,
-        &mut r,
-        &d0,
-        &apply,
-        &x0_old,
-        &mut prev_old,
-        &mut prev_new,
-        &mut acc,
-        n - 1,
-    );
+    node!(true, 0, [x[1], y[1]]);
+    for j in 1..n - 1 {
+        node!(false, j, [x[j + 1], y[j + 1]]);
+    }
+    node!(false, n - 1, x0_old);
     let (mut len0, mut a0) = (r.len[0], r.a[0]);
     let half = T::of(0.5);
     let mut area = [zero; W];
