@@ -22,6 +22,7 @@
 
 use crate::kernels::assemble::assemble_edges;
 use crate::kernels::solve::{SolveFailure, Sweep, back_substitute};
+use crate::kernels::update::add_curvature;
 use crate::model::real::Real;
 use crate::model::record::StepDiagnostics;
 
@@ -100,13 +101,7 @@ pub fn step<T: Real, P: Real>(
                     new_here: [P; 2],
                     new_next: [P; 2]| {
         let wn = diff::<T, P>(prev, next);
-        let w = [half * wn[1], -half * wn[0]];
-        let l = half * (len_here + len_next);
-        let kappa = -(dj[0] * w[0] + dj[1] * w[1]) / (tau * l);
-        // NaN-propagating maximum, so that a broken step is visible.
-        if kappa.abs() > max_curvature || kappa.is_nan() {
-            max_curvature = kappa.abs();
-        }
+        add_curvature(&mut max_curvature, wn, len_here, len_next, dj, tau);
         area += T::of((new_here[0] * new_next[1] - new_here[1] * new_next[0]).f64());
         let e: T = edge_length(new_here, new_next);
         length += e;

@@ -86,7 +86,8 @@ struct Diagnostics {
 ";
 
 /// The kernels: `assemble`, `solve`, `update` make one time step in three dispatches;
-/// `step` is their fusion into one (the default, see `kernels::step`).
+/// `step` is their fusion into one (the default, see `kernels::step`). Which kernels make
+/// a step, in which order, is `kernels::sequence::Sequence`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
     Assemble,
@@ -125,10 +126,6 @@ impl Kernel {
         Kernel::Update,
         Kernel::Step,
     ];
-    /// One time step as three dispatches.
-    pub const UNFUSED: [Kernel; 3] = [Kernel::Assemble, Kernel::Solve, Kernel::Update];
-    /// One time step as one dispatch.
-    pub const FUSED: [Kernel; 1] = [Kernel::Step];
 
     pub fn name(self) -> &'static str {
         match self {
