@@ -21,7 +21,7 @@
 //! `-C target-cpu`. The results do not depend on the choice, nor on a curve's lane: the
 //! arithmetic is the same IEEE operations in the same order in every variant.
 //!
-//! This module must never change the clear reference (`src/cpu/`, `src/scheme.rs`).
+//! This module must never change the clear reference (the ports in `src/kernels/`).
 
 pub mod step;
 
