@@ -1,4 +1,4 @@
-//! Peak memory of one run against the batch's own state (issue 7 target: under 3x).
+//! Peak memory of one run against the batch's own state (target: under 3x).
 //!
 //! `cargo run --release --example peak_memory -- cpu f64 65536 256 20` builds `B` curves
 //! of `J` nodes, runs `steps` steps through `Solver::run`, and prints the bytes of the
@@ -10,13 +10,14 @@ use bgn_ensemble::backend::solver::RunConfig;
 use bgn_ensemble::model::state::{CurveParams, CurveState};
 use bgn_ensemble::run::bench;
 use bgn_ensemble::{Backend, Precision, Solver};
+use clap::ValueEnum;
 
 fn main() -> anyhow::Result<()> {
     let a: Vec<String> = std::env::args().collect();
     let usage = "usage: peak_memory BACKEND PRECISION CURVES NODES STEPS";
     anyhow::ensure!(a.len() == 6, "{usage}");
-    let backend: Backend = a[1].parse().map_err(anyhow::Error::msg)?;
-    let precision: Precision = a[2].parse().map_err(anyhow::Error::msg)?;
+    let backend = Backend::from_str(&a[1], false).map_err(anyhow::Error::msg)?;
+    let precision = Precision::from_str(&a[2], false).map_err(anyhow::Error::msg)?;
     let curves: usize = a[3].parse()?;
     let nodes: usize = a[4].parse()?;
     let steps: u64 = a[5].parse()?;

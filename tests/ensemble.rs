@@ -1,4 +1,4 @@
-//! Ensemble sweeps (issue 4): sweep files and their errors, the runner end to end on the
+//! Ensemble sweeps: sweep files and their errors, the runner end to end on the
 //! CPU backend, interruption and resumption, shards and their merge, failing curves, and
 //! the `bgn` command line. Every test can fail if the feature is wrong.
 
@@ -62,15 +62,24 @@ fn run_into(
     })
     .unwrap();
     let info = RunInfo {
-        backend: solver.backend().name().into(),
+        backend: solver.backend(),
         adapter: solver.device(),
-        precision: solver.precision().name().into(),
+        precision: solver.precision(),
         sweep_file: "test".into(),
         wall_s: 0.0,
         earlier_runs: Vec::new(),
     };
     output::write_run(dir, plan, &outcome, &info).unwrap();
     outcome
+}
+
+/// `manifest.json` of `dir` as JSON (the keys other tools read), after checking that it
+/// reads back as the typed [`output::Manifest`] and writes back to the same JSON.
+fn manifest(dir: &Path) -> serde_json::Value {
+    let typed = output::read_manifest(dir).unwrap();
+    let raw: serde_json::Value = serde_json::from_str(&read(dir, "manifest.json")).unwrap();
+    assert_eq!(serde_json::to_value(&typed).unwrap(), raw);
+    raw
 }
 
 fn plan_of(text: &str, base: &Path) -> Plan {
@@ -467,7 +476,7 @@ fn reduced_default_sweep_end_to_end_on_the_cpu() {
     // Files and their columns.
     let header = |name: &str| read(d, name).lines().next().unwrap().to_string();
     assert_eq!(header("summary.csv"), output::SUMMARY_COLUMNS.join(","));
-    // The columns the issue names, in its order.
+    // The documented core columns, in their order.
     assert!(header("summary.csv").starts_with(
         "curve_id,family,shape,radius,centre_x,centre_y,a,b,petals,amplitude,seed,modes,path,\
          reverse,nodes,tau,steps,status,t,area,length,mesh_ratio,max_mesh_ratio,\
@@ -490,7 +499,7 @@ fn reduced_default_sweep_end_to_end_on_the_cpu() {
     assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
     assert!(!d.join("state.csv").exists());
 
-    let manifest = output::read_manifest(d).unwrap();
+    let manifest = self::manifest(d);
     assert_eq!(manifest["complete"], true);
     assert_eq!(manifest["backend"], "cpu");
     assert_eq!(manifest["precision"], "f64");
@@ -640,7 +649,7 @@ fn interrupt_and_resume_equal_an_uninterrupted_run() {
         false,
     );
     let t_stop = out.interrupted_at.expect("stopped early");
-    let m = output::read_manifest(parts.path()).unwrap();
+    let m = manifest(parts.path());
     assert_eq!(m["complete"], false);
     assert_eq!(m["interrupted_at"], t_stop);
     assert!(parts.path().join("state.csv").exists());
@@ -718,7 +727,7 @@ fn shards_merged_equal_the_whole_run() {
     let cut = tempfile::tempdir().unwrap();
     let two = Shard { index: 2, count: n };
     run_into(&mut cpu(), &plan, cut.path(), two, Some(4), false);
-    assert_eq!(output::read_manifest(cut.path()).unwrap()["shard"], "2/3");
+    assert_eq!(manifest(cut.path())["shard"], "2/3");
     run_into(&mut cpu(), &plan, cut.path(), two, None, true);
     for name in CSVS {
         assert!(
@@ -745,8 +754,8 @@ fn shards_merged_equal_the_whole_run() {
             "{name}"
         );
     }
-    let m = output::read_manifest(merged.path()).unwrap();
-    let w = output::read_manifest(whole.path()).unwrap();
+    let m = manifest(merged.path());
+    let w = manifest(whole.path());
     assert_eq!(m["counts"], w["counts"]);
     assert_eq!(m["node_steps"], w["node_steps"]);
     assert_eq!(m["merged_from"].as_array().unwrap().len(), n);
@@ -845,7 +854,7 @@ fn failing_curves_do_not_stop_the_sweep_and_say_why() {
         assert_eq!(r["t"], "");
     }
     assert_eq!(f(&s[1], "t"), f(&s[1], "tau"));
-    let m = output::read_manifest(&out_dir).unwrap();
+    let m = manifest(&out_dir);
     assert_eq!(m["counts"]["failed: invalid input"], 3);
     assert_eq!(m["counts"]["failed: edge collapsed"], 1);
     assert_eq!(m["counts"]["done"], 3);
@@ -1032,7 +1041,7 @@ fn cli_sigint_then_resume_equals_an_uninterrupted_run() {
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(130), "{rest:?}");
     assert!(rest.iter().any(|l| l.contains("--resume")), "{rest:?}");
-    let m = output::read_manifest(&d.join("cut")).unwrap();
+    let m = manifest(&d.join("cut"));
     assert_eq!(m["complete"], false);
     assert!(read(&d.join("cut"), "summary.csv").contains(",interrupted,"));
     // Running into the interrupted directory without --resume is refused.
@@ -1072,7 +1081,7 @@ fn cli_sigint_then_resume_equals_an_uninterrupted_run() {
             "{name} differs after SIGINT and --resume"
         );
     }
-    let m = output::read_manifest(&d.join("cut")).unwrap();
+    let m = manifest(&d.join("cut"));
     assert_eq!(m["runs"].as_array().unwrap().len(), 2);
 }
 

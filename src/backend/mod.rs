@@ -22,7 +22,9 @@ use crate::model::state::{CurveState, Ensemble};
 pub use solver::Solver;
 
 /// Which implementation advances the curves.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
     /// The clear CPU reference (`src/cpu/`), one curve after another on one thread.

@@ -17,10 +17,10 @@ pub struct BenchArgs {
     #[arg(long, value_name = "FILE")]
     json: Option<std::path::PathBuf>,
     /// Only these backends (comma-separated: reference, cpu, gpu).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_enum, value_delimiter = ',')]
     backend: Vec<Backend>,
     /// Only these precisions (comma-separated: f32, f64).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_enum, value_delimiter = ',')]
     precision: Vec<Precision>,
     /// Batch sizes B instead of the default grid (comma-separated).
     #[arg(long, value_delimiter = ',')]

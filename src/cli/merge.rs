@@ -33,13 +33,11 @@ pub fn main(args: MergeArgs) -> anyhow::Result<ExitCode> {
         println!(
             "merged {} shards: {} curves into {}",
             args.dirs.len(),
-            m["curves"],
+            m.curves,
             args.out.display()
         );
-        if let Some(counts) = m["counts"].as_object() {
-            for (k, v) in counts {
-                println!("  {:<28} {v:>8}", k);
-            }
+        for (k, v) in &m.counts {
+            println!("  {k:<28} {v:>8}");
         }
     }
     Ok(ExitCode::SUCCESS)

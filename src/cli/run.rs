@@ -27,11 +27,11 @@ pub struct RunArgs {
     /// Output directory [default: bgn-out].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
-    /// Backend: gpu or cpu [default: gpu if an adapter exists, else cpu].
-    #[arg(long, value_name = "gpu|cpu")]
+    /// Backend [default: gpu if an adapter exists, else cpu].
+    #[arg(long, value_enum)]
     backend: Option<Backend>,
     /// Precision [default: f32 on the GPU, f64 on the CPU].
-    #[arg(long, value_name = "f32|f64")]
+    #[arg(long, value_enum)]
     precision: Option<Precision>,
     /// No progress and no final table (errors still go to stderr).
     #[arg(long)]
@@ -62,7 +62,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         Some(dir) => {
             let m = output::read_manifest(dir)
                 .with_context(|| format!("reading the run to resume in {}", dir.display()))?;
-            if m["complete"].as_bool() == Some(true) {
+            if m.complete {
                 bail!(
                     "{} holds a complete run: there is nothing to resume",
                     dir.display()
@@ -76,12 +76,11 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
                     o.display()
                 );
             }
-            let text = m["sweep_toml"].as_str().unwrap_or_default();
-            let sweep = Sweep::parse(text)
+            let sweep = Sweep::parse(&m.sweep_toml)
                 .map_err(|e| anyhow::anyhow!("the sweep saved in {}: {e}", dir.display()))?;
             if let Some(path) = &args.sweep {
                 let given = read_sweep(path)?;
-                if given.to_json() != sweep.to_json() {
+                if given.record() != sweep.record() {
                     bail!(
                         "{} is not the sweep of the interrupted run in {} (leave it out to \
                          resume that run)",
@@ -92,8 +91,8 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             }
             let saved = output::read_saved(dir)
                 .with_context(|| format!("reading the saved state in {}", dir.display()))?;
-            let base = PathBuf::from(m["sweep_dir"].as_str().unwrap_or("."));
-            let file = m["sweep_file"].as_str().unwrap_or("").to_string();
+            let base = PathBuf::from(&m.sweep_dir);
+            let file = m.sweep_file.clone();
             (sweep, file, base, dir.clone(), Some(saved), Some(m))
         }
         None => {
@@ -123,7 +122,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             };
             let out = args.out.clone().unwrap_or_else(|| PathBuf::from("bgn-out"));
             if let Ok(m) = output::read_manifest(&out)
-                && m["complete"].as_bool() == Some(false)
+                && !m.complete
             {
                 bail!(
                     "{0} holds an interrupted run: continue it with `bgn run --resume {0}`, or \
@@ -137,25 +136,24 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
 
     // Backend, precision and shard: flags, then the sweep file, then the defaults; a resumed
     // run keeps the interrupted run's (its results must not change).
-    let stored_str = |k: &str| {
-        stored
-            .as_ref()
-            .and_then(|m| m[k].as_str().map(str::to_string))
-    };
-    let shard = match stored_str("shard") {
-        Some(s) => {
-            let s: Shard = s.parse()?;
-            if args.shard.is_some_and(|a| a != s) {
-                bail!("the interrupted run is shard {s}; drop --shard or give --shard {s}");
+    let shard = match &stored {
+        Some(m) => {
+            if args.shard.is_some_and(|a| a != m.shard) {
+                bail!(
+                    "the interrupted run is shard {0}; drop --shard or give --shard {0}",
+                    m.shard
+                );
             }
-            s
+            m.shard
         }
         None => args.shard.unwrap_or(Shard::WHOLE),
     };
-    let mut solver = match (stored_str("backend"), stored_str("precision")) {
-        (Some(b), Some(p)) => {
-            let b: Backend = b.parse().map_err(anyhow::Error::msg)?;
-            let p: Precision = p.parse().map_err(anyhow::Error::msg)?;
+    let mut solver = match &stored {
+        Some(m) => {
+            let Some(&b) = m.backend.one() else {
+                bail!("the interrupted run names no single backend");
+            };
+            let p = m.precision;
             if args.backend.is_some_and(|a| a != b) || args.precision.is_some_and(|a| a != p) {
                 bail!(
                     "the interrupted run used --backend {b} --precision {p}; resume it with those"
@@ -164,7 +162,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             Solver::new(b, p)
                 .with_context(|| format!("the {b} backend in {p} of the interrupted run"))?
         }
-        _ => choose_solver(
+        None => choose_solver(
             args.backend.or(sweep.settings.backend),
             args.precision.or(sweep.settings.precision),
         )?,
@@ -211,14 +209,11 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     .context("running the sweep")?;
     progress.finish();
 
-    let earlier_runs = stored
-        .as_ref()
-        .and_then(|m| m["runs"].as_array().cloned())
-        .unwrap_or_default();
+    let earlier_runs = stored.and_then(|m| m.runs).unwrap_or_default();
     let info = RunInfo {
-        backend: solver.backend().name().to_string(),
+        backend: solver.backend(),
         adapter: solver.device(),
-        precision: solver.precision().name().to_string(),
+        precision: solver.precision(),
         sweep_file,
         wall_s: started.elapsed().as_secs_f64(),
         earlier_runs,

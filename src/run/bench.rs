@@ -47,7 +47,7 @@ pub struct BenchConfig {
 }
 
 impl BenchConfig {
-    /// The full grid of issue 7 (B = 1 .. 65536, plus the target point B = 4096;
+    /// The full benchmark grid (B = 1 .. 65536, plus the target point B = 4096;
     /// J = 64, 256, 1024), every backend and precision.
     pub fn full() -> Self {
         BenchConfig {
@@ -361,6 +361,13 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
     };
     for &precision in &cfg.precisions {
         for &backend in &cfg.backends {
+            let at = |curves, nodes, reason| Skipped {
+                backend,
+                precision,
+                curves,
+                nodes,
+                reason,
+            };
             let mut solver = match Solver::new(backend, precision) {
                 Ok(s) => s,
                 Err(e) => {
@@ -370,16 +377,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
                     for &curves in &cfg.curves {
                         for &nodes in &cfg.nodes {
                             let reason = format!("backend unavailable: {e}");
-                            skip(
-                                Skipped {
-                                    backend,
-                                    precision,
-                                    curves,
-                                    nodes,
-                                    reason,
-                                },
-                                progress,
-                            );
+                            skip(at(curves, nodes, reason), progress);
                         }
                     }
                     continue;
@@ -408,16 +406,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
                         None
                     };
                     if let Some(reason) = reason {
-                        skip(
-                            Skipped {
-                                backend,
-                                precision,
-                                curves,
-                                nodes,
-                                reason,
-                            },
-                            progress,
-                        );
+                        skip(at(curves, nodes, reason), progress);
                         continue;
                     }
                     match measure(&mut solver, cfg, curves, nodes, rate) {

@@ -221,6 +221,20 @@ impl std::fmt::Display for Shard {
     }
 }
 
+/// Written as `"K/N"`, the spelling of `--shard K/N`.
+impl serde::Serialize for Shard {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Shard {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let text = String::deserialize(d)?;
+        text.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 /// Diagnostics of one curve at one output time (a row of `timeseries.csv`).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SeriesRow {

@@ -5,11 +5,13 @@
 //! - [`ensemble`]: the runner: builds the curves, drives a `Solver`, resumes;
 //! - [`tables`]: the output tables' names, columns and CSV reading and writing;
 //! - [`output`]: a run's output directory (tables, manifest, state) and the merge;
+//! - [`manifest`]: `manifest.json`, one serde type written and read back;
 //! - [`plots`]: the SVG plots of a run;
 //! - [`bench`]: node-steps/s of every backend (SPEC §6).
 
 pub mod bench;
 pub mod ensemble;
+pub mod manifest;
 pub mod output;
 pub mod plots;
 pub mod sweep;

@@ -13,17 +13,18 @@ use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use serde_json::json;
-
+use crate::backend::Backend;
+use crate::model::real::Precision;
 use crate::model::shapes::Shape;
 use crate::model::state::CurveState;
 use crate::model::status::Status;
 use crate::run::ensemble::{
     CurveResult, Outcome, Plan, Saved, SeriesRow, Shard, Snapshot, status_label,
 };
+pub use crate::run::manifest::{Manifest, OrMixed, RunRecord, ShardRecord};
 use crate::run::sweep::{ShapeSpec, StepRule};
 pub use crate::run::tables::*;
-use crate::run::tables::{STATE_COLUMNS, format_err, header, io_err, parse, read_csv};
+use crate::run::tables::{STATE_COLUMNS, format_err, header, io_err, parse};
 
 /// `summary.csv`: one row per curve.
 pub fn summary_csv(plan: &Plan, outcome: &Outcome) -> String {
@@ -197,15 +198,15 @@ pub fn status_counts(plan: &Plan, outcome: &Outcome) -> BTreeMap<String, usize> 
 /// What the manifest says about how the run went (beside the sweep and the counts).
 #[derive(Clone, Debug)]
 pub struct RunInfo {
-    pub backend: String,
+    pub backend: Backend,
     pub adapter: String,
-    pub precision: String,
+    pub precision: Precision,
     /// The sweep file as given, or "built-in default".
     pub sweep_file: String,
     /// Wall time of this invocation, in seconds.
     pub wall_s: f64,
     /// Earlier invocations of a resumed run (from the previous manifest).
-    pub earlier_runs: Vec<serde_json::Value>,
+    pub earlier_runs: Vec<RunRecord>,
 }
 
 /// Writes every output of a run into `dir` (the manifest last); returns the files written.
@@ -229,86 +230,97 @@ pub fn write_run(
         fs::remove_file(&state).map_err(io_err(&state))?;
     }
     files.extend(crate::run::plots::write_plots(dir)?);
-    let counts = status_counts(plan, outcome);
     let r = &outcome.report;
-    let this_run = json!({
-        "wall_s": info.wall_s,
-        "solver_wall_s": r.wall.as_secs_f64(),
-        "node_steps": r.node_steps,
-        "node_steps_per_s": r.node_steps_per_s(),
-        "interrupted_at": outcome.interrupted_at,
-    });
     let mut runs = info.earlier_runs.clone();
-    runs.push(this_run);
+    runs.push(RunRecord {
+        interrupted_at: outcome.interrupted_at,
+        node_steps: r.node_steps,
+        node_steps_per_s: r.node_steps_per_s(),
+        solver_wall_s: r.wall.as_secs_f64(),
+        wall_s: info.wall_s,
+    });
     // The sweep as run: its own settings with the defaults, and the backend and precision
     // that actually ran (flags and defaults included).
-    let mut sweep_as_run = plan.sweep.to_json();
-    sweep_as_run["backend"] = json!(info.backend);
-    sweep_as_run["precision"] = json!(info.precision);
-    let manifest = json!({
-        "program": "bgn-ensemble",
-        "version": env!("CARGO_PKG_VERSION"),
-        "complete": outcome.interrupted_at.is_none(),
-        "interrupted_at": outcome.interrupted_at,
-        "checkpoints": outcome.checkpoints,
-        "shard": outcome.shard.to_string(),
-        "backend": info.backend,
-        "adapter": info.adapter,
-        "precision": info.precision,
-        "curves": outcome.results.len(),
-        "sweep_curves": plan.len(),
-        "counts": counts,
-        "node_steps": outcome.node_steps_total,
-        "wall_s": info.wall_s,
-        "node_steps_per_s": r.node_steps_per_s(),
-        "runs": runs,
-        "sweep_file": info.sweep_file,
-        "sweep_dir": plan.base_dir.display().to_string(),
-        "sweep": sweep_as_run,
-        "sweep_toml": plan.sweep.source,
-    });
-    let text = serde_json::to_string_pretty(&manifest).unwrap_or_default() + "\n";
-    files.push(write_atomic(dir, MANIFEST, text.as_bytes())?);
+    let mut sweep = plan.sweep.record();
+    sweep.backend = Some(info.backend);
+    sweep.precision = Some(info.precision);
+    let counts = status_counts(plan, outcome)
+        .into_iter()
+        .map(|(k, v)| (k, v as u64))
+        .collect();
+    let manifest = Manifest {
+        adapter: info.adapter.clone(),
+        backend: OrMixed::One(info.backend),
+        checkpoints: Some(outcome.checkpoints),
+        complete: outcome.interrupted_at.is_none(),
+        counts,
+        curves: outcome.results.len() as u64,
+        interrupted_at: outcome.interrupted_at,
+        merged_from: None,
+        node_steps: outcome.node_steps_total,
+        node_steps_per_s: r.node_steps_per_s(),
+        precision: info.precision,
+        program: crate::run::manifest::PROGRAM.to_string(),
+        runs: Some(runs),
+        shard: outcome.shard,
+        sweep,
+        sweep_curves: plan.len() as u64,
+        sweep_dir: plan.base_dir.display().to_string(),
+        sweep_file: info.sweep_file.clone(),
+        sweep_toml: plan.sweep.source.clone(),
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        wall_s: info.wall_s,
+    };
+    files.push(manifest.write(dir)?);
     Ok(files)
 }
 
 /// Reads `manifest.json` of an output directory.
-pub fn read_manifest(dir: &Path) -> Result<serde_json::Value, OutputError> {
-    let path = dir.join(MANIFEST);
-    let text = fs::read_to_string(&path).map_err(io_err(&path))?;
-    serde_json::from_str(&text).map_err(|e| format_err(&path, e.to_string()))
+pub fn read_manifest(dir: &Path) -> Result<Manifest, OutputError> {
+    Manifest::read(dir)
+}
+
+/// The curve of `id` among those read back from `state.csv`.
+fn saved_curve<'a>(
+    curves: &'a mut BTreeMap<usize, CurveResult>,
+    id: usize,
+    path: &Path,
+) -> Result<&'a mut CurveResult, OutputError> {
+    curves
+        .get_mut(&id)
+        .ok_or_else(|| format_err(path, format!("curve {id} is not in {STATE}")))
 }
 
 /// Reads what an interrupted run saved in `dir`.
 pub fn read_saved(dir: &Path) -> Result<Saved, OutputError> {
     let manifest = read_manifest(dir)?;
     let mpath = dir.join(MANIFEST);
-    if manifest["complete"].as_bool() != Some(false) {
+    if manifest.complete {
         return Err(format_err(
             &mpath,
             "this run is complete: there is nothing to resume",
         ));
     }
-    let checkpoints = manifest["checkpoints"]
-        .as_u64()
-        .ok_or_else(|| format_err(&mpath, "no `checkpoints`"))? as usize;
-    let spath = dir.join(STATE);
+    let checkpoints = manifest
+        .checkpoints
+        .ok_or_else(|| format_err(&mpath, "no `checkpoints`"))?;
     let mut curves: BTreeMap<usize, CurveResult> = BTreeMap::new();
-    for r in read_csv(dir, STATE, STATE_COLUMNS)? {
-        let id: usize = parse(&spath, &r[0], "curve_id")?;
-        let f = |k: usize| parse::<f64>(&spath, &r[k], STATE_COLUMNS[k]);
+    let table = Table::read_exact(dir, STATE, STATE_COLUMNS)?;
+    for r in table.iter() {
+        let id: usize = r.get("curve_id")?;
+        let label = r.str("status")?;
         let state = CurveState {
-            step: parse(&spath, &r[1], "step")?,
-            status: Status::from_label(&r[2])
-                .ok_or_else(|| format_err(&spath, format!("bad status `{}`", r[2])))?,
-            status_step: parse(&spath, &r[3], "status_step")?,
-            area0: f(4)?,
-            area: f(5)?,
-            length: f(6)?,
-            min_edge: f(7)?,
-            max_edge: f(8)?,
-            max_curvature: f(9)?,
-            max_mesh_ratio: f(10)?,
+            step: r.get("step")?,
+            status: Status::from_label(label)
+                .ok_or_else(|| format_err(&table.path, format!("bad status `{label}`")))?,
+            status_step: r.get("status_step")?,
+            area0: r.get("area0")?,
+            area: r.get("area")?,
+            length: r.get("length")?,
+            min_edge: r.get("min_edge")?,
+            max_edge: r.get("max_edge")?,
+            max_curvature: r.get("max_curvature")?,
+            max_mesh_ratio: r.get("max_mesh_ratio")?,
         };
         curves.insert(
             id,
@@ -321,40 +333,34 @@ pub fn read_saved(dir: &Path) -> Result<Saved, OutputError> {
             },
         );
     }
-    let fpath = dir.join(FINAL_POLYGONS);
-    for r in read_csv(dir, FINAL_POLYGONS, FINAL_POLYGONS_COLUMNS)? {
-        let id: usize = parse(&fpath, &r[0], "curve_id")?;
-        let p = [parse(&fpath, &r[2], "x")?, parse(&fpath, &r[3], "y")?];
-        let c = curves
-            .get_mut(&id)
-            .ok_or_else(|| format_err(&fpath, format!("curve {id} is not in {STATE}")))?;
-        c.polygon.push(p);
+    let table = Table::read_exact(dir, FINAL_POLYGONS, FINAL_POLYGONS_COLUMNS)?;
+    for r in table.iter() {
+        let p = [r.get("x")?, r.get("y")?];
+        saved_curve(&mut curves, r.get("curve_id")?, &table.path)?
+            .polygon
+            .push(p);
     }
-    let tpath = dir.join(TIMESERIES);
-    for r in read_csv(dir, TIMESERIES, TIMESERIES_COLUMNS)? {
-        let id: usize = parse(&tpath, &r[0], "curve_id")?;
+    let table = Table::read_exact(dir, TIMESERIES, TIMESERIES_COLUMNS)?;
+    for r in table.iter() {
         let row = SeriesRow {
-            t: parse(&tpath, &r[1], "t")?,
-            area: parse(&tpath, &r[2], "area")?,
-            length: parse(&tpath, &r[3], "length")?,
-            mesh_ratio: parse(&tpath, &r[4], "mesh_ratio")?,
-            max_curvature: parse(&tpath, &r[5], "max_curvature")?,
+            t: r.get("t")?,
+            area: r.get("area")?,
+            length: r.get("length")?,
+            mesh_ratio: r.get("mesh_ratio")?,
+            max_curvature: r.get("max_curvature")?,
         };
-        let c = curves
-            .get_mut(&id)
-            .ok_or_else(|| format_err(&tpath, format!("curve {id} is not in {STATE}")))?;
-        c.series.push(row);
+        saved_curve(&mut curves, r.get("curve_id")?, &table.path)?
+            .series
+            .push(row);
     }
-    let npath = dir.join(SNAPSHOTS);
-    for r in read_csv(dir, SNAPSHOTS, SNAPSHOTS_COLUMNS)? {
-        let id: usize = parse(&npath, &r[0], "curve_id")?;
-        let t: f64 = parse(&npath, &r[1], "t")?;
-        let p = [parse(&npath, &r[3], "x")?, parse(&npath, &r[4], "y")?];
-        let c = curves
-            .get_mut(&id)
-            .ok_or_else(|| format_err(&npath, format!("curve {id} is not in {STATE}")))?;
+    let table = Table::read_exact(dir, SNAPSHOTS, SNAPSHOTS_COLUMNS)?;
+    for r in table.iter() {
+        let t: f64 = r.get("t")?;
+        let p = [r.get("x")?, r.get("y")?];
+        let first_node = r.str("node")? == "0";
+        let c = saved_curve(&mut curves, r.get("curve_id")?, &table.path)?;
         match c.snapshots.last_mut() {
-            Some(s) if s.t == t && r[2] != "0" => s.points.push(p),
+            Some(s) if s.t == t && !first_node => s.points.push(p),
             _ => c.snapshots.push(Snapshot { t, points: vec![p] }),
         }
     }
@@ -364,42 +370,32 @@ pub fn read_saved(dir: &Path) -> Result<Saved, OutputError> {
     })
 }
 
-/// Merges the outputs of the shards of one sweep into `out`: the CSVs come out identical
-/// to those of a single run (rows by `curve_id`), the plots are drawn from them, and the
-/// manifest adds up the counts and lists the shards.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, OutputError> {
-    if dirs.is_empty() {
-        return Err(OutputError::Merge(
-            "give the output directories of the shards".into(),
-        ));
-    }
-    let manifests: Vec<serde_json::Value> = dirs
-        .iter()
-        .map(|d| read_manifest(d))
-        .collect::<Result<_, _>>()?;
+/// Checks that the manifests of `dirs` are complete shards of one run, all of them once.
+fn check_shards(dirs: &[PathBuf], manifests: &[Manifest]) -> Result<(), OutputError> {
     let first = &manifests[0];
     let mut seen = BTreeMap::new();
-    for (d, m) in dirs.iter().zip(&manifests) {
-        if m["complete"].as_bool() != Some(true) {
+    for (d, m) in dirs.iter().zip(manifests) {
+        if !m.complete {
             return Err(OutputError::Merge(format!(
                 "{} is not a complete run (resume it first with --resume)",
                 d.display()
             )));
         }
-        for key in ["sweep_toml", "precision"] {
-            if m[key] != first[key] {
-                return Err(OutputError::Merge(format!(
-                    "{} and {} come from different runs (`{key}` differs)",
-                    dirs[0].display(),
-                    d.display()
-                )));
-            }
+        let differs = if m.sweep_toml != first.sweep_toml {
+            Some("sweep_toml")
+        } else if m.precision != first.precision {
+            Some("precision")
+        } else {
+            None
+        };
+        if let Some(key) = differs {
+            return Err(OutputError::Merge(format!(
+                "{} and {} come from different runs (`{key}` differs)",
+                dirs[0].display(),
+                d.display()
+            )));
         }
-        let shard: Shard = m["shard"]
-            .as_str()
-            .unwrap_or("")
-            .parse()
-            .map_err(|e| OutputError::Merge(format!("{}: {e}", d.display())))?;
+        let shard = m.shard;
         if let Some(other) = seen.insert(shard.index, (shard.count, d.clone())) {
             return Err(OutputError::Merge(format!(
                 "{} and {} are both shard {}",
@@ -417,6 +413,23 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, OutputError> 
             have.join(", ")
         )));
     }
+    Ok(())
+}
+
+/// Merges the outputs of the shards of one sweep into `out`: the CSVs come out identical
+/// to those of a single run (rows by `curve_id`), the plots are drawn from them, and the
+/// manifest adds up the counts and lists the shards.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, OutputError> {
+    if dirs.is_empty() {
+        return Err(OutputError::Merge(
+            "give the output directories of the shards".into(),
+        ));
+    }
+    let manifests: Vec<Manifest> = dirs
+        .iter()
+        .map(|d| read_manifest(d))
+        .collect::<Result<_, _>>()?;
+    check_shards(dirs, &manifests)?;
     fs::create_dir_all(out).map_err(io_err(out))?;
     let mut files = Vec::new();
     for name in [SUMMARY, TIMESERIES, FINAL_POLYGONS, SNAPSHOTS] {
@@ -433,6 +446,11 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, OutputError> 
                     return Err(format_err(&path, "header differs from the other shards"));
                 }
                 _ => head = Some(h),
+            }
+            // Every table this program writes starts with `curve_id` (checked here, so the
+            // lines can be copied through without being split).
+            if head.as_deref().and_then(|h| h.split(',').next()) != Some("curve_id") {
+                return Err(format_err(&path, "the first column is not `curve_id`"));
             }
             for line in lines {
                 let id: usize = parse(&path, line.split(',').next().unwrap_or(""), "curve_id")?;
@@ -458,65 +476,57 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, OutputError> 
     }
     files.extend(crate::run::plots::write_plots(out)?);
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
-    let mut node_steps = 0u64;
-    let mut curves = 0u64;
-    let mut wall = 0.0f64;
     for m in &manifests {
-        if let Some(c) = m["counts"].as_object() {
-            for (k, v) in c {
-                *counts.entry(k.clone()).or_insert(0) += v.as_u64().unwrap_or(0);
-            }
+        for (k, v) in &m.counts {
+            *counts.entry(k.clone()).or_insert(0) += v;
         }
-        node_steps += m["node_steps"].as_u64().unwrap_or(0);
-        curves += m["curves"].as_u64().unwrap_or(0);
-        wall = wall.max(m["wall_s"].as_f64().unwrap_or(0.0));
     }
-    let same = |k: &str| {
-        if manifests.iter().all(|m| m[k] == first[k]) {
-            first[k].clone()
-        } else {
-            json!("mixed (see shards)")
-        }
+    let node_steps: u64 = manifests.iter().map(|m| m.node_steps).sum();
+    let wall = manifests.iter().map(|m| m.wall_s).fold(0.0, f64::max);
+    let adapter = if manifests.iter().all(|m| m.adapter == manifests[0].adapter) {
+        manifests[0].adapter.clone()
+    } else {
+        OrMixed::<String>::MIXED.to_string()
     };
-    let shards: Vec<serde_json::Value> = dirs
+    let shards = dirs
         .iter()
         .zip(&manifests)
-        .map(|(d, m)| {
-            json!({
-                "dir": d.display().to_string(),
-                "shard": m["shard"],
-                "backend": m["backend"],
-                "adapter": m["adapter"],
-                "curves": m["curves"],
-                "node_steps": m["node_steps"],
-                "wall_s": m["wall_s"],
-                "node_steps_per_s": m["node_steps_per_s"],
-            })
+        .map(|(d, m)| ShardRecord {
+            adapter: m.adapter.clone(),
+            backend: m.backend.clone(),
+            curves: m.curves,
+            dir: d.display().to_string(),
+            node_steps: m.node_steps,
+            node_steps_per_s: m.node_steps_per_s,
+            shard: m.shard,
+            wall_s: m.wall_s,
         })
         .collect();
-    let manifest = json!({
-        "program": "bgn-ensemble",
-        "version": env!("CARGO_PKG_VERSION"),
-        "complete": true,
-        "interrupted_at": null,
-        "shard": "1/1",
-        "merged_from": shards,
-        "backend": same("backend"),
-        "adapter": same("adapter"),
-        "precision": first["precision"],
-        "curves": curves,
-        "sweep_curves": first["sweep_curves"],
-        "counts": counts,
-        "node_steps": node_steps,
-        "wall_s": wall,
-        "node_steps_per_s": node_steps as f64 / wall.max(1e-12),
-        "sweep_file": first["sweep_file"],
-        "sweep_dir": first["sweep_dir"],
-        "sweep": first["sweep"],
-        "sweep_toml": first["sweep_toml"],
-    });
-    let text = serde_json::to_string_pretty(&manifest).unwrap_or_default() + "\n";
-    files.push(write_atomic(out, MANIFEST, text.as_bytes())?);
+    let first = &manifests[0];
+    let manifest = Manifest {
+        adapter,
+        backend: OrMixed::common(manifests.iter().map(|m| &m.backend)),
+        checkpoints: None,
+        complete: true,
+        counts,
+        curves: manifests.iter().map(|m| m.curves).sum(),
+        interrupted_at: None,
+        merged_from: Some(shards),
+        node_steps,
+        node_steps_per_s: node_steps as f64 / wall.max(1e-12),
+        precision: first.precision,
+        program: crate::run::manifest::PROGRAM.to_string(),
+        runs: None,
+        shard: Shard::WHOLE,
+        sweep: first.sweep.clone(),
+        sweep_curves: first.sweep_curves,
+        sweep_dir: first.sweep_dir.clone(),
+        sweep_file: first.sweep_file.clone(),
+        sweep_toml: first.sweep_toml.clone(),
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        wall_s: wall,
+    };
+    files.push(manifest.write(out)?);
     Ok(files)
 }
 

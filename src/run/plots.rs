@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use crate::run::tables::{OutputError, SNAPSHOTS, SUMMARY, TIMESERIES, read_table, write_atomic};
+use crate::run::tables::{OutputError, SNAPSHOTS, SUMMARY, TIMESERIES, Table, write_atomic};
 
 /// Colours of families (matplotlib's tab10, which reads well on white and in print).
 const PALETTE: [RGBColor; 10] = [
@@ -116,99 +116,94 @@ type PlotResult<T> = Result<T, Box<dyn std::error::Error>>;
 /// Draws one plot into an SVG string.
 type Draw = fn(&BTreeMap<usize, Curve>, &mut String) -> PlotResult<()>;
 
+/// Shape parameters shown in a curve's label: (short name, column of `summary.csv`); an
+/// empty short name shows the bare value.
+const LABEL_PARAMS: [(&str, &str); 8] = [
+    ("R", "radius"),
+    ("a", "a"),
+    ("b", "b"),
+    ("k", "petals"),
+    ("A", "amplitude"),
+    ("seed", "seed"),
+    ("modes", "modes"),
+    ("", "path"),
+];
+
+/// Reads the curves to draw from the tables of `dir`, every field by its column name.
 fn load(dir: &Path) -> Result<BTreeMap<usize, Curve>, OutputError> {
-    let bad = |name: &str, why: String| OutputError::Format {
-        path: dir.join(name),
-        reason: why,
-    };
-    let (head, rows) = read_table(dir, SUMMARY)?;
-    let col = |k: &str| {
-        head.iter()
-            .position(|h| h == k)
-            .ok_or_else(|| bad(SUMMARY, format!("no column `{k}`")))
-    };
-    let (c_id, c_fam, c_name, c_shape, c_nodes, c_status, c_area0) = (
-        col("curve_id")?,
-        col("family")?,
-        col("name")?,
-        col("shape")?,
-        col("nodes")?,
-        col("status")?,
-        col("area0")?,
-    );
-    let params: Vec<(&str, usize)> = [
-        ("R", "radius"),
-        ("a", "a"),
-        ("b", "b"),
-        ("k", "petals"),
-        ("A", "amplitude"),
-        ("seed", "seed"),
-        ("modes", "modes"),
-        ("", "path"),
-    ]
-    .iter()
-    .filter_map(|(short, k)| head.iter().position(|h| h == k).map(|i| (*short, i)))
-    .collect();
+    let summary = Table::read(dir, SUMMARY)?;
+    // Fail early, naming the column, when the summary lacks one the plots need.
+    for k in [
+        "curve_id", "family", "name", "shape", "nodes", "status", "area0",
+    ] {
+        summary.column(k)?;
+    }
+    let params: Vec<(&str, &str)> = LABEL_PARAMS
+        .iter()
+        .copied()
+        .filter(|(_, k)| summary.has(k))
+        .collect();
     let mut curves = BTreeMap::new();
-    for r in rows {
-        let Ok(id) = r[c_id].parse::<usize>() else {
+    for r in summary.iter() {
+        let Ok(id) = r.get::<usize>("curve_id") else {
             continue;
         };
-        let mut label = format!("#{id} {}", r[c_shape]);
-        for (short, i) in &params {
-            if !r[*i].is_empty() {
-                if short.is_empty() {
-                    label.push_str(&format!(" {}", r[*i]));
-                } else {
-                    label.push_str(&format!(" {short}={}", short_num(&r[*i])));
-                }
+        let (nodes, status) = (r.str("nodes")?, r.str("status")?);
+        let mut label = format!("#{id} {}", r.str("shape")?);
+        for (short, k) in &params {
+            let v = r.str(k)?;
+            if v.is_empty() {
+                continue;
+            }
+            if short.is_empty() {
+                label.push_str(&format!(" {v}"));
+            } else {
+                label.push_str(&format!(" {short}={}", short_num(v)));
             }
         }
-        label.push_str(&format!(" J={} · {}", r[c_nodes], r[c_status]));
+        label.push_str(&format!(" J={nodes} · {status}"));
         curves.insert(
             id,
             Curve {
-                family: r[c_fam].parse().unwrap_or(0),
-                family_name: r[c_name].clone(),
-                nodes: r[c_nodes].parse().unwrap_or(0),
+                family: r.get("family").unwrap_or(0),
+                family_name: r.str("name")?.to_string(),
+                nodes: nodes.parse().unwrap_or(0),
                 label,
-                extinct: r[c_status] == "extinct",
-                area0: r[c_area0].parse().unwrap_or(f64::NAN),
+                extinct: status == "extinct",
+                area0: r.float_or_nan("area0")?,
                 series: Vec::new(),
                 snapshots: Vec::new(),
             },
         );
     }
-    let (_, rows) = read_table(dir, TIMESERIES)?;
-    for r in rows {
-        let f = |k: usize| {
-            r.get(k)
-                .and_then(|s| s.parse::<f64>().ok())
-                .unwrap_or(f64::NAN)
-        };
+    let series = Table::read(dir, TIMESERIES)?;
+    for r in series.iter() {
+        let f = |k: &str| r.float_or_nan(k);
         // A failed curve may end in NaN or infinity: such rows are not drawn.
-        let row = (f(1), f(2), f(4));
+        let row = (f("t")?, f("area")?, f("mesh_ratio")?);
         let finite = row.0.is_finite() && row.1.is_finite() && row.2.is_finite();
-        if let Some(c) = r[0].parse().ok().and_then(|id: usize| curves.get_mut(&id))
+        if let Some(c) = r
+            .get("curve_id")
+            .ok()
+            .and_then(|id: usize| curves.get_mut(&id))
             && finite
         {
             c.series.push(row);
         }
     }
-    let (_, rows) = read_table(dir, SNAPSHOTS)?;
-    for r in rows {
-        let f = |k: usize| {
-            r.get(k)
-                .and_then(|s| s.parse::<f64>().ok())
-                .unwrap_or(f64::NAN)
-        };
-        if let Some(c) = r[0].parse().ok().and_then(|id: usize| curves.get_mut(&id)) {
-            let t = f(1);
-            let p = (f(3), f(4));
+    let snapshots = Table::read(dir, SNAPSHOTS)?;
+    for r in snapshots.iter() {
+        let f = |k: &str| r.float_or_nan(k);
+        if let Some(c) = r
+            .get("curve_id")
+            .ok()
+            .and_then(|id: usize| curves.get_mut(&id))
+        {
+            let t = f("t")?;
+            let p = (f("x")?, f("y")?);
+            let first_node = r.str("node")? == "0";
             match c.snapshots.last_mut() {
-                Some((t0, pts)) if *t0 == t && r.get(2).map(String::as_str) != Some("0") => {
-                    pts.push(p)
-                }
+                Some((t0, pts)) if *t0 == t && !first_node => pts.push(p),
                 _ => c.snapshots.push((t, vec![p])),
             }
         }
@@ -355,19 +350,77 @@ fn snapshots(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()
     Ok(())
 }
 
+/// The legend box, at `position`.
 fn legend<'a, DB: DrawingBackend + 'a>(
     chart: &mut ChartContext<'a, DB, impl CoordTranslate>,
+    position: SeriesLabelPosition,
 ) -> PlotResult<()>
 where
     DB::ErrorType: 'static,
 {
     chart
         .configure_series_labels()
-        .position(SeriesLabelPosition::LowerLeft)
+        .position(position)
         .border_style(BLACK.mix(0.4))
         .background_style(WHITE.mix(0.85))
         .label_font(("sans-serif", 13))
         .draw()?;
+    Ok(())
+}
+
+/// Curves drawn in one colour under one legend entry.
+struct Group<'c> {
+    colour: RGBColor,
+    label: String,
+    curves: Vec<&'c Curve>,
+}
+
+/// The curves of `ran` grouped by family (in family order), labelled by `label(name, n)`.
+fn by_family<'c>(
+    curves: &BTreeMap<usize, Curve>,
+    ran: &[&'c Curve],
+    label: impl Fn(&str, usize) -> String,
+) -> Vec<Group<'c>> {
+    families(curves)
+        .into_iter()
+        .map(|(f, name)| {
+            let members: Vec<&Curve> = ran.iter().copied().filter(|c| c.family == f).collect();
+            Group {
+                colour: palette(f),
+                label: label(&name, members.len()),
+                curves: members,
+            }
+        })
+        .collect()
+}
+
+/// One line per curve through `point(curve, (t, area, mesh_ratio))`, fainter the more
+/// curves a group has; each group labelled once in the legend.
+fn draw_groups<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    groups: &[Group<'_>],
+    point: impl Fn(&Curve, &(f64, f64, f64)) -> (f64, f64),
+) -> PlotResult<()>
+where
+    DB: DrawingBackend + 'a,
+    DB::ErrorType: 'static,
+    CT: CoordTranslate<From = (f64, f64)>,
+{
+    for g in groups {
+        let a = alpha(g.curves.len());
+        for (i, c) in g.curves.iter().enumerate() {
+            let s = chart.draw_series(LineSeries::new(
+                c.series.iter().map(|s| point(c, s)),
+                g.colour.mix(a).stroke_width(1),
+            ))?;
+            if i == 0 {
+                let col = g.colour;
+                s.label(g.label.clone()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3))
+                });
+            }
+        }
+    }
     Ok(())
 }
 
@@ -399,7 +452,7 @@ fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
         ("sans-serif", 19),
     )?;
     let panels = root.split_evenly((1, 2));
-    let fams = families(curves);
+    let groups = by_family(curves, &ran, |name, n| format!("{name} ({n} curves)"));
     for (k, panel) in panels.iter().enumerate() {
         let y = |c: &Curve, a: f64| if k == 0 { a } else { a - c.area0 };
         let range = if k == 0 {
@@ -421,25 +474,7 @@ fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
             .y_label_formatter(&tick)
             .axis_desc_style(("sans-serif", 15))
             .draw()?;
-        for (f, name) in &fams {
-            let mut first = true;
-            let n = ran.iter().filter(|c| c.family == *f).count();
-            let a = alpha(n);
-            for c in ran.iter().filter(|c| c.family == *f) {
-                let s = chart.draw_series(LineSeries::new(
-                    c.series.iter().map(|s| (s.0, y(c, s.1))),
-                    palette(*f).mix(a).stroke_width(1),
-                ))?;
-                if first {
-                    let col = palette(*f);
-                    s.label(format!("{name} ({n} curves)"))
-                        .legend(move |(x, y)| {
-                            PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3))
-                        });
-                    first = false;
-                }
-            }
-        }
+        draw_groups(&mut chart, &groups, |c, s| (s.0, y(c, s.1)))?;
         if k == 0 {
             // Where the exact flow of each vanished curve's initial area ends: A0 / (2 pi).
             let ends: Vec<(f64, f64)> = ran
@@ -456,13 +491,7 @@ fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
                     .label("exact extinction time A(0)/2π")
                     .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(2)));
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .border_style(BLACK.mix(0.4))
-                .background_style(WHITE.mix(0.85))
-                .label_font(("sans-serif", 13))
-                .draw()?;
+            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         } else {
             chart
                 .draw_series(DashedLineSeries::new(
@@ -475,7 +504,7 @@ fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
                 .legend(|(x, y)| {
                     PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2))
                 });
-            legend(&mut chart)?;
+            legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
         }
     }
     root.present()?;
@@ -540,24 +569,18 @@ fn area_law_error(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResu
             .axis_desc_style(("sans-serif", 15))
             .draw()?;
         // Finest meshes first, so that the coarse ones (largest errors) stay visible.
-        for (n, j) in js.iter().enumerate().rev() {
-            let col = palette(n);
-            let mut first = true;
-            let a = alpha(ran.iter().filter(|c| c.nodes == *j).count());
-            for c in ran.iter().filter(|c| c.nodes == *j) {
-                let s = chart.draw_series(LineSeries::new(
-                    c.series.iter().map(|s| (s.0, err(c, s) * scale(c))),
-                    col.mix(a).stroke_width(1),
-                ))?;
-                if first {
-                    s.label(format!("J = {j}")).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3))
-                    });
-                    first = false;
-                }
-            }
-        }
-        legend(&mut chart)?;
+        let groups: Vec<Group> = js
+            .iter()
+            .enumerate()
+            .rev()
+            .map(|(n, j)| Group {
+                colour: palette(n),
+                label: format!("J = {j}"),
+                curves: ran.iter().copied().filter(|c| c.nodes == *j).collect(),
+            })
+            .collect();
+        draw_groups(&mut chart, &groups, |c, s| (s.0, err(c, s) * scale(c)))?;
+        legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
     }
     root.present()?;
     Ok(())
@@ -594,30 +617,9 @@ fn mesh_ratio(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<(
         .y_label_formatter(&tick)
         .axis_desc_style(("sans-serif", 15))
         .draw()?;
-    for (f, name) in &families(curves) {
-        let mut first = true;
-        let a = alpha(ran.iter().filter(|c| c.family == *f).count());
-        for c in ran.iter().filter(|c| c.family == *f) {
-            let s = chart.draw_series(LineSeries::new(
-                c.series.iter().map(|s| (s.0, s.2)),
-                palette(*f).mix(a).stroke_width(1),
-            ))?;
-            if first {
-                let col = palette(*f);
-                s.label(name.clone()).legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], col.stroke_width(3))
-                });
-                first = false;
-            }
-        }
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .border_style(BLACK.mix(0.4))
-        .background_style(WHITE.mix(0.85))
-        .label_font(("sans-serif", 13))
-        .draw()?;
+    let groups = by_family(curves, &ran, |name, _| name.to_string());
+    draw_groups(&mut chart, &groups, |_, s| (s.0, s.2))?;
+    legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     root.present()?;
     Ok(())
 }

@@ -14,7 +14,7 @@
 use std::fmt;
 use std::ops::Range;
 
-use serde_json::json;
+use serde::{Deserialize, Serialize};
 use toml::Spanned;
 use toml::de::{DeTable, DeValue};
 
@@ -57,8 +57,10 @@ impl fmt::Display for SweepError {
     }
 }
 
-/// One value of a sweep key.
-#[derive(Clone, Debug, PartialEq)]
+/// One value of a sweep key (written into the manifest as the bare number, string or
+/// boolean).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
 pub enum Value {
     Int(i64),
     Float(f64),
@@ -67,15 +69,6 @@ pub enum Value {
 }
 
 impl Value {
-    fn to_json(&self) -> serde_json::Value {
-        match self {
-            Value::Int(v) => json!(v),
-            Value::Float(v) => json!(v),
-            Value::Str(v) => json!(v),
-            Value::Bool(v) => json!(v),
-        }
-    }
-
     fn float(&self) -> f64 {
         match *self {
             Value::Float(v) => v,
@@ -957,58 +950,91 @@ impl Sweep {
         times
     }
 
-    /// The sweep as run, defaults filled in, as JSON (for `manifest.json`). A key with one
+    /// The sweep as run, defaults filled in (the `sweep` of `manifest.json`). A key with one
     /// value is written as that value, a swept key as the list of its values.
-    pub fn to_json(&self) -> serde_json::Value {
+    pub fn record(&self) -> SweepRecord {
         let s = &self.settings;
-        let mut top = serde_json::Map::new();
-        top.insert("t_end".into(), json!(s.t_end));
-        match s.step {
-            StepRule::Lambda(l) => top.insert("lambda".into(), json!(l)),
-            StepRule::Tau(t) => top.insert("tau".into(), json!(t)),
-        };
-        top.insert("output_every".into(), json!(s.output_every));
-        top.insert(
-            "backend".into(),
-            s.backend
-                .map_or(serde_json::Value::Null, |b| json!(b.name())),
-        );
-        top.insert(
-            "precision".into(),
-            s.precision
-                .map_or(serde_json::Value::Null, |p| json!(p.name())),
-        );
-        top.insert(
-            "min_edge_fraction".into(),
-            json!(s.limits.min_edge_fraction),
-        );
-        top.insert(
-            "extinction_area_fraction".into(),
-            json!(s.limits.extinction_area_fraction),
-        );
-        let fams: Vec<serde_json::Value> = self
-            .families
-            .iter()
-            .map(|f| {
-                let mut m = serde_json::Map::new();
-                m.insert("shape".into(), json!(f.shape));
-                m.insert("name".into(), json!(f.name));
-                for p in &f.params {
-                    let v = if p.values.len() == 1 {
-                        p.values[0].to_json()
-                    } else {
-                        serde_json::Value::Array(p.values.iter().map(Value::to_json).collect())
-                    };
-                    m.insert(p.key.clone(), v);
-                }
-                m.insert("curves".into(), json!(f.len));
-                serde_json::Value::Object(m)
-            })
-            .collect();
-        top.insert("curves".into(), serde_json::Value::Array(fams));
-        top.insert("total_curves".into(), json!(self.len()));
-        serde_json::Value::Object(top)
+        SweepRecord {
+            backend: s.backend,
+            curves: self
+                .families
+                .iter()
+                .map(|f| FamilyRecord {
+                    curves: f.len as u64,
+                    name: f.name.clone(),
+                    shape: f.shape.clone(),
+                    params: f
+                        .params
+                        .iter()
+                        .map(|p| {
+                            let v = match p.values.as_slice() {
+                                [one] => Values::One(one.clone()),
+                                many => Values::Many(many.to_vec()),
+                            };
+                            (p.key.clone(), v)
+                        })
+                        .collect(),
+                })
+                .collect(),
+            extinction_area_fraction: s.limits.extinction_area_fraction,
+            lambda: s.step.lambda(),
+            min_edge_fraction: s.limits.min_edge_fraction,
+            output_every: s.output_every,
+            precision: s.precision,
+            t_end: s.t_end,
+            tau: match s.step {
+                StepRule::Tau(t) => Some(t),
+                StepRule::Lambda(_) => None,
+            },
+            total_curves: self.len() as u64,
+        }
     }
+
+    /// [`Sweep::record`] as a JSON value.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self.record()).unwrap_or_default()
+    }
+}
+
+/// The sweep as run, defaults filled in: the `sweep` object of `manifest.json`. Fields in
+/// alphabetical order, the order the manifest has always listed them in.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SweepRecord {
+    /// The backend that ran (in a manifest), or the sweep file's `backend` (`null` if none).
+    pub backend: Option<crate::backend::Backend>,
+    pub curves: Vec<FamilyRecord>,
+    pub extinction_area_fraction: f64,
+    /// Either `lambda` or `tau` is written.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lambda: Option<f64>,
+    pub min_edge_fraction: f64,
+    pub output_every: f64,
+    /// The precision that ran (in a manifest), or the sweep file's `precision`.
+    pub precision: Option<crate::model::real::Precision>,
+    pub t_end: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tau: Option<f64>,
+    pub total_curves: u64,
+}
+
+/// One `[[curves]]` family as run: its shape, name, size and every key's values.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FamilyRecord {
+    /// Number of curves of the family.
+    pub curves: u64,
+    pub name: String,
+    pub shape: String,
+    /// The shape's keys (defaults included) and the family's `lambda`, `tau`, `t_end`.
+    #[serde(flatten)]
+    pub params: std::collections::BTreeMap<String, Values>,
+}
+
+/// The values of one key: one value, or the list a swept key runs through.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Values {
+    One(Value),
+    Many(Vec<Value>),
 }
 
 impl Ctx<'_> {

@@ -41,7 +41,7 @@ pub const MANIFEST: &str = "manifest.json";
 /// Exact per-curve states of an interrupted run (removed once a run completes).
 pub const STATE: &str = "state.csv";
 
-/// The columns of `summary.csv`: those of the issue in its order, then extras.
+/// The columns of `summary.csv`: the documented core columns in their order, then extras.
 pub const SUMMARY_COLUMNS: &[&str] = &[
     "curve_id",
     "family",
@@ -157,43 +157,103 @@ pub(crate) fn header(cols: &[&str]) -> String {
     s
 }
 
-/// Reads a CSV file: checks the header, returns the fields of every row.
-pub(crate) fn read_csv(
-    dir: &Path,
-    name: &str,
-    cols: &[&str],
-) -> Result<Vec<Vec<String>>, OutputError> {
-    let path = dir.join(name);
-    let text = fs::read_to_string(&path).map_err(io_err(&path))?;
-    let mut lines = text.lines();
-    let head = lines.next().unwrap_or("");
-    if head != cols.join(",") {
-        return Err(format_err(&path, format!("unexpected header `{head}`")));
-    }
-    let rows: Vec<Vec<String>> = lines.map(split_csv_line).collect();
-    for (n, r) in rows.iter().enumerate() {
-        if r.len() != cols.len() {
-            return Err(format_err(
-                &path,
-                format!(
-                    "line {}: {} fields, expected {}",
-                    n + 2,
-                    r.len(),
-                    cols.len()
-                ),
-            ));
-        }
-    }
-    Ok(rows)
+/// A CSV table read back: its header and its rows, every field looked up by the name of
+/// its column (never by position), so that a reader does not depend on the column order.
+#[derive(Clone, Debug)]
+pub struct Table {
+    pub path: PathBuf,
+    pub head: Vec<String>,
+    pub rows: Vec<Vec<String>>,
 }
 
-/// Reads a CSV file as `(curve_id, fields)` rows (public for the plots and tests).
+impl Table {
+    /// Reads `dir/name`; every row must have as many fields as the header.
+    pub fn read(dir: &Path, name: &str) -> Result<Table, OutputError> {
+        let path = dir.join(name);
+        let text = fs::read_to_string(&path).map_err(io_err(&path))?;
+        let mut lines = text.lines();
+        let head = split_csv_line(lines.next().unwrap_or(""));
+        let rows: Vec<Vec<String>> = lines.map(split_csv_line).collect();
+        for (n, r) in rows.iter().enumerate() {
+            if r.len() != head.len() {
+                return Err(format_err(
+                    &path,
+                    format!(
+                        "line {}: {} fields, expected {}",
+                        n + 2,
+                        r.len(),
+                        head.len()
+                    ),
+                ));
+            }
+        }
+        Ok(Table { path, head, rows })
+    }
+
+    /// Reads `dir/name`, which must have exactly the columns `cols` (a file this program
+    /// writes and reads back).
+    pub fn read_exact(dir: &Path, name: &str, cols: &[&str]) -> Result<Table, OutputError> {
+        let t = Table::read(dir, name)?;
+        if t.head != cols {
+            return Err(format_err(
+                &t.path,
+                format!("unexpected header `{}`", t.head.join(",")),
+            ));
+        }
+        Ok(t)
+    }
+
+    /// The position of column `name`.
+    pub fn column(&self, name: &str) -> Result<usize, OutputError> {
+        self.head
+            .iter()
+            .position(|h| h == name)
+            .ok_or_else(|| format_err(&self.path, format!("no column `{name}`")))
+    }
+
+    /// Whether the table has column `name`.
+    pub fn has(&self, name: &str) -> bool {
+        self.head.iter().any(|h| h == name)
+    }
+
+    /// The rows, each read by column name.
+    pub fn iter(&self) -> impl Iterator<Item = Row<'_>> {
+        self.rows.iter().map(move |fields| Row {
+            table: self,
+            fields,
+        })
+    }
+}
+
+/// One row of a [`Table`].
+#[derive(Clone, Copy, Debug)]
+pub struct Row<'a> {
+    table: &'a Table,
+    fields: &'a [String],
+}
+
+impl<'a> Row<'a> {
+    /// The field of column `name`.
+    pub fn str(&self, name: &str) -> Result<&'a str, OutputError> {
+        Ok(&self.fields[self.table.column(name)?])
+    }
+
+    /// The field of column `name`, parsed.
+    pub fn get<T: std::str::FromStr>(&self, name: &str) -> Result<T, OutputError> {
+        parse(&self.table.path, self.str(name)?, name)
+    }
+
+    /// The field of column `name` as a float, NaN when it is empty or not a number (for
+    /// the plots, which skip what is not finite).
+    pub fn float_or_nan(&self, name: &str) -> Result<f64, OutputError> {
+        Ok(self.str(name)?.parse().unwrap_or(f64::NAN))
+    }
+}
+
+/// Reads a CSV file as its header and rows (public for the tests).
 pub fn read_table(dir: &Path, name: &str) -> Result<(Vec<String>, Vec<Vec<String>>), OutputError> {
-    let path = dir.join(name);
-    let text = fs::read_to_string(&path).map_err(io_err(&path))?;
-    let mut lines = text.lines();
-    let head = split_csv_line(lines.next().unwrap_or(""));
-    Ok((head, lines.map(split_csv_line).collect()))
+    let t = Table::read(dir, name)?;
+    Ok((t.head, t.rows))
 }
 
 pub(crate) fn parse<T: std::str::FromStr>(
