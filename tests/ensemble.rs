@@ -868,6 +868,11 @@ fn bgn() -> Command {
     Command::new(env!("CARGO_BIN_EXE_bgn"))
 }
 
+/// Runs `bgn args...` in `dir` to completion.
+fn bgn_in(dir: impl AsRef<Path>, args: &[&str]) -> std::process::Output {
+    bgn().args(args).current_dir(dir).output().unwrap()
+}
+
 #[test]
 fn cli_exit_status_errors_and_strict() {
     let dir = tempfile::tempdir().unwrap();
@@ -885,11 +890,7 @@ fn cli_exit_status_errors_and_strict() {
         "t_end = 0.1\n[[curves]]\nshape = \"flower\"\nnodes = 2\n",
     )
     .unwrap();
-    let o = bgn()
-        .args(["run", "bad.toml", "--backend", "cpu", "--quiet"])
-        .current_dir(d)
-        .output()
-        .unwrap();
+    let o = bgn_in(d, &["run", "bad.toml", "--backend", "cpu", "--quiet"]);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
@@ -901,11 +902,10 @@ fn cli_exit_status_errors_and_strict() {
     // Failed curves: exit 0 (the run completed), 1 with --strict.
     failing_inputs(d);
     std::fs::write(d.join("failing.toml"), FAILING_SWEEP).unwrap();
-    let o = bgn()
-        .args(["run", "failing.toml", "--backend", "cpu", "--out", "plain"])
-        .current_dir(d)
-        .output()
-        .unwrap();
+    let o = bgn_in(
+        d,
+        &["run", "failing.toml", "--backend", "cpu", "--out", "plain"],
+    );
     assert_eq!(
         o.status.code(),
         Some(0),
@@ -915,8 +915,9 @@ fn cli_exit_status_errors_and_strict() {
     let table_out = String::from_utf8_lossy(&o.stdout);
     assert!(table_out.contains("failed: edge collapsed"), "{table_out}");
     assert!(table_out.contains("node-steps/s"), "{table_out}");
-    let o = bgn()
-        .args([
+    let o = bgn_in(
+        d,
+        &[
             "run",
             "failing.toml",
             "--backend",
@@ -925,15 +926,14 @@ fn cli_exit_status_errors_and_strict() {
             "--quiet",
             "--out",
             "s",
-        ])
-        .current_dir(d)
-        .output()
-        .unwrap();
+        ],
+    );
     assert_eq!(o.status.code(), Some(1));
     assert!(o.stdout.is_empty(), "--quiet prints no table");
     // The paths are relative to the sweep file, not to the working directory.
-    let o = bgn()
-        .args([
+    let o = bgn_in(
+        d.join("plain"),
+        &[
             "run",
             "failing.toml",
             "--backend",
@@ -941,13 +941,12 @@ fn cli_exit_status_errors_and_strict() {
             "--quiet",
             "--out",
             "elsewhere",
-        ])
-        .current_dir(d.join("plain"))
-        .output()
-        .unwrap();
+        ],
+    );
     assert_eq!(o.status.code(), Some(2), "failing.toml is not in plain/");
-    let o = bgn()
-        .args([
+    let o = bgn_in(
+        d.join("plain"),
+        &[
             "run",
             "../failing.toml",
             "--backend",
@@ -955,10 +954,8 @@ fn cli_exit_status_errors_and_strict() {
             "--quiet",
             "--out",
             "x",
-        ])
-        .current_dir(d.join("plain"))
-        .output()
-        .unwrap();
+        ],
+    );
     assert_eq!(o.status.code(), Some(0));
     assert_eq!(
         read(&d.join("plain/x"), "summary.csv"),
@@ -974,11 +971,7 @@ fn cli_exit_status_errors_and_strict() {
             .unwrap();
         assert_eq!(o.status.code(), Some(0));
     }
-    let o = bgn()
-        .args(["merge", "shard2", "shard1", "--out", "merged"])
-        .current_dir(d)
-        .output()
-        .unwrap();
+    let o = bgn_in(d, &["merge", "shard2", "shard1", "--out", "merged"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for name in CSVS {
         assert!(
@@ -986,22 +979,25 @@ fn cli_exit_status_errors_and_strict() {
             "{name}"
         );
     }
-    let o = bgn()
-        .args(["merge", "shard1", "--out", "m1"])
-        .current_dir(d)
-        .output()
-        .unwrap();
+    let o = bgn_in(d, &["merge", "shard1", "--out", "m1"]);
     assert_eq!(
         o.status.code(),
         Some(2),
         "one shard of two is not a whole sweep"
     );
+    // The enum flags list their values in the help and reject others (clap's message).
+    let help = bgn_in(d, &["run", "--help"]);
+    let help = String::from_utf8_lossy(&help.stdout);
+    for v in ["reference", "cpu", "gpu", "f32", "f64"] {
+        assert!(help.contains(v), "{help}");
+    }
+    assert!(help.contains("ossible values"), "{help}");
+    let o = bgn_in(d, &["run", "--backend", "tpu"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("tpu") && err.contains("gpu"), "{err}");
     // A bad shard is an input error.
-    let o = bgn()
-        .args(["run", "--shard", "4/3"])
-        .current_dir(d)
-        .output()
-        .unwrap();
+    let o = bgn_in(d, &["run", "--shard", "4/3"]);
     assert_eq!(o.status.code(), Some(2));
 }
 
@@ -1045,8 +1041,9 @@ fn cli_sigint_then_resume_equals_an_uninterrupted_run() {
     assert_eq!(m["complete"], false);
     assert!(read(&d.join("cut"), "summary.csv").contains(",interrupted,"));
     // Running into the interrupted directory without --resume is refused.
-    let o = bgn()
-        .args([
+    let o = bgn_in(
+        d,
+        &[
             "run",
             "s.toml",
             "--backend",
@@ -1054,17 +1051,11 @@ fn cli_sigint_then_resume_equals_an_uninterrupted_run() {
             "--out",
             "cut",
             "--quiet",
-        ])
-        .current_dir(d)
-        .output()
-        .unwrap();
+        ],
+    );
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
-    let o = bgn()
-        .args(["run", "--resume", "cut", "--quiet"])
-        .current_dir(d)
-        .output()
-        .unwrap();
+    let o = bgn_in(d, &["run", "--resume", "cut", "--quiet"]);
     assert_eq!(
         o.status.code(),
         Some(0),

@@ -6,10 +6,15 @@
 //! first written key varying slowest (nested loops in the order the keys are written).
 //! `curve_id` is the position of a curve in that expansion, families in file order.
 //!
-//! Every problem is a [`SweepError`] that names the key, its line and its column (1-based,
-//! columns counted in characters), using the spans of `toml`'s span-preserving parser
-//! (`toml::de::DeTable`). This module never reads polygon files or touches the solver: it
-//! only says which curves a sweep asks for.
+//! Reading is in two steps. First the spanned tree of `toml`'s parser (`toml::de::DeTable`,
+//! whose `Spanned` values carry byte spans) is checked key by key against the key tables
+//! below (`KeySpec`: kind, sweepable, default, check), so that every problem is a
+//! [`SweepError`] that names the key, its line and its column (1-based, in characters),
+//! and a swept key (list or `{ from, to, count | step }` range) becomes its list of values.
+//! Then serde turns the checked values into typed keys: the settings into `TopKeys`,
+//! each expanded curve into `ShapeKeys` and `StepKeys`; no value is ever read with a
+//! getter that falls back to NaN, 0 or "". This module never reads polygon files or
+//! touches the solver: it only says which curves a sweep asks for.
 
 use std::fmt;
 use std::ops::Range;
@@ -69,30 +74,195 @@ pub enum Value {
 }
 
 impl Value {
-    fn float(&self) -> f64 {
+    /// The number, for a number (an integer counts).
+    fn number(&self) -> Option<f64> {
         match *self {
-            Value::Float(v) => v,
-            Value::Int(v) => v as f64,
-            _ => f64::NAN,
+            Value::Float(v) => Some(v),
+            Value::Int(v) => Some(v as f64),
+            _ => None,
         }
     }
 
-    fn int(&self) -> i64 {
+    /// The integer, for an integer.
+    fn integer(&self) -> Option<i64> {
         match *self {
-            Value::Int(v) => v,
-            _ => 0,
+            Value::Int(v) => Some(v),
+            _ => None,
         }
     }
 
-    fn str(&self) -> &str {
+    /// The text, for a string.
+    fn text(&self) -> Option<&str> {
         match self {
-            Value::Str(s) => s,
-            _ => "",
+            Value::Str(s) => Some(s),
+            _ => None,
+        }
+    }
+}
+
+/// A checked value handed to serde: the typed keys of a curve ([`ShapeKeys`],
+/// [`StepKeys`]) and the settings ([`TopKeys`]) are deserialized from the checked values,
+/// so that a key's type is stated once, in its struct.
+#[derive(Clone, Copy)]
+struct ValueDe<'a>(&'a Value);
+
+type DeError = serde::de::value::Error;
+
+impl<'de> serde::Deserializer<'de> for ValueDe<'_> {
+    type Error = DeError;
+
+    fn deserialize_any<V: serde::de::Visitor<'de>>(self, v: V) -> Result<V::Value, DeError> {
+        match self.0 {
+            Value::Int(i) => v.visit_i64(*i),
+            Value::Float(f) => v.visit_f64(*f),
+            Value::Str(s) => v.visit_str(s),
+            Value::Bool(b) => v.visit_bool(*b),
         }
     }
 
-    fn bool(&self) -> bool {
-        matches!(self, Value::Bool(true))
+    fn deserialize_option<V: serde::de::Visitor<'de>>(self, v: V) -> Result<V::Value, DeError> {
+        v.visit_some(self)
+    }
+
+    fn deserialize_enum<V: serde::de::Visitor<'de>>(
+        self,
+        name: &'static str,
+        variants: &'static [&'static str],
+        v: V,
+    ) -> Result<V::Value, DeError> {
+        use serde::de::IntoDeserializer;
+        match self.0 {
+            Value::Str(s) => {
+                let s: serde::de::value::StrDeserializer<'_, DeError> =
+                    s.as_str().into_deserializer();
+                s.deserialize_enum(name, variants, v)
+            }
+            _ => self.deserialize_any(v),
+        }
+    }
+
+    serde::forward_to_deserialize_any! {
+        bool i8 i16 i32 i64 i128 u8 u16 u32 u64 u128 f32 f64 char str string bytes byte_buf
+        unit unit_struct newtype_struct seq tuple tuple_struct map struct identifier
+        ignored_any
+    }
+}
+
+impl<'de, 'a> serde::de::IntoDeserializer<'de, DeError> for ValueDe<'a> {
+    type Deserializer = ValueDe<'a>;
+    fn into_deserializer(self) -> ValueDe<'a> {
+        self
+    }
+}
+
+/// Deserializes `T` from checked `(key, value)` pairs.
+fn from_pairs<'a, T: serde::de::DeserializeOwned>(
+    pairs: impl Iterator<Item = (&'a str, &'a Value)>,
+) -> Result<T, DeError> {
+    let map = serde::de::value::MapDeserializer::new(pairs.map(|(k, v)| (k, ValueDe(v))));
+    T::deserialize(map)
+}
+
+/// The top-level settings as written (all checked before serde sees them).
+#[derive(Deserialize)]
+struct TopKeys {
+    t_end: f64,
+    lambda: Option<f64>,
+    tau: Option<f64>,
+    output_every: Option<f64>,
+    backend: Option<crate::backend::Backend>,
+    precision: Option<crate::model::real::Precision>,
+    min_edge_fraction: Option<f64>,
+    extinction_area_fraction: Option<f64>,
+}
+
+/// The step keys of one curve of a family (the top-level settings where absent).
+#[derive(Deserialize)]
+struct StepKeys {
+    lambda: Option<f64>,
+    tau: Option<f64>,
+    t_end: Option<f64>,
+}
+
+/// The shape keys of one curve, defaults filled in (the defaults live in [`shape_keys`],
+/// which also lists them in the manifest).
+#[derive(Deserialize)]
+#[serde(tag = "shape", rename_all = "lowercase", deny_unknown_fields)]
+enum ShapeKeys {
+    Circle {
+        radius: f64,
+        centre_x: f64,
+        centre_y: f64,
+        nodes: usize,
+    },
+    Ellipse {
+        a: f64,
+        b: f64,
+        nodes: usize,
+    },
+    Flower {
+        radius: f64,
+        petals: u32,
+        amplitude: f64,
+        nodes: usize,
+    },
+    Star {
+        seed: u64,
+        modes: u32,
+        amplitude: f64,
+        nodes: usize,
+    },
+    File {
+        path: String,
+        reverse: bool,
+    },
+}
+
+impl From<ShapeKeys> for ShapeSpec {
+    fn from(k: ShapeKeys) -> ShapeSpec {
+        let smooth = |shape, nodes| ShapeSpec::Smooth { shape, nodes };
+        match k {
+            ShapeKeys::Circle {
+                radius,
+                centre_x,
+                centre_y,
+                nodes,
+            } => smooth(
+                Shape::Circle {
+                    radius,
+                    centre: [centre_x, centre_y],
+                },
+                nodes,
+            ),
+            ShapeKeys::Ellipse { a, b, nodes } => smooth(Shape::Ellipse { a, b }, nodes),
+            ShapeKeys::Flower {
+                radius,
+                petals,
+                amplitude,
+                nodes,
+            } => smooth(
+                Shape::Flower {
+                    radius,
+                    amplitude,
+                    petals,
+                },
+                nodes,
+            ),
+            ShapeKeys::Star {
+                seed,
+                modes,
+                amplitude,
+                nodes,
+            } => smooth(
+                Shape::Star {
+                    seed,
+                    modes,
+                    amplitude,
+                },
+                nodes,
+            ),
+            ShapeKeys::File { path, reverse } => ShapeSpec::File { path, reverse },
+        }
     }
 }
 
@@ -206,8 +376,7 @@ impl Dflt {
 }
 
 fn positive(v: &Value) -> Result<(), String> {
-    let x = v.float();
-    if x.is_finite() && x > 0.0 {
+    if v.number().is_some_and(|x| x.is_finite() && x > 0.0) {
         Ok(())
     } else {
         Err(format!("must be finite and > 0, found {}", show(v)))
@@ -215,7 +384,7 @@ fn positive(v: &Value) -> Result<(), String> {
 }
 
 fn finite(v: &Value) -> Result<(), String> {
-    if v.float().is_finite() {
+    if v.number().is_some_and(f64::is_finite) {
         Ok(())
     } else {
         Err(format!("must be finite, found {}", show(v)))
@@ -223,8 +392,9 @@ fn finite(v: &Value) -> Result<(), String> {
 }
 
 fn fraction(v: &Value) -> Result<(), String> {
-    let x = v.float();
-    if x.is_finite() && x > 0.0 && x < 1.0 {
+    if v.number()
+        .is_some_and(|x| x.is_finite() && x > 0.0 && x < 1.0)
+    {
         Ok(())
     } else {
         Err(format!("must lie in (0, 1), found {}", show(v)))
@@ -236,17 +406,17 @@ fn any(_: &Value) -> Result<(), String> {
 }
 
 fn at_least(v: &Value, min: i64, why: &str) -> Result<(), String> {
-    if v.int() >= min {
+    if v.integer().is_some_and(|n| n >= min) {
         Ok(())
     } else {
-        Err(format!("must be at least {min}{why}, found {}", v.int()))
+        Err(format!("must be at least {min}{why}, found {}", show(v)))
     }
 }
 
 fn nodes_ok(v: &Value) -> Result<(), String> {
     at_least(v, 3, " (a closed polygon needs 3 nodes)")?;
-    if v.int() > 1 << 20 {
-        return Err(format!("must be at most 2^20 = 1048576, found {}", v.int()));
+    if v.integer().is_some_and(|n| n > 1 << 20) {
+        return Err(format!("must be at most 2^20 = 1048576, found {}", show(v)));
     }
     Ok(())
 }
@@ -260,8 +430,7 @@ fn seed_ok(v: &Value) -> Result<(), String> {
 }
 
 fn flower_amplitude(v: &Value) -> Result<(), String> {
-    let a = v.float();
-    if a.is_finite() && a.abs() < 1.0 {
+    if v.number().is_some_and(|a| a.is_finite() && a.abs() < 1.0) {
         Ok(())
     } else {
         Err(format!(
@@ -272,8 +441,9 @@ fn flower_amplitude(v: &Value) -> Result<(), String> {
 }
 
 fn star_amplitude(v: &Value) -> Result<(), String> {
-    let a = v.float();
-    if a.is_finite() && (0.0..1.0).contains(&a) {
+    if v.number()
+        .is_some_and(|a| a.is_finite() && (0.0..1.0).contains(&a))
+    {
         Ok(())
     } else {
         Err(format!(
@@ -284,20 +454,28 @@ fn star_amplitude(v: &Value) -> Result<(), String> {
 }
 
 fn backend_ok(v: &Value) -> Result<(), String> {
-    v.str().parse::<crate::backend::Backend>().map(|_| ())
+    text_of(v)?.parse::<crate::backend::Backend>().map(|_| ())
 }
 
 fn precision_ok(v: &Value) -> Result<(), String> {
-    v.str().parse::<crate::model::real::Precision>().map(|_| ())
+    text_of(v)?
+        .parse::<crate::model::real::Precision>()
+        .map(|_| ())
 }
 
 fn shape_ok(v: &Value) -> Result<(), String> {
-    match v.str() {
+    match text_of(v)? {
         "circle" | "ellipse" | "flower" | "star" | "file" => Ok(()),
         other => Err(format!(
             "unknown shape `{other}` (expected circle, ellipse, flower, star or file)"
         )),
     }
+}
+
+/// The text of a string value (the kind is checked before, so the error does not occur).
+fn text_of(v: &Value) -> Result<&str, String> {
+    v.text()
+        .ok_or_else(|| format!("expected a string, found {}", show(v)))
 }
 
 fn show(v: &Value) -> String {
@@ -512,6 +690,20 @@ impl Ctx<'_> {
         }
     }
 
+    /// A range bound: the value as written and as a number.
+    fn bound(
+        &self,
+        path: &str,
+        v: &Spanned<DeValue>,
+        kind: Kind,
+    ) -> Result<(Value, f64), SweepError> {
+        let value = self.scalar(path, v, kind)?;
+        let x = value
+            .number()
+            .ok_or_else(|| self.err(path, &v.span(), "expected a number"))?;
+        Ok((value, x))
+    }
+
     fn checked(
         &self,
         path: &str,
@@ -592,11 +784,14 @@ impl Ctx<'_> {
                 Kind::Float
             };
             match k.get_ref().as_ref() {
-                "from" => from = Some(self.scalar(&sub, v, num)?),
-                "to" => to = Some((self.scalar(&sub, v, num)?, v.span())),
-                "step" => step = Some((self.scalar(&sub, v, num)?, v.span())),
+                "from" => from = Some(self.bound(&sub, v, num)?),
+                "to" => to = Some((self.bound(&sub, v, num)?, v.span())),
+                "step" => step = Some((self.bound(&sub, v, num)?, v.span())),
                 "count" => {
-                    let c = self.scalar(&sub, v, Kind::Int)?.int();
+                    let c = self.scalar(&sub, v, Kind::Int)?;
+                    let c = c
+                        .integer()
+                        .ok_or_else(|| self.err(&sub, &v.span(), "expected an integer"))?;
                     if c <= 0 {
                         return Err(self.err(
                             &sub,
@@ -626,7 +821,7 @@ impl Ctx<'_> {
             return Err(self.err(path, span, "a range needs `from`"));
         };
         let int = spec.kind == Kind::Int;
-        let f0 = from.float();
+        let f0 = from.1;
         let raw: Vec<f64> = match (&to, count, &step) {
             (Some(_), Some(_), Some((_, s))) => {
                 return Err(self.err(
@@ -637,7 +832,7 @@ impl Ctx<'_> {
             }
             (Some((to, _)), Some(n), None) => {
                 // Evenly spaced, both ends included (numpy.linspace).
-                let f1 = to.float();
+                let f1 = to.1;
                 (0..n)
                     .map(|k| {
                         if k + 1 == n && n > 1 {
@@ -651,11 +846,11 @@ impl Ctx<'_> {
                     .collect()
             }
             (None, Some(n), s) => {
-                let d = s.as_ref().map_or(1.0, |(v, _)| v.float());
+                let d = s.as_ref().map_or(1.0, |(v, _)| v.1);
                 (0..n).map(|k| f0 + k as f64 * d).collect()
             }
             (Some((to, to_span)), None, s) => {
-                let d = s.as_ref().map_or(1.0, |(v, _)| v.float());
+                let d = s.as_ref().map_or(1.0, |(v, _)| v.1);
                 if !(d.is_finite() && d > 0.0) {
                     let sspan = s.as_ref().map_or(span.clone(), |(_, sp)| sp.clone());
                     return Err(self.err(
@@ -664,15 +859,15 @@ impl Ctx<'_> {
                         format!("step = {d} must be finite and > 0"),
                     ));
                 }
-                let f1 = to.float();
+                let f1 = to.1;
                 if f1 < f0 {
                     return Err(self.err(
                         &format!("{path}.to"),
                         to_span,
                         format!(
                             "empty range: to = {} is below from = {}",
-                            show(to),
-                            show(&from)
+                            show(&to.0),
+                            show(&from.0)
                         ),
                     ));
                 }
@@ -735,6 +930,28 @@ impl Sweep {
     }
 
     /// Parses and checks a sweep file.
+    ///
+    /// ```
+    /// use bgn_ensemble::run::sweep::Sweep;
+    ///
+    /// let sweep = Sweep::parse(
+    ///     r#"
+    /// t_end = 0.1
+    /// [[curves]]
+    /// shape = "circle"
+    /// radius = { from = 0.5, to = 1.0, step = 0.25 }
+    /// nodes = [64, 128]
+    /// "#,
+    /// )
+    /// .unwrap();
+    /// assert_eq!(sweep.len(), 6);
+    /// assert_eq!(sweep.expand().len(), 6);
+    ///
+    /// // An error names the key, its line and its column.
+    /// let e = Sweep::parse("t_end = 0.1\n[[curves]]\nshape = \"circle\"\nnodes = 2\n")
+    ///     .unwrap_err();
+    /// assert_eq!((e.key.as_str(), e.line, e.column), ("curves[0].nodes", 4, 9));
+    /// ```
     pub fn parse(text: &str) -> Result<Sweep, SweepError> {
         let ctx = Ctx { text };
         let doc = DeTable::parse(text).map_err(|e| {
@@ -767,34 +984,34 @@ impl Sweep {
             top.push((name.to_string(), value, k.span()));
         }
         let get = |k: &str| top.iter().find(|(n, _, _)| n == k);
-        let Some((_, t_end, _)) = get("t_end") else {
+        if get("t_end").is_none() {
             return Err(ctx.err(
                 "t_end",
                 &(0..0),
                 "missing: the final time `t_end` is required",
             ));
-        };
-        let t_end = t_end.float();
-        let step = match (get("lambda"), get("tau")) {
-            (Some(_), Some((_, _, span))) => {
-                return Err(ctx.err("tau", span, "give either `lambda` or `tau`, not both"));
-            }
-            (Some((_, l, _)), None) => StepRule::Lambda(l.float()),
-            (None, Some((_, t, _))) => StepRule::Tau(t.float()),
-            (None, None) => StepRule::Lambda(1.0),
+        }
+        if let (Some(_), Some((_, _, span))) = (get("lambda"), get("tau")) {
+            return Err(ctx.err("tau", span, "give either `lambda` or `tau`, not both"));
+        }
+        let keys: TopKeys = from_pairs(top.iter().map(|(k, v, _)| (k.as_str(), v)))
+            .map_err(|e| ctx.err("", &(0..0), format!("settings: {e}")))?;
+        let step = match (keys.lambda, keys.tau) {
+            (_, Some(t)) => StepRule::Tau(t),
+            (l, None) => StepRule::Lambda(l.unwrap_or(1.0)),
         };
         let defaults = crate::model::record::Limits::default();
         let settings = Settings {
-            t_end,
+            t_end: keys.t_end,
             step,
-            output_every: get("output_every").map_or(t_end / 16.0, |(_, v, _)| v.float()),
-            backend: get("backend").and_then(|(_, v, _)| v.str().parse().ok()),
-            precision: get("precision").and_then(|(_, v, _)| v.str().parse().ok()),
+            output_every: keys.output_every.unwrap_or(keys.t_end / 16.0),
+            backend: keys.backend,
+            precision: keys.precision,
             limits: crate::model::record::Limits {
-                min_edge_fraction: get("min_edge_fraction")
-                    .map_or(defaults.min_edge_fraction, |(_, v, _)| v.float()),
-                extinction_area_fraction: get("extinction_area_fraction")
-                    .map_or(defaults.extinction_area_fraction, |(_, v, _)| v.float()),
+                min_edge_fraction: keys.min_edge_fraction.unwrap_or(defaults.min_edge_fraction),
+                extinction_area_fraction: keys
+                    .extinction_area_fraction
+                    .unwrap_or(defaults.extinction_area_fraction),
             },
         };
         let Some(curves) = curves else {
@@ -855,13 +1072,11 @@ impl Sweep {
             let counts: Vec<usize> = fam.params.iter().map(|p| p.values.len()).collect();
             let mut idx = vec![0usize; counts.len()];
             for _ in 0..fam.len {
-                let pick = |k: &str| -> Option<&Value> {
-                    fam.params
-                        .iter()
-                        .position(|p| p.key == k)
-                        .map(|i| &fam.params[i].values[idx[i]])
-                };
-                out.push(self.curve(fam, &pick));
+                // Every family's keys were checked (and one curve deserialized) by `parse`.
+                out.push(
+                    curve(fam, &idx, self.settings.step, self.settings.t_end)
+                        .expect("the keys of a parsed family deserialize"),
+                );
                 // Odometer: the last key varies fastest.
                 for i in (0..idx.len()).rev() {
                     idx[i] += 1;
@@ -875,70 +1090,13 @@ impl Sweep {
         out
     }
 
-    fn curve<'a>(&self, fam: &Family, pick: &dyn Fn(&str) -> Option<&'a Value>) -> CurveSpec
-    where
-        Self: 'a,
-    {
-        let f = |k: &str| pick(k).map_or(f64::NAN, Value::float);
-        let i = |k: &str| pick(k).map_or(0, Value::int);
-        let nodes = || i("nodes") as usize;
-        let shape = match fam.shape.as_str() {
-            "circle" => ShapeSpec::Smooth {
-                shape: Shape::Circle {
-                    radius: f("radius"),
-                    centre: [f("centre_x"), f("centre_y")],
-                },
-                nodes: nodes(),
-            },
-            "ellipse" => ShapeSpec::Smooth {
-                shape: Shape::Ellipse {
-                    a: f("a"),
-                    b: f("b"),
-                },
-                nodes: nodes(),
-            },
-            "flower" => ShapeSpec::Smooth {
-                shape: Shape::Flower {
-                    radius: f("radius"),
-                    amplitude: f("amplitude"),
-                    petals: i("petals") as u32,
-                },
-                nodes: nodes(),
-            },
-            "star" => ShapeSpec::Smooth {
-                shape: Shape::Star {
-                    seed: i("seed") as u64,
-                    modes: i("modes") as u32,
-                    amplitude: f("amplitude"),
-                },
-                nodes: nodes(),
-            },
-            _ => ShapeSpec::File {
-                path: pick("path").map_or("", Value::str).to_string(),
-                reverse: pick("reverse").is_some_and(Value::bool),
-            },
-        };
-        let step = match (pick("lambda"), pick("tau")) {
-            (Some(l), _) => StepRule::Lambda(l.float()),
-            (None, Some(t)) => StepRule::Tau(t.float()),
-            (None, None) => self.settings.step,
-        };
-        CurveSpec {
-            family: fam.index,
-            name: fam.name.clone(),
-            shape,
-            step,
-            t_end: pick("t_end").map_or(self.settings.t_end, Value::float),
-        }
-    }
-
     /// Output times: `k * output_every` up to the latest end time, plus every family's end
     /// time (so that every shard of a sweep stops at the same times).
     pub fn output_times(&self) -> Vec<f64> {
         let mut ends: Vec<f64> = vec![self.settings.t_end];
         for fam in &self.families {
             if let Some(p) = fam.get("t_end") {
-                ends.extend(p.values.iter().map(Value::float));
+                ends.extend(p.values.iter().filter_map(Value::number));
             }
         }
         let t_max = ends.iter().copied().fold(0.0, f64::max);
@@ -1017,8 +1175,9 @@ pub struct SweepRecord {
     pub total_curves: u64,
 }
 
-/// One `[[curves]]` family as run: its shape, name, size and every key's values.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// One `[[curves]]` family as run: its shape, name, size and every key's values. Written
+/// with all its keys in alphabetical order, as the manifest always had them.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
 pub struct FamilyRecord {
     /// Number of curves of the family.
     pub curves: u64,
@@ -1029,12 +1188,66 @@ pub struct FamilyRecord {
     pub params: std::collections::BTreeMap<String, Values>,
 }
 
+impl Serialize for FamilyRecord {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        #[derive(Serialize)]
+        #[serde(untagged)]
+        enum Entry<'a> {
+            Count(u64),
+            Text(&'a str),
+            Values(&'a Values),
+        }
+        let mut m: std::collections::BTreeMap<&str, Entry> = self
+            .params
+            .iter()
+            .map(|(k, v)| (k.as_str(), Entry::Values(v)))
+            .collect();
+        m.insert("curves", Entry::Count(self.curves));
+        m.insert("name", Entry::Text(&self.name));
+        m.insert("shape", Entry::Text(&self.shape));
+        m.serialize(s)
+    }
+}
+
 /// The values of one key: one value, or the list a swept key runs through.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Values {
     One(Value),
     Many(Vec<Value>),
+}
+
+/// The curve at `idx` (one value index per key) of a family: its keys deserialized into
+/// [`ShapeKeys`] and [`StepKeys`], the step rule and end time of the settings where the
+/// family sets none.
+fn curve(
+    fam: &Family,
+    idx: &[usize],
+    step_rule: StepRule,
+    t_end: f64,
+) -> Result<CurveSpec, DeError> {
+    let picked = || {
+        fam.params
+            .iter()
+            .zip(idx)
+            .map(|(p, &i)| (p.key.as_str(), &p.values[i]))
+    };
+    let tag = Value::Str(fam.shape.clone());
+    let is_step = |k: &str| matches!(k, "lambda" | "tau" | "t_end");
+    let shape: ShapeKeys =
+        from_pairs(std::iter::once(("shape", &tag)).chain(picked().filter(|(k, _)| !is_step(k))))?;
+    let step: StepKeys = from_pairs(picked().filter(|(k, _)| is_step(k)))?;
+    Ok(CurveSpec {
+        family: fam.index,
+        name: fam.name.clone(),
+        shape: shape.into(),
+        step: match (step.lambda, step.tau) {
+            (Some(l), _) => StepRule::Lambda(l),
+            (None, Some(t)) => StepRule::Tau(t),
+            (None, None) => step_rule,
+        },
+        t_end: step.t_end.unwrap_or(t_end),
+    })
 }
 
 impl Ctx<'_> {
@@ -1057,7 +1270,9 @@ impl Ctx<'_> {
             ));
         };
         let shape = self.checked(&format!("{fpath}.shape"), shape_v, &COMMON[0])?;
-        let shape = shape.str().to_string();
+        let shape = text_of(&shape)
+            .map_err(|m| self.err(&format!("{fpath}.shape"), &shape_v.span(), m))?
+            .to_string();
         let specific = shape_keys(&shape);
         let mut params: Vec<Param> = Vec::new();
         let mut name = shape.clone();
@@ -1087,7 +1302,9 @@ impl Ctx<'_> {
             match kname {
                 "shape" => continue,
                 "name" => {
-                    name = self.checked(&path, v, spec)?.str().to_string();
+                    if let Value::Str(s) = self.checked(&path, v, spec)? {
+                        name = s;
+                    }
                     continue;
                 }
                 "lambda" | "tau" => {
@@ -1139,13 +1356,19 @@ impl Ctx<'_> {
                     format!("the family expands to more than {MAX_CURVES} curves"),
                 )
             })?;
-        Ok(Family {
+        let family = Family {
             index,
             shape,
             name,
             params,
             len,
-        })
+        };
+        // The key tables above and the typed keys agree (else this is a bug, said here
+        // rather than while expanding).
+        let first = vec![0; family.params.len()];
+        curve(&family, &first, StepRule::Lambda(1.0), 1.0)
+            .map_err(|e| self.err(&fpath, &table.span(), e.to_string()))?;
+        Ok(family)
     }
 }
 
