@@ -30,7 +30,7 @@ enum Command {
     Merge(merge::MergeArgs),
     /// Measure node-steps/s of every backend and precision (SPEC §6).
     Bench(bench::BenchArgs),
-    /// The paper's experiment: BGN against the spectral reference flow Y^[0] (Tables 1, 2).
+    /// The paper's experiment: BGN against the spectral reference flow `Y^[0]` (Tables 1, 2).
     Paper(paper::PaperArgs),
 }
 

@@ -231,106 +231,31 @@ mod tests {
   "wall_s": 6.256207286
 }"#;
 
-    /// A merged manifest of shards on two backends.
-    const OLD_MERGE: &str = r#"{
-  "adapter": "cpu batched (avx2+fma, 8 lanes, 2 threads)",
-  "backend": "mixed (see shards)",
-  "complete": true,
-  "counts": {
-    "done": 2022,
-    "extinct": 15
-  },
-  "curves": 2037,
-  "interrupted_at": null,
-  "merged_from": [
-    {
-      "adapter": "a",
-      "backend": "cpu",
-      "curves": 1000,
-      "dir": "s1",
-      "node_steps": 3,
-      "node_steps_per_s": 1.5,
-      "shard": "1/2",
-      "wall_s": 2.0
-    },
-    {
-      "adapter": "b",
-      "backend": "gpu",
-      "curves": 1037,
-      "dir": "s2",
-      "node_steps": 4,
-      "node_steps_per_s": 2.5,
-      "shard": "2/2",
-      "wall_s": 1.0
+    /// A merged manifest of shards on two backends, as the code before this type wrote it
+    /// (`serde_json::Value` keeps its keys sorted, as `json!` did).
+    fn old_merge() -> String {
+        let mut m: serde_json::Value = serde_json::from_str(OLD_RUN).unwrap();
+        let o = m.as_object_mut().unwrap();
+        o.remove("checkpoints");
+        o.remove("runs");
+        o.insert("backend".into(), "mixed (see shards)".into());
+        let shard = |dir: &str, backend: &str, shard: &str| {
+            serde_json::json!({
+                "adapter": "a", "backend": backend, "curves": 1000, "dir": dir,
+                "node_steps": 3, "node_steps_per_s": 1.5, "shard": shard, "wall_s": 2.0,
+            })
+        };
+        o.insert(
+            "merged_from".into(),
+            serde_json::json!([shard("s1", "cpu", "1/2"), shard("s2", "gpu", "2/2")]),
+        );
+        serde_json::to_string_pretty(&m).unwrap()
     }
-  ],
-  "node_steps": 639200960,
-  "node_steps_per_s": 105393035.73280628,
-  "precision": "f64",
-  "program": "bgn-ensemble",
-  "shard": "1/1",
-  "sweep": {
-    "backend": "cpu",
-    "curves": [
-      {
-        "centre_x": 0.0,
-        "centre_y": 0.0,
-        "curves": 21,
-        "name": "circle",
-        "nodes": [
-          64,
-          128,
-          192
-        ],
-        "radius": [
-          0.3,
-          0.35
-        ],
-        "shape": "circle"
-      },
-      {
-        "amplitude": [
-          0.0,
-          0.02,
-          0.04
-        ],
-        "curves": 240,
-        "name": "flower",
-        "nodes": [
-          64,
-          128,
-          192
-        ],
-        "petals": [
-          3,
-          4,
-          5,
-          6,
-          7
-        ],
-        "radius": 1.0,
-        "shape": "flower"
-      }
-    ],
-    "extinction_area_fraction": 0.001,
-    "lambda": 1.0,
-    "min_edge_fraction": 0.001,
-    "output_every": 0.00625,
-    "precision": "f64",
-    "t_end": 0.1,
-    "total_curves": 2037
-  },
-  "sweep_curves": 2037,
-  "sweep_dir": "/data/run",
-  "sweep_file": "built-in default",
-  "sweep_toml": "t_end = 0.1\n[[curves]]\nshape = \"circle\"\n",
-  "version": "0.1.0",
-  "wall_s": 6.256207286
-}"#;
 
     #[test]
     fn manifests_written_before_read_and_write_back_unchanged() {
-        for text in [OLD_RUN, OLD_MERGE] {
+        let merge = old_merge();
+        for text in [OLD_RUN, &merge] {
             let m: Manifest = serde_json::from_str(text).unwrap();
             assert_eq!(serde_json::to_string_pretty(&m).unwrap(), text);
         }
@@ -343,7 +268,7 @@ mod tests {
             use crate::run::sweep::{Value, Values};
             Values::Many((3..=7).map(Value::Int).collect())
         });
-        let merged: Manifest = serde_json::from_str(OLD_MERGE).unwrap();
+        let merged: Manifest = serde_json::from_str(&merge).unwrap();
         assert_eq!(merged.backend.one(), None);
         assert_eq!(merged.checkpoints, None);
         let shards = merged.merged_from.unwrap();

@@ -7,7 +7,7 @@
 //! - [`output`]: a run's output directory (tables, manifest, state) and the merge;
 //! - [`manifest`]: `manifest.json`, one serde type written and read back;
 //! - [`plots`]: the SVG plots of a run;
-//! - [`bench`]: node-steps/s of every backend (SPEC §6).
+//! - [`bench`](mod@bench): node-steps/s of every backend (SPEC §6).
 
 pub mod bench;
 pub mod ensemble;
