@@ -1,4 +1,4 @@
-//! This core's f64 AVX-512 rates per CPU-second, for the roofline note of README.md
+//! This core's f64 AVX-512 rates per CPU-second, for the roofline note of docs/bench.md
 //! (`## bgn bench`): independent multiply-adds, divisions and square roots on 512-bit
 //! registers, and read bandwidth from arrays of L2, L3 and DRAM size.
 //!

@@ -19,7 +19,7 @@ use bgn_ensemble::{Backend, Precision, Solver};
 #[command(
     after_help = "Exit status: 0 when the run completed (whatever the curves' statuses), \
 1 with --strict when a curve failed, 2 for invalid input or another error, 130 when \
-interrupted (continue with --resume DIR). Outputs and sweep keys: README.md, `## bgn run`."
+interrupted (continue with --resume DIR). Sweep keys: docs/sweeps.md; outputs: docs/outputs.md."
 )]
 pub struct RunArgs {
     /// Sweep file (TOML). Without it, the built-in default sweep (see `bgn example-sweep`).
