@@ -1,10 +1,10 @@
-//! The expansion lemmas of the paper's Section 4, checked one by one (issue 6, item 3).
+//! The expansion lemmas of the paper's Section 4, checked one by one.
 //!
 //! Each lemma claims `discrete quantity = expansion + O(h^p)` in a stated norm. For every
 //! lemma the remainder is measured at `J = 2^4 .. 2^8` on two smooth, non-uniformly
 //! parametrised curves (the paper's five-fold flower and a random smooth star) and the
 //! observed rate `log2(e_{2h}/e_h)` at the finest pair is required to be `p` within 0.3
-//! (the issue's tolerance: the next term of the expansion is two orders higher, so at
+//! (the next term of the expansion is two orders higher, so at
 //! `J = 256`, where `(2 pi k h)^2 <= 0.02` for the flower's highest mode `k = 6`, the
 //! pre-asymptotic drift of the rate is a few hundredths) and to drop to `p - 2` within 0.3
 //! when the lemma's highest correction term is left out (which shows the term is right: a
@@ -14,13 +14,17 @@
 //! `(sum_j |r_j|^2 / h)^{1/2}`, pointwise ones (`L^infty`) as the maximum over the nodes.
 //! The smallest measured remainder (`1.6e-9` for the O(h^6) ones at J = 256, nodal values
 //! ~1e-12) is far above rounding: nodal differences are formed in Fourier space without
-//! cancellation (see `src/expansions.rs`), so the rounding of a nodal residual is ~1e-16
+//! cancellation (see `tests/support/lemmas.rs`), so the rounding of a nodal residual is ~1e-16
 //! times its O(h^3) size.
 
 use std::f64::consts::PI;
 
 use bgn_ensemble::Shape;
 use bgn_ensemble::paper::expansions::*;
+use bgn_ensemble::paper::spectral::{V2, rates};
+
+mod support;
+use support::lemmas::*;
 
 /// Fine grid: a multiple of every J, and it resolves the curves' analytic fields to
 /// rounding (the remainders agree with N = 1024 to many digits).
@@ -67,6 +71,20 @@ fn sci(v: &[f64]) -> String {
     format!("[{}]", parts.join(", "))
 }
 
+/// The observed rate at the finest pair (NaN where a remainder is not positive, which
+/// fails every check).
+fn finest_rate(e: &[f64]) -> f64 {
+    rates(e).last().copied().flatten().unwrap_or(f64::NAN)
+}
+
+/// [`check`] of `lemma` on every test curve, with the remainders `at(curve, J)`.
+fn check_lemma(lemma: &str, claimed: f64, at: impl Fn(&SmoothCurve, usize) -> Remainders) {
+    for (name, c) in curves() {
+        let r: Vec<_> = LEVELS.iter().map(|&j| at(&c, j)).collect();
+        check(lemma, &name, claimed, &r);
+    }
+}
+
 /// Asserts the finest-pair rates: `claimed` with the full expansion, `claimed - 2` without
 /// its highest term. Prints the table (`cargo test -- --nocapture`).
 fn check(lemma: &str, curve: &str, claimed: f64, r: &[Remainders]) {
@@ -74,21 +92,18 @@ fn check(lemma: &str, curve: &str, claimed: f64, r: &[Remainders]) {
     let trunc: Vec<f64> = r.iter().map(|x| x.truncated).collect();
     let (rf, rt) = (rates(&full), rates(&trunc));
     println!("{lemma} on {curve}:");
+    let rate = |r: Option<f64>| r.map_or("-".to_string(), |r| format!("{r:.2}"));
     for (k, x) in r.iter().enumerate() {
-        let rate = |v: &[f64]| {
-            k.checked_sub(1)
-                .map_or("-".to_string(), |i| format!("{:.2}", v[i]))
-        };
         println!(
             "  J={:4}  full {:.3e} ({})  truncated {:.3e} ({})",
             x.nodes,
             x.full,
-            rate(&rf),
+            rate(rf[k]),
             x.truncated,
-            rate(&rt)
+            rate(rt[k])
         );
     }
-    let (a, b) = (rf[rf.len() - 1], rt[rt.len() - 1]);
+    let (a, b) = (finest_rate(&full), finest_rate(&trunc));
     assert!(
         (a - claimed).abs() <= TOL,
         "{lemma} on {curve}: remainder rate {a:.3}, claimed {claimed}; remainders {}",
@@ -145,61 +160,42 @@ fn lemma_frameexpansion_nodal_normal_and_tangent() {
 #[test]
 fn lemma_mass_lumping() {
     let u = test_field();
-    for (name, c) in curves() {
-        let r: Vec<_> = LEVELS.iter().map(|&j| mass_lumping(&c, &u, j)).collect();
-        check(
-            "lem:weakquadrature, mass-lumping (mass-expansion)",
-            &name,
-            4.0,
-            &r,
-        );
-    }
+    check_lemma(
+        "lem:weakquadrature, mass-lumping (mass-expansion)",
+        4.0,
+        |c, j| mass_lumping(c, &u, j),
+    );
 }
 
 #[test]
 fn lemma_weakflux_stiffness() {
     let u = test_field();
-    for (name, c) in curves() {
-        let r: Vec<_> = LEVELS.iter().map(|&j| stiffness(&c, &u, j)).collect();
-        check("lem:weakflux (stiffness-expansion)", &name, 4.0, &r);
-        // The same with u = Y, the case the defect uses.
-        let y = c.f.y.clone();
-        let r: Vec<_> = LEVELS.iter().map(|&j| stiffness(&c, &y, j)).collect();
-        check("lem:weakflux (stiffness-expansion, u = Y)", &name, 4.0, &r);
-    }
+    check_lemma("lem:weakflux (stiffness-expansion)", 4.0, |c, j| {
+        stiffness(c, &u, j)
+    });
+    // The same with u = Y, the case the defect uses.
+    check_lemma("lem:weakflux (stiffness-expansion, u = Y)", 4.0, |c, j| {
+        stiffness(c, &c.f.y, j)
+    });
 }
 
 #[test]
 fn lemma_tangentexpansion_s4() {
-    for (name, c) in curves() {
-        let r: Vec<_> = LEVELS
-            .iter()
-            .map(|&j| tangential_geometric(&c, j))
-            .collect();
-        check(
-            "lem:tangentexpansion (tangential-geometric-expansion, S_4)",
-            &name,
-            6.0,
-            &r,
-        );
-    }
+    check_lemma(
+        "lem:tangentexpansion (tangential-geometric-expansion, S_4)",
+        6.0,
+        tangential_geometric,
+    );
 }
 
 #[test]
 fn lemma_tangentflux_s2() {
     let u = test_field();
-    for (name, c) in curves() {
-        let r: Vec<_> = LEVELS
-            .iter()
-            .map(|&j| tangential_stiffness(&c, &u, j))
-            .collect();
-        check(
-            "lem:tangentflux (tangential-stiffness-expansion, S_2)",
-            &name,
-            4.0,
-            &r,
-        );
-    }
+    check_lemma(
+        "lem:tangentflux (tangential-stiffness-expansion, S_2)",
+        4.0,
+        |c, j| tangential_stiffness(c, &u, j),
+    );
 }
 
 #[test]
@@ -258,8 +254,7 @@ fn perturbation_of_length_is_misprinted_and_the_rest_of_the_proof_holds() {
             .collect();
         let finest = |f: &dyn Fn(&LengthExpansions) -> f64| {
             let e: Vec<f64> = st.iter().map(f).collect();
-            let r = rates(&e);
-            (r[r.len() - 1], e)
+            (finest_rate(&e), e)
         };
         let (corrected, e) = finest(&|x| x.length_corrected);
         println!("{name}: corrected length {} rate {corrected:.2}", sci(&e));

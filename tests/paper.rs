@@ -1,4 +1,4 @@
-//! The paper's experiment against mathematics (issue 5): the reference flow against the
+//! The paper's experiment against mathematics: the reference flow against the
 //! exact circle, the measures against closed forms, and BGN's observed orders against the
 //! claims of the paper (Theorem `thm:main2`, eq. `zeroth-comparison-defects`, Theorem
 //! `thm:main`). CI runs `h = 2^-4 .. 2^-6` (the full table is `bgn paper`).
@@ -252,24 +252,27 @@ fn circle_bgn_converges_with_rates_2_and_1() {
     assert_rate(r, MD, 2.0, 0.05);
 }
 
+/// The orders the paper claims for BGN against `Y^[0]` (flower and ellipse alike).
+fn assert_paper_rates(r: &PaperResult) {
+    for (c, expected, within) in [
+        (L2, 2.0, 0.1),
+        (H1, 1.0, 0.1),
+        (DEFECT, 2.0, 0.1),
+        (TAN_DEFECT, 4.0, 0.3),
+        (MD, 2.0, 0.1),
+    ] {
+        assert_rate(r, c, expected, within);
+    }
+}
+
 #[test]
 fn flower_rates_match_the_paper() {
-    let r = flower();
-    assert_rate(r, L2, 2.0, 0.1);
-    assert_rate(r, H1, 1.0, 0.1);
-    assert_rate(r, DEFECT, 2.0, 0.1);
-    assert_rate(r, TAN_DEFECT, 4.0, 0.3);
-    assert_rate(r, MD, 2.0, 0.1);
+    assert_paper_rates(flower());
 }
 
 #[test]
 fn ellipse_rates_match_the_paper() {
-    let r = ellipse();
-    assert_rate(r, L2, 2.0, 0.1);
-    assert_rate(r, H1, 1.0, 0.1);
-    assert_rate(r, DEFECT, 2.0, 0.1);
-    assert_rate(r, TAN_DEFECT, 4.0, 0.3);
-    assert_rate(r, MD, 2.0, 0.1);
+    assert_paper_rates(ellipse());
 }
 
 #[test]
@@ -335,7 +338,7 @@ fn tangential_motion_depends_on_lambda() {
 }
 
 #[test]
-fn outputs_have_the_issue_columns() {
+fn outputs_have_the_published_columns() {
     let r = circle();
     let csv = r.csv();
     let header = csv.lines().next().unwrap();

@@ -1,4 +1,4 @@
-//! The second approximation flow `Y^[2]` (issue 6): its defect `O(h^4)`, tangential defect
+//! The second approximation flow `Y^[2]`: its defect `O(h^4)`, tangential defect
 //! `O(h^6)` and the superconvergence `max_m ||X_h^m - I_h Y^[2](t_m)||_{1,h} = O(h^4)`
 //! (`thm:comparison-flow-defects`, eq. `error bound h4`), against `Y^[0]` at `2 / 4 / 2`;
 //! and `Y^[0] + h^2 Z` against a direct integration of the truncated flow.
@@ -6,47 +6,48 @@
 //! The paper's cases (flower and ellipse, `T = 13/128`, `tau = h^2`), `h = 2^-4 .. 2^-7`,
 //! reference on `N = 256` collocation points (N = 384 reproduces the flower table to the
 //! four printed digits, so the reference errors are far below the tabulated ones).
-//! Thresholds are the issue's: finest-pair rates above 3.7 / 5.4 / 3.7 for `Y^[2]`
+//! Thresholds: finest-pair rates above 3.7 / 5.4 / 3.7 for `Y^[2]`
 //! (claimed 4 / 6 / 4; the pre-asymptotic drift at `h = 2^-7` is ~0.1-0.3 on the flower),
 //! and `Y^[0]` within 0.3 of its orders 2 / 4 / 2 — a `Y^[2]` with a wrong coefficient
 //! falls back to those.
 
 use bgn_ensemble::Shape;
 use bgn_ensemble::paper::reference_flow_y2::*;
+use bgn_ensemble::paper::spectral::{PAPER_T, rates};
+
+mod support;
+use support::direct::direct_y2;
 
 const LEVELS: [usize; 4] = [16, 32, 64, 128];
-const T: f64 = 13.0 / 128.0;
 
 fn check_case(name: &str, shape: &Shape) {
-    let levels = table(shape, SpectralConfig::default(), &LEVELS, T).unwrap();
+    let levels = table(shape, SpectralConfig::default(), &LEVELS, PAPER_T).unwrap();
     let rows = rows(&levels);
     println!("{}", text_table(name, &rows));
     let last = rows[rows.len() - 1];
     let msg = |what: &str, v: f64| format!("{name}: {what} rate {v:.3}\n{}", csv(&rows));
-    assert!(
-        last.defect_rate > 3.7,
-        "{}",
-        msg("Y2 defect", last.defect_rate)
-    );
-    assert!(
-        last.tangential_defect_rate > 5.4,
-        "{}",
-        msg("Y2 tangential defect", last.tangential_defect_rate)
-    );
-    assert!(
-        last.superconvergence_rate > 3.7,
-        "{}",
-        msg("Y2 superconvergence", last.superconvergence_rate)
-    );
-    for (what, v, p) in [
-        ("Y0 defect", last.y0_defect_rate, 2.0),
-        ("Y0 tangential defect", last.y0_tangential_defect_rate, 4.0),
-        ("Y0 superconvergence", last.y0_superconvergence_rate, 2.0),
+    let rate = |column: &str| last.rate(column).unwrap_or(f64::NAN);
+    for (what, column, above) in [
+        ("Y2 defect", "defect", 3.7),
+        ("Y2 tangential defect", "tangential_defect", 5.4),
+        ("Y2 superconvergence", "superconvergence_error", 3.7),
     ] {
+        assert!(rate(column) > above, "{}", msg(what, rate(column)));
+    }
+    for (what, column, p) in [
+        ("Y0 defect", "y0_defect", 2.0),
+        ("Y0 tangential defect", "y0_tangential_defect", 4.0),
+        ("Y0 superconvergence", "y0_superconvergence_error", 2.0),
+    ] {
+        let v = rate(column);
         assert!((v - p).abs() <= 0.3, "{}", msg(what, v));
     }
     // The O(h^4) defect of Y^[2] is orders of magnitude below the O(h^2) one of Y^[0].
-    assert!(last.defect < 0.02 * last.y0_defect, "{}", msg("ratio", 0.0));
+    assert!(
+        last.value("defect") < 0.02 * last.value("y0_defect"),
+        "{}",
+        msg("ratio", 0.0)
+    );
 }
 
 #[test]
@@ -72,7 +73,11 @@ fn expansion_agrees_with_direct_y2_to_h4() {
         let d: Vec<f64> = (6..10)
             .map(|e| direct_y2(&shape, 48, 2f64.powi(-e), 1e-4, 100).unwrap())
             .collect();
-        let rates: Vec<f64> = d.windows(2).map(|w| (w[0] / w[1]).log2()).collect();
+        let rates: Vec<f64> = rates(&d)
+            .into_iter()
+            .skip(1)
+            .map(|r| r.unwrap_or(f64::NAN))
+            .collect();
         println!("{}: differences {d:?} rates {rates:?}", shape.kind());
         for r in &rates {
             assert!((r - 4.0).abs() <= 0.3, "{}: rates {rates:?}", shape.kind());
@@ -86,11 +91,12 @@ fn expansion_agrees_with_direct_y2_to_h4() {
 }
 
 #[test]
-fn csv_columns_start_as_the_issue_says() {
+fn csv_columns_start_with_the_headline_quantities() {
     let first = "h,J,defect,defect_rate,tangential_defect,tangential_defect_rate,\
                  superconvergence_error,superconvergence_rate";
-    assert!(Y2_CSV_HEADER.starts_with(first));
-    assert_eq!(Y2_CSV_HEADER.split(',').count(), 34);
+    let header = y2_csv_header();
+    assert!(header.starts_with(first));
+    assert_eq!(header.split(',').count(), 34);
 }
 
 /// My `Y^[0]` (the base of `Y^[2]`) against the independent spectral `Y^[0]` of

@@ -1,6 +1,7 @@
 //! `bgn paper`: the paper's experiment (Tables 1 and 2 and the extra columns of SPEC §5),
 //! BGN against the spectral reference flow `Y^[0]`.
 
+use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::Context;
@@ -93,23 +94,50 @@ pub fn main(args: PaperArgs) -> anyhow::Result<ExitCode> {
         .transpose()
         .map_err(anyhow::Error::msg)?;
     let result = tables::run(&cfg).with_context(|| format!("bgn paper --case {}", case.name()))?;
-    match args.format.as_str() {
-        "csv" => print!("{}", result.csv()),
-        "json" => println!("{}", serde_json::to_string_pretty(&result.json())?),
-        _ => print!("{}", result.table()),
+    emit(
+        &args.format,
+        args.out.as_deref(),
+        case.name(),
+        Output {
+            table: result.table(),
+            csv: result.csv(),
+            json: result.json(),
+        },
+        |svg| Ok(result.plot_svg(svg)?),
+    )
+}
+
+/// What `bgn paper` prints and writes, for either flow.
+pub(super) struct Output {
+    pub table: String,
+    pub csv: String,
+    pub json: serde_json::Value,
+}
+
+/// Prints `out` in `format` on stdout and, with `dir`, writes `<base>.svg` (by `plot`),
+/// `<base>.csv` and `<base>.json` into it.
+pub(super) fn emit(
+    format: &str,
+    dir: Option<&Path>,
+    base: &str,
+    out: Output,
+    plot: impl FnOnce(&Path) -> anyhow::Result<()>,
+) -> anyhow::Result<ExitCode> {
+    match format {
+        "csv" => print!("{}", out.csv),
+        "json" => println!("{}", serde_json::to_string_pretty(&out.json)?),
+        _ => print!("{}", out.table),
     }
-    if let Some(dir) = &args.out {
+    if let Some(dir) = dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let base = dir.join(case.name());
+        let base = dir.join(base);
         let svg = base.with_extension("svg");
-        result.plot_svg(&svg)?;
-        std::fs::write(base.with_extension("csv"), result.csv())
-            .with_context(|| format!("writing {}", base.with_extension("csv").display()))?;
-        std::fs::write(
-            base.with_extension("json"),
-            serde_json::to_string_pretty(&result.json())?,
-        )
-        .with_context(|| format!("writing {}", base.with_extension("json").display()))?;
+        plot(&svg)?;
+        let csv = base.with_extension("csv");
+        std::fs::write(&csv, &out.csv).with_context(|| format!("writing {}", csv.display()))?;
+        let json = base.with_extension("json");
+        std::fs::write(&json, serde_json::to_string_pretty(&out.json)?)
+            .with_context(|| format!("writing {}", json.display()))?;
         eprintln!("wrote {}, .csv and .json", svg.display());
     }
     Ok(ExitCode::SUCCESS)

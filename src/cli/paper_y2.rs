@@ -1,4 +1,4 @@
-//! `bgn paper --flow y2`: BGN against the second approximation flow `Y^[2]` (issue 6),
+//! `bgn paper --flow y2`: BGN against the second approximation flow `Y^[2]`,
 //! next to `Y^[0]`. The experiment itself is [`bgn_ensemble::paper::reference_flow_y2`].
 
 use std::path::Path;
@@ -37,24 +37,15 @@ pub fn main(a: Y2Args<'_>) -> anyhow::Result<ExitCode> {
     cfg.levels = a.levels;
     let result =
         run_paper(&cfg).with_context(|| format!("bgn paper --flow y2 --case {}", a.case))?;
-    match a.format {
-        "csv" => print!("{}", result.csv()),
-        "json" => println!("{}", serde_json::to_string_pretty(&result.json())?),
-        _ => print!("{}", result.table()),
-    }
-    if let Some(dir) = a.out {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let base = dir.join(format!("{}_y2", a.case));
-        let svg = base.with_extension("svg");
-        result.plot_svg(&svg)?;
-        std::fs::write(base.with_extension("csv"), result.csv())
-            .with_context(|| format!("writing {}", base.with_extension("csv").display()))?;
-        std::fs::write(
-            base.with_extension("json"),
-            serde_json::to_string_pretty(&result.json())?,
-        )
-        .with_context(|| format!("writing {}", base.with_extension("json").display()))?;
-        eprintln!("wrote {}, .csv and .json", svg.display());
-    }
-    Ok(ExitCode::SUCCESS)
+    super::paper::emit(
+        a.format,
+        a.out,
+        &format!("{}_y2", a.case),
+        super::paper::Output {
+            table: result.table(),
+            csv: result.csv(),
+            json: result.json(),
+        },
+        |svg| Ok(result.plot_svg(svg)?),
+    )
 }

@@ -10,7 +10,6 @@
 //!   (`||phi||^2 = sum l_j |phi_j|^2`) and the literal one (`||phi||_{0,h}`).
 //! - [`manifold_distance`]: `|Omega(X_h) Δ Omega(Gamma)|` against a fine polygon of the
 //!   reference curve.
-//! - [`rates`]: observed orders `log2(e_{2h} / e_h)`.
 //!
 //! Everything here is f64 and host-side; nothing runs BGN.
 
@@ -150,8 +149,19 @@ impl Residuals {
     /// the `O(h^4)` tangential defect at h = 2^-8.
     pub fn new(y: &Spectral, v: &[[f64; 2]], tau: f64) -> Self {
         let n = v.len();
-        let hv = y.edges(n); // hv[j] = Y_j - Y_{j-1}
-        let sv = y.second_differences(n); // sv[j] = Y_{j+1} - 2 Y_j + Y_{j-1} = h_{j+1} - h_j
+        // hv[j] = Y_j - Y_{j-1}; sv[j] = Y_{j+1} - 2 Y_j + Y_{j-1} = h_{j+1} - h_j.
+        Self::from_differences(&y.edges(n), &y.second_differences(n), v, tau)
+    }
+
+    /// The same residuals from the edges `hv[j] = Y_j - Y_{j-1}` and second differences
+    /// `sv[j] = h_{j+1} - h_j` of `I_h Y` (each with full relative accuracy, however the
+    /// caller represents `Y`) and the nodal velocity `v`.
+    pub fn from_differences(hv: &[[f64; 2]], sv: &[[f64; 2]], v: &[[f64; 2]], tau: f64) -> Self {
+        let n = v.len();
+        assert!(
+            hv.len() == n && sv.len() == n,
+            "one edge and second difference per node"
+        );
         let mut r = Vec::with_capacity(n);
         let mut r_tangential = Vec::with_capacity(n);
         let mut l = Vec::with_capacity(n);
@@ -258,20 +268,6 @@ pub fn spectral_area(y: &Spectral) -> f64 {
             .sum::<f64>()
 }
 
-/// Observed orders `log2(e_{i-1} / e_i)` between successive levels (h halved); `None` for
-/// the first level or a non-positive value.
-pub fn rates(values: &[f64]) -> Vec<Option<f64>> {
-    (0..values.len())
-        .map(|i| {
-            if i == 0 || !(values[i] > 0.0 && values[i - 1] > 0.0) {
-                None
-            } else {
-                Some((values[i - 1] / values[i]).log2())
-            }
-        })
-        .collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -315,14 +311,5 @@ mod tests {
             );
             assert!((weights[5 - i] - 0.5 * w[i]).abs() < 2e-16, "{i}");
         }
-    }
-
-    #[test]
-    fn rates_of_powers() {
-        let r = rates(&[1.0, 0.25, 0.0625, 0.0]);
-        assert_eq!(r[0], None);
-        assert!((r[1].unwrap() - 2.0).abs() < 1e-15);
-        assert!((r[2].unwrap() - 2.0).abs() < 1e-15);
-        assert_eq!(r[3], None);
     }
 }

@@ -1,7 +1,8 @@
 //! The paper's experiments: BGN against spectral reference flows from the backward error
 //! analysis, and the tables of the paper (`bgn paper`).
 //!
-//! - [`reference_flow`]: the spectral reference flow `Y^[0]` and its toolkit;
+//! - [`spectral`]: the shared toolkit (grid calculus, RK4, rates, dual norms, `T`);
+//! - [`reference_flow`]: the spectral reference flow `Y^[0]` and its band-limited curves;
 //! - [`expansions`]: the expansions behind `Y^[2]` (SPEC §5);
 //! - [`reference_flow_y2`]: the second approximation flow `Y^[2]`;
 //! - [`measures`]: errors and defects against a reference flow;
@@ -13,4 +14,5 @@ pub mod measures;
 pub mod plot;
 pub mod reference_flow;
 pub mod reference_flow_y2;
+pub mod spectral;
 pub mod tables;

@@ -37,6 +37,8 @@ use std::sync::Arc;
 use rustfft::num_complex::Complex64 as C64;
 use rustfft::{Fft, FftPlanner};
 
+use crate::paper::spectral::{Ode, Rk4};
+
 use crate::model::shapes::Shape;
 
 /// Why a reference computation failed.
@@ -67,66 +69,6 @@ pub enum ReferenceError {
 }
 
 type Res<T> = std::result::Result<T, ReferenceError>;
-
-/// An autonomous ODE `y' = F(y)` on a flat vector of complex numbers. The layout is the
-/// ODE's business (for `Y^[0]`: the `N` Fourier coefficients of `z = x + i y`).
-pub trait Ode {
-    /// Length of the state vector.
-    fn dim(&self) -> usize;
-    /// Writes `F(y)` into `dy`; `t` is only used in error messages.
-    fn rhs(&mut self, t: f64, y: &[C64], dy: &mut [C64]) -> Res<()>;
-}
-
-/// The classical fourth-order Runge–Kutta method with reusable stage storage.
-///
-/// The update `y <- y + increment` is compensated (Kahan summation): the increments are
-/// ~1e-5 of `y` over ~10^4 steps, and the reference is meant to be accurate to a few eps.
-#[derive(Clone, Debug, Default)]
-pub struct Rk4 {
-    k: [Vec<C64>; 4],
-    tmp: Vec<C64>,
-    /// Kahan compensation of `y` (the part of the increments lost to rounding).
-    carry: Vec<C64>,
-    /// The increment `dt/6 (k1 + 2 k2 + 2 k3 + k4)` of the last step, accurate to eps
-    /// relative to itself (unlike a difference of two states, which loses eps |y|).
-    pub last_increment: Vec<C64>,
-}
-
-impl Rk4 {
-    /// One step `y <- y + dt/6 (k1 + 2 k2 + 2 k3 + k4)`.
-    pub fn step<O: Ode>(&mut self, ode: &mut O, t: f64, y: &mut [C64], dt: f64) -> Res<()> {
-        let n = ode.dim();
-        for k in &mut self.k {
-            k.resize(n, C64::default());
-        }
-        self.tmp.resize(n, C64::default());
-        self.carry.resize(n, C64::default());
-        self.last_increment.resize(n, C64::default());
-        let [k1, k2, k3, k4] = &mut self.k;
-        ode.rhs(t, y, k1)?;
-        for i in 0..n {
-            self.tmp[i] = y[i] + k1[i] * (0.5 * dt);
-        }
-        ode.rhs(t + 0.5 * dt, &self.tmp, k2)?;
-        for i in 0..n {
-            self.tmp[i] = y[i] + k2[i] * (0.5 * dt);
-        }
-        ode.rhs(t + 0.5 * dt, &self.tmp, k3)?;
-        for i in 0..n {
-            self.tmp[i] = y[i] + k3[i] * dt;
-        }
-        ode.rhs(t + dt, &self.tmp, k4)?;
-        for i in 0..n {
-            let step = (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * (dt / 6.0);
-            self.last_increment[i] = step;
-            let inc = step - self.carry[i];
-            let sum = y[i] + inc;
-            self.carry[i] = (sum - y[i]) - inc;
-            y[i] = sum;
-        }
-        Ok(())
-    }
-}
 
 /// Signed wave number of FFT bin `i` on `n` points.
 fn wavenumber(i: usize, n: usize) -> i64 {
@@ -626,6 +568,7 @@ impl V0 {
 }
 
 impl Ode for V0 {
+    type Error = ReferenceError;
     fn dim(&self) -> usize {
         self.n
     }
@@ -905,40 +848,6 @@ impl CheckedReference {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// `y' = i y` on two components: RK4's error at `t = 1` falls by 2^4 when `dt` halves.
-    struct Rotation;
-    impl Ode for Rotation {
-        fn dim(&self) -> usize {
-            2
-        }
-        fn rhs(&mut self, _t: f64, y: &[C64], dy: &mut [C64]) -> Res<()> {
-            for (d, v) in dy.iter_mut().zip(y) {
-                *d = C64::new(0.0, 1.0) * v;
-            }
-            Ok(())
-        }
-    }
-
-    #[test]
-    fn rk4_is_fourth_order() {
-        let err = |steps: usize| {
-            let mut y = vec![C64::new(1.0, 0.0), C64::new(0.0, 2.0)];
-            let mut rk = Rk4::default();
-            let dt = 1.0 / steps as f64;
-            for s in 0..steps {
-                rk.step(&mut Rotation, s as f64 * dt, &mut y, dt).unwrap();
-            }
-            let e = C64::new(1f64.cos(), 1f64.sin());
-            (y[0] - e)
-                .norm()
-                .max((y[1] - C64::new(0.0, 2.0) * e).norm())
-        };
-        let (a, b) = (err(20), err(40));
-        let order = (a / b).log2();
-        // The leading error term dt^4 / 120 dominates rounding by far at these steps.
-        assert!((order - 4.0).abs() < 0.1, "order {order}: {a:e} {b:e}");
-    }
 
     #[test]
     fn spectral_evaluation_agrees_with_the_fft_grid() {

@@ -1,6 +1,6 @@
 //! The second approximation flow `Y^[2]` of the paper (eq. `comparison-flows`), its defects
 //! `d_h^[2]` and the superconvergence error `max_m ||X_h^m - I_h Y^[2](t_m)||_{1,h}`
-//! (eq. `error bound h4`), next to the same quantities for `Y^[0]` (issue 6).
+//! (eq. `error bound h4`), next to the same quantities for `Y^[0]`.
 //!
 //! `Y^[2]_t = V_0[Y] + h^2 V_2[Y]` with `V_2 = alpha_2 n + beta_2 tau` (eqs.
 //! `comparison-alpha2`, `comparison-beta2`) is ill-posed as a PDE: `alpha_2` contains
@@ -16,19 +16,23 @@
 //! every `h` with one run. The difference `O(h^4)` is below the `O(h^4)` defect and below
 //! the `O(h^4)` superconvergence error, and its effect on the tangential defect is
 //! `O(h^2 * h^4)` (lem:force: the tangential stiffness load is Lipschitz with constant
-//! `C h^2` in `|.|_{1,h}`), so the claimed orders carry over; [`direct_y2`] integrates the
+//! `C h^2` in `|.|_{1,h}`), so the claimed orders carry over; the tests integrate the
 //! truncated flow itself where it is stable (coarse grid, small `h`) to show the two agree
 //! to `O(h^4)`.
 //!
 //! Discretisation: Fourier collocation in `rho` on `N` points (every derivative spectral),
 //! the velocity de-aliased by the 2/3 rule (modes `|k| <= N/3` kept; plain collocation of
 //! `Y^[0]` is unstable, SPEC §4), classical RK4 in time on a step that divides the finest
-//! BGN step `tau = h_min^2`. `DV_0[Y] Z` is a Richardson-extrapolated centred difference
+//! BGN step `tau = h_min^2` (the toolkit's [`Rk4`], on the stacked state `(Y, Z)`).
+//! `DV_0[Y] Z` is a Richardson-extrapolated centred difference
 //! of `V_0` in the direction `Z` (error `O(eps^4)` plus rounding `~1e-13/eps`, `eps =
 //! 1e-3` relative). The state and the increment over every finest BGN step are stored, the
 //! increment accumulated from the RK stages so that the difference quotient `v = (Y(t +
 //! tau) - Y(t))/tau` of the literal defect carries rounding relative to `tau |V|`, not to
 //! `|Y|`.
+//!
+//! BGN itself runs through the [`Solver`] (the CPU reference engine in f64), which stops
+//! at every step time `t_m` for the measures.
 
 #![allow(
     clippy::needless_range_loop,
@@ -37,11 +41,16 @@
 
 use rustfft::num_complex::Complex64;
 
-use crate::kernels::scheme::{SolveFailure, Workspace};
+use crate::backend::Backend;
+use crate::backend::solver::{Flow, RunConfig, Solver};
+use crate::model::curve::Batch;
+use crate::model::real::Precision;
 use crate::model::shapes::Shape;
-use crate::paper::expansions::{
-    FlowCoefficients, Grid, Polygon, SmoothCurve, SolveError, V2, dual_norm, dual_norm_v, velocity0,
-};
+use crate::model::state::{CurveParams, Ensemble};
+use crate::model::status::Status;
+use crate::paper::expansions::{FlowCoefficients, SmoothCurve, SolveError, velocity0};
+use crate::paper::measures::Residuals;
+use crate::paper::spectral::{self, Grid, Ode, PAPER_T, Rk4, V2};
 
 #[inline]
 fn axpy(y: &mut [V2], a: f64, x: &[V2]) {
@@ -66,12 +75,15 @@ pub enum FlowError {
     Solve { t: f64, source: SolveError },
     #[error("reference flow blew up at t = {t:.6} (max |Y| = {size:.3e})")]
     BlowUp { t: f64, size: f64 },
-    #[error("BGN at J = {nodes}, step {step}")]
+    #[error("BGN at J = {nodes} stopped at step {step} of {steps} with status {status}")]
     Bgn {
         nodes: usize,
-        step: usize,
-        source: SolveFailure,
+        step: u64,
+        steps: u64,
+        status: Status,
     },
+    #[error(transparent)]
+    Solver(#[from] crate::model::error::Error),
     #[error("{0}")]
     Config(String),
 }
@@ -165,6 +177,39 @@ impl Velocities {
     }
 }
 
+fn to_complex(p: V2) -> Complex64 {
+    Complex64::new(p[0], p[1])
+}
+
+fn to_points(c: &[Complex64]) -> Vec<V2> {
+    c.iter().map(|z| [z.re, z.im]).collect()
+}
+
+/// The stacked flow `(Y^[0], Z)`, `Y_t = V_0[Y]`, `Z_t = DV_0[Y] Z + V_2[Y]`, for [`Rk4`]:
+/// points as complex numbers `x + i y`, `Y` in the first `N` entries and `Z` in the next.
+struct ExpansionFlow<'a> {
+    vel: &'a Velocities,
+}
+
+impl Ode for ExpansionFlow<'_> {
+    type Error = FlowError;
+    fn dim(&self) -> usize {
+        2 * self.vel.grid().len()
+    }
+    fn rhs(&mut self, t: f64, y: &[Complex64], dy: &mut [Complex64]) -> Result<(), FlowError> {
+        let n = self.vel.grid().len();
+        let (yy, zz) = (to_points(&y[..n]), to_points(&y[n..]));
+        let wrap = |source| FlowError::Solve { t, source };
+        let (v0, v2) = self.vel.v0_v2(&yy).map_err(wrap)?;
+        let dz = self.vel.dv0(&yy, &zz).map_err(wrap)?;
+        for i in 0..n {
+            dy[i] = to_complex(v0[i]);
+            dy[n + i] = Complex64::new(dz[i][0] + v2[i][0], dz[i][1] + v2[i][1]);
+        }
+        Ok(())
+    }
+}
+
 /// `Y^[0]` and `Z` at every finest BGN step `t_m = m tau_f`, `m = 0..=steps`, with the
 /// increments over each step.
 #[derive(Clone, Debug)]
@@ -187,8 +232,8 @@ impl Y2Reference {
         steps: usize,
     ) -> Result<Self, FlowError> {
         let vel = Velocities::new(config.n);
-        let mut y = vel.dealias(&shape.sample(config.n));
-        let mut z = vec![[0.0; 2]; config.n];
+        let y = vel.dealias(&shape.sample(config.n));
+        let z = vec![[0.0; 2]; config.n];
         // Explicit RK4 is stable for dt |lambda| <= 2.78; the stiffest mode of the
         // de-aliased flow has lambda ~ -(2 pi N/3)^2 / min|Y_rho|^2 (V_0 ~ Y_ss). A safety
         // factor 0.3 covers the shrinking of the curve (|Y_rho| falls as it does).
@@ -205,12 +250,7 @@ impl Y2Reference {
             .max((tau_f * stiff / (0.3 * 2.78)).ceil() as usize);
         let config = SpectralConfig { substeps, ..config };
         let dt = tau_f / substeps as f64;
-        let rhs = |y: &[V2], z: &[V2], t: f64| -> Result<(Vec<V2>, Vec<V2>), FlowError> {
-            let wrap = |source| FlowError::Solve { t, source };
-            let (v0, v2) = vel.v0_v2(y).map_err(wrap)?;
-            let dz = vel.dv0(y, z).map_err(wrap)?;
-            Ok((v0, lin(&[(1.0, &dz), (1.0, &v2)])))
-        };
+        let n = config.n;
         let mut out = Y2Reference {
             config,
             tau_f,
@@ -220,46 +260,29 @@ impl Y2Reference {
             z: vec![z.clone()],
             dz: Vec::with_capacity(steps),
         };
+        let mut state: Vec<Complex64> = y.iter().chain(&z).map(|&p| to_complex(p)).collect();
+        let mut flow = ExpansionFlow { vel: &vel };
+        let mut rk = Rk4::default();
         for m in 0..steps {
-            let mut iy = vec![[0.0; 2]; config.n];
-            let mut iz = vec![[0.0; 2]; config.n];
+            let mut increment = vec![Complex64::default(); 2 * n];
             for s in 0..config.substeps {
                 let t = (m * config.substeps + s) as f64 * dt;
-                let (k1y, k1z) = rhs(&y, &z, t)?;
-                let (k2y, k2z) = rhs(
-                    &lin(&[(1.0, &y), (0.5 * dt, &k1y)]),
-                    &lin(&[(1.0, &z), (0.5 * dt, &k1z)]),
-                    t,
-                )?;
-                let (k3y, k3z) = rhs(
-                    &lin(&[(1.0, &y), (0.5 * dt, &k2y)]),
-                    &lin(&[(1.0, &z), (0.5 * dt, &k2z)]),
-                    t,
-                )?;
-                let (k4y, k4z) = rhs(
-                    &lin(&[(1.0, &y), (dt, &k3y)]),
-                    &lin(&[(1.0, &z), (dt, &k3z)]),
-                    t,
-                )?;
-                let w = dt / 6.0;
-                let sy = lin(&[(w, &k1y), (2.0 * w, &k2y), (2.0 * w, &k3y), (w, &k4y)]);
-                let sz = lin(&[(w, &k1z), (2.0 * w, &k2z), (2.0 * w, &k3z), (w, &k4z)]);
-                axpy(&mut y, 1.0, &sy);
-                axpy(&mut z, 1.0, &sz);
-                axpy(&mut iy, 1.0, &sy);
-                axpy(&mut iz, 1.0, &sz);
+                rk.step(&mut flow, t, &mut state, dt)?;
+                for (acc, inc) in increment.iter_mut().zip(&rk.last_increment) {
+                    *acc += inc;
+                }
             }
-            let size = y.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max);
+            let size = state[..n].iter().map(|c| c.norm()).fold(0.0, f64::max);
             if !size.is_finite() || size > 1e3 {
                 return Err(FlowError::BlowUp {
                     t: (m + 1) as f64 * tau_f,
                     size,
                 });
             }
-            out.y0.push(y.clone());
-            out.dy0.push(iy);
-            out.z.push(z.clone());
-            out.dz.push(iz);
+            out.y0.push(to_points(&state[..n]));
+            out.dy0.push(to_points(&increment[..n]));
+            out.z.push(to_points(&state[n..]));
+            out.dz.push(to_points(&increment[n..]));
         }
         Ok(out)
     }
@@ -282,32 +305,21 @@ impl Y2Reference {
 }
 
 /// The literal defect (eq. `assembled-defect-definition`, SPEC §5) of a smooth curve `y`
-/// with difference-quotient velocity `v` at `J` nodes, step `tau`: nodal residuals
-/// `r_j = l_j N~_j (N~_j . v_j) + [K (Y_h + tau v_h)]_j`, returned as
-/// `((sum |r_j|^2 / h)^{1/2}, (sum (T_j . r_j)^2 / h)^{1/2})`. The tangential part is formed
-/// from the stiffness terms only (the mass part is parallel to `N~_j`), the load `(tau_j -
-/// tau_{j+1}) . T_j` in the cancellation-free factored form.
+/// (samples on `grid`) with difference-quotient velocity `v` at `J` nodes, step `tau`: the
+/// nodal residuals of [`Residuals`] in the literal norm `||.||_{0,h}`, the edges and second
+/// differences of `I_h Y` taken spectrally (full relative accuracy).
 pub fn literal_defect(grid: &Grid, y: &[V2], v: &[V2], tau: f64, nodes: usize) -> (f64, f64) {
-    let c = SmoothCurve::from_samples(grid.clone(), y);
-    let p = Polygon::new(&c, nodes);
-    let vj = grid.at_nodes(v, nodes);
-    let kv = p.stiffness(&grid.backward_diff(v, nodes));
-    let mut r = vec![[0.0; 2]; nodes];
-    let mut rt = vec![0.0; nodes];
-    for j in 0..nodes {
-        let jn = (j + 1) % nodes;
-        let nt = p.ntilde[j];
-        let m = p.lumped[j] * (nt[0] * vj[j][0] + nt[1] * vj[j][1]);
-        for c in 0..2 {
-            r[j][c] = m * nt[c] + p.tau[j][c] - p.tau[jn][c] + tau * kv[j][c];
-        }
-        rt[j] = p.tangential_load(j) + tau * (kv[j][0] * p.t[j][0] + kv[j][1] * p.t[j][1]);
-    }
-    (dual_norm_v(&r), dual_norm(&rt))
+    Residuals::from_differences(
+        &grid.backward_diff(y, nodes),
+        &grid.second_diff(y, nodes),
+        &grid.at_nodes(v, nodes),
+        tau,
+    )
+    .literal()
 }
 
-/// One row of the `Y^[2]` table (and the `Y^[0]` quantities next to it).
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+/// One flow's errors at one level of the `Y^[2]` table.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct FlowErrors {
     /// Literal defect at `t = T - tau`.
     pub defect: f64,
@@ -361,25 +373,15 @@ pub fn level(reference: &Y2Reference, nodes: usize) -> Result<Y2Level, FlowError
     let steps = reference.steps / q;
     let grid = Grid::new(n);
     let nodes_of = |m: usize, w: f64| grid.at_nodes(&reference.position(m * q, w), nodes);
-    let mut x = nodes_of(0, 0.0);
-    let mut ws = Workspace::<f64>::new(nodes);
-    let mut out = [FlowErrors {
-        defect: 0.0,
-        tangential_defect: 0.0,
-        superconvergence_error: 0.0,
-        superconvergence_error_0h: 0.0,
-        defect_max: 0.0,
-        tangential_defect_max: 0.0,
-        defect_exact_velocity: 0.0,
-        tangential_defect_exact_velocity: 0.0,
-    }; 2];
+    let mut out = [FlowErrors::default(); 2];
     let vel = Velocities::new(n);
     let weights = [tau, 0.0]; // Y^[2], Y^[0]
-    for m in 0..=steps {
+    // The errors at step m (BGN's polygon x) and the literal defects of step m -> m + 1.
+    let mut measure = |m: usize, x: &[V2]| -> Result<(), FlowError> {
         for (k, &w) in weights.iter().enumerate() {
             let e: Vec<V2> = nodes_of(m, w)
                 .iter()
-                .zip(&x)
+                .zip(x)
                 .map(|(a, b)| [b[0] - a[0], b[1] - a[1]])
                 .collect();
             let e0 = (h * e.iter().map(|p| p[0] * p[0] + p[1] * p[1]).sum::<f64>()).sqrt();
@@ -417,13 +419,52 @@ pub fn level(reference: &Y2Reference, nodes: usize) -> Result<Y2Level, FlowError
                 }
             }
         }
-        if m < steps {
-            ws.step(&mut x, tau).map_err(|source| FlowError::Bgn {
-                nodes,
-                step: m,
-                source,
-            })?;
+        Ok(())
+    };
+
+    // BGN from I_h Y_0 through the Solver, observed at every step time t_m = m tau.
+    let x0 = nodes_of(0, 0.0);
+    measure(0, &x0)?;
+    let mut batch = Batch::new();
+    batch.push(&x0)?;
+    let params = CurveParams::new(tau, steps as f64 * tau)
+        .map_err(|e| FlowError::Config(format!("J = {nodes}: {e}")))?;
+    let mut ens = Ensemble::new(batch, vec![params])?;
+    let mut solver = Solver::new(Backend::Reference, Precision::F64)?;
+    let run = RunConfig {
+        output_times: (1..=steps).map(|m| m as f64 * tau).collect(),
+        positions_at_outputs: true,
+        ..RunConfig::default()
+    };
+    let bgn_failure = |step: u64, status: Status| FlowError::Bgn {
+        nodes,
+        step,
+        steps: steps as u64,
+        status,
+    };
+    let mut failure = None;
+    solver.run_observed(&mut ens, &run, &mut |cp| {
+        let m = (cp.t / tau).round() as u64;
+        let state = &cp.ensemble.states[0];
+        let result = if state.step != m {
+            Err(bgn_failure(state.step, state.status))
+        } else {
+            measure(m as usize, cp.ensemble.batch.curve(0))
+        };
+        match result {
+            Ok(()) => Flow::Continue,
+            Err(e) => {
+                failure = Some(e);
+                Flow::Stop
+            }
         }
+    })?;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let state = &ens.states[0];
+    if state.status != Status::Done || state.step != steps as u64 {
+        return Err(bgn_failure(state.step, state.status));
     }
     Ok(Y2Level {
         h,
@@ -457,235 +498,182 @@ pub fn table(
     sorted.iter().map(|&j| level(&reference, j)).collect()
 }
 
-/// The truncated flow `Y_t = V_0[Y] + h^2 V_2[Y]` integrated directly (RK4, step `dt`,
-/// `steps` steps) on a coarse grid of `n` points, where it is stable, and `Y^[0] + h^2 Z`
-/// on the same grid and steps: returns the largest nodal difference of the two at the
-/// final time on the grid.
-pub fn direct_y2(shape: &Shape, n: usize, h: f64, dt: f64, steps: usize) -> Result<f64, FlowError> {
-    let vel = Velocities::new(n);
-    let y_init = vel.dealias(&shape.sample(n));
-    let h2 = h * h;
-    let mut y = y_init.clone();
-    for s in 0..steps {
-        let t = s as f64 * dt;
-        let f = |y: &[V2]| -> Result<Vec<V2>, FlowError> {
-            let (v0, v2) = vel
-                .v0_v2(y)
-                .map_err(|source| FlowError::Solve { t, source })?;
-            Ok(lin(&[(1.0, &v0), (h2, &v2)]))
-        };
-        let k1 = f(&y)?;
-        let k2 = f(&lin(&[(1.0, &y), (0.5 * dt, &k1)]))?;
-        let k3 = f(&lin(&[(1.0, &y), (0.5 * dt, &k2)]))?;
-        let k4 = f(&lin(&[(1.0, &y), (dt, &k3)]))?;
-        y = lin(&[
-            (1.0, &y),
-            (dt / 6.0, &k1),
-            (dt / 3.0, &k2),
-            (dt / 3.0, &k3),
-            (dt / 6.0, &k4),
-        ]);
-        let size = y.iter().map(|p| p[0].hypot(p[1])).fold(0.0, f64::max);
-        if !size.is_finite() || size > 1e3 {
-            return Err(FlowError::BlowUp {
-                t: (s + 1) as f64 * dt,
-                size,
-            });
-        }
-    }
-    let r = Y2Reference::run(shape, SpectralConfig { n, substeps: 1 }, dt, steps)?;
-    let expansion = r.position(steps, h2);
-    Ok(y.iter()
-        .zip(&expansion)
-        .map(|(a, b)| (a[0] - b[0]).hypot(a[1] - b[1]))
-        .fold(0.0, f64::max))
+/// One measured column of the `Y^[2]` table: its CSV/JSON name, the name of its rate
+/// column, and which value of a level it is.
+#[derive(Clone, Copy, Debug)]
+pub struct Y2Column {
+    pub name: &'static str,
+    pub rate: &'static str,
+    pub value: fn(&Y2Level) -> f64,
 }
 
-/// One row of the `bgn paper --flow y2` table, in its CSV column order: first the issue's
-/// `h, J, defect, defect_rate, tangential_defect, tangential_defect_rate,
-/// superconvergence_error, superconvergence_rate` of `Y^[2]`, then the rest of `Y^[2]` and
-/// the same quantities of `Y^[0]`. Rates are `log2(e_{2h}/e_h)`, `NaN` on the first row.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+/// The columns of the `Y^[2]` table in CSV order: first `defect, tangential_defect,
+/// superconvergence_error` of `Y^[2]`, then the rest of `Y^[2]` and the same quantities
+/// of `Y^[0]`; each is followed by its rate `log2(e_{2h}/e_h)` in the CSV.
+pub const Y2_COLUMNS: [Y2Column; 16] = [
+    col("defect", "defect_rate", |l| l.y2.defect),
+    col("tangential_defect", "tangential_defect_rate", |l| {
+        l.y2.tangential_defect
+    }),
+    col("superconvergence_error", "superconvergence_rate", |l| {
+        l.y2.superconvergence_error
+    }),
+    col(
+        "superconvergence_error_0h",
+        "superconvergence_0h_rate",
+        |l| l.y2.superconvergence_error_0h,
+    ),
+    col("defect_max", "defect_max_rate", |l| l.y2.defect_max),
+    col("tangential_defect_max", "tangential_defect_max_rate", |l| {
+        l.y2.tangential_defect_max
+    }),
+    col("y0_defect", "y0_defect_rate", |l| l.y0.defect),
+    col("y0_tangential_defect", "y0_tangential_defect_rate", |l| {
+        l.y0.tangential_defect
+    }),
+    col(
+        "y0_superconvergence_error",
+        "y0_superconvergence_rate",
+        |l| l.y0.superconvergence_error,
+    ),
+    col(
+        "y0_superconvergence_error_0h",
+        "y0_superconvergence_0h_rate",
+        |l| l.y0.superconvergence_error_0h,
+    ),
+    col("y0_defect_max", "y0_defect_max_rate", |l| l.y0.defect_max),
+    col(
+        "y0_tangential_defect_max",
+        "y0_tangential_defect_max_rate",
+        |l| l.y0.tangential_defect_max,
+    ),
+    col("defect_exact_velocity", "defect_exact_velocity_rate", |l| {
+        l.y2.defect_exact_velocity
+    }),
+    col(
+        "tangential_defect_exact_velocity",
+        "tangential_defect_exact_velocity_rate",
+        |l| l.y2.tangential_defect_exact_velocity,
+    ),
+    col(
+        "y0_defect_exact_velocity",
+        "y0_defect_exact_velocity_rate",
+        |l| l.y0.defect_exact_velocity,
+    ),
+    col(
+        "y0_tangential_defect_exact_velocity",
+        "y0_tangential_defect_exact_velocity_rate",
+        |l| l.y0.tangential_defect_exact_velocity,
+    ),
+];
+
+const fn col(name: &'static str, rate: &'static str, value: fn(&Y2Level) -> f64) -> Y2Column {
+    Y2Column { name, rate, value }
+}
+
+/// Index of the column `name` in [`Y2_COLUMNS`].
+///
+/// # Panics
+/// If there is no such column (a programming error).
+pub fn y2_column(name: &str) -> usize {
+    Y2_COLUMNS
+        .iter()
+        .position(|c| c.name == name)
+        .unwrap_or_else(|| panic!("no Y^[2] column `{name}`"))
+}
+
+/// The terminal table's columns: name, separator before the value, gap before the rate.
+const PRINTED: [(&str, &str, &str); 7] = [
+    ("defect", "| ", "  "),
+    ("tangential_defect", "  ", "   "),
+    ("superconvergence_error", "  ", "   "),
+    ("superconvergence_error_0h", "  ", "  "),
+    ("y0_defect", " | ", "  "),
+    ("y0_tangential_defect", "  ", "   "),
+    ("y0_superconvergence_error", "  ", "   "),
+];
+
+/// One row of the `bgn paper --flow y2` table: the values of [`Y2_COLUMNS`] and their
+/// rates (`None` on the first row).
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Y2Row {
     pub h: f64,
-    #[serde(rename = "J")]
     pub nodes: usize,
-    pub defect: f64,
-    pub defect_rate: f64,
-    pub tangential_defect: f64,
-    pub tangential_defect_rate: f64,
-    pub superconvergence_error: f64,
-    pub superconvergence_rate: f64,
-    pub superconvergence_error_0h: f64,
-    pub superconvergence_0h_rate: f64,
-    pub defect_max: f64,
-    pub defect_max_rate: f64,
-    pub tangential_defect_max: f64,
-    pub tangential_defect_max_rate: f64,
-    pub y0_defect: f64,
-    pub y0_defect_rate: f64,
-    pub y0_tangential_defect: f64,
-    pub y0_tangential_defect_rate: f64,
-    pub y0_superconvergence_error: f64,
-    pub y0_superconvergence_rate: f64,
-    pub y0_superconvergence_error_0h: f64,
-    pub y0_superconvergence_0h_rate: f64,
-    pub y0_defect_max: f64,
-    pub y0_defect_max_rate: f64,
-    pub y0_tangential_defect_max: f64,
-    pub y0_tangential_defect_max_rate: f64,
-    pub defect_exact_velocity: f64,
-    pub defect_exact_velocity_rate: f64,
-    pub tangential_defect_exact_velocity: f64,
-    pub tangential_defect_exact_velocity_rate: f64,
-    pub y0_defect_exact_velocity: f64,
-    pub y0_defect_exact_velocity_rate: f64,
-    pub y0_tangential_defect_exact_velocity: f64,
-    pub y0_tangential_defect_exact_velocity_rate: f64,
+    pub values: [f64; Y2_COLUMNS.len()],
+    pub rates: [Option<f64>; Y2_COLUMNS.len()],
 }
 
-/// The CSV header of [`Y2Row`].
-pub const Y2_CSV_HEADER: &str = "h,J,defect,defect_rate,tangential_defect,\
-tangential_defect_rate,superconvergence_error,superconvergence_rate,\
-superconvergence_error_0h,superconvergence_0h_rate,defect_max,defect_max_rate,\
-tangential_defect_max,tangential_defect_max_rate,y0_defect,y0_defect_rate,\
-y0_tangential_defect,y0_tangential_defect_rate,y0_superconvergence_error,\
-y0_superconvergence_rate,y0_superconvergence_error_0h,y0_superconvergence_0h_rate,\
-y0_defect_max,y0_defect_max_rate,y0_tangential_defect_max,y0_tangential_defect_max_rate,\
-defect_exact_velocity,defect_exact_velocity_rate,tangential_defect_exact_velocity,\
-tangential_defect_exact_velocity_rate,y0_defect_exact_velocity,\
-y0_defect_exact_velocity_rate,y0_tangential_defect_exact_velocity,\
-y0_tangential_defect_exact_velocity_rate";
-
 impl Y2Row {
-    /// The row's values in [`Y2_CSV_HEADER`] order (`J` as a number).
-    pub fn values(&self) -> [f64; 34] {
-        [
-            self.h,
-            self.nodes as f64,
-            self.defect,
-            self.defect_rate,
-            self.tangential_defect,
-            self.tangential_defect_rate,
-            self.superconvergence_error,
-            self.superconvergence_rate,
-            self.superconvergence_error_0h,
-            self.superconvergence_0h_rate,
-            self.defect_max,
-            self.defect_max_rate,
-            self.tangential_defect_max,
-            self.tangential_defect_max_rate,
-            self.y0_defect,
-            self.y0_defect_rate,
-            self.y0_tangential_defect,
-            self.y0_tangential_defect_rate,
-            self.y0_superconvergence_error,
-            self.y0_superconvergence_rate,
-            self.y0_superconvergence_error_0h,
-            self.y0_superconvergence_0h_rate,
-            self.y0_defect_max,
-            self.y0_defect_max_rate,
-            self.y0_tangential_defect_max,
-            self.y0_tangential_defect_max_rate,
-            self.defect_exact_velocity,
-            self.defect_exact_velocity_rate,
-            self.tangential_defect_exact_velocity,
-            self.tangential_defect_exact_velocity_rate,
-            self.y0_defect_exact_velocity,
-            self.y0_defect_exact_velocity_rate,
-            self.y0_tangential_defect_exact_velocity,
-            self.y0_tangential_defect_exact_velocity_rate,
-        ]
+    /// The value of column `name`.
+    pub fn value(&self, name: &str) -> f64 {
+        self.values[y2_column(name)]
+    }
+
+    /// The rate of column `name` (`None` on the first row).
+    pub fn rate(&self, name: &str) -> Option<f64> {
+        self.rates[y2_column(name)]
     }
 
     /// One CSV line (no newline); rates of the first row are empty.
     pub fn csv(&self) -> String {
-        let v = self.values();
-        let mut out = format!("{},{}", v[0], self.nodes);
-        for x in &v[2..] {
-            if x.is_nan() {
-                out.push(',');
-            } else {
-                out.push_str(&format!(",{x:.6e}"));
+        let mut out = format!("{},{}", self.h, self.nodes);
+        for (v, r) in self.values.iter().zip(&self.rates) {
+            out.push_str(&format!(",{v:.6e}"));
+            match r {
+                Some(r) => out.push_str(&format!(",{r:.6e}")),
+                None => out.push(','),
             }
         }
         out
     }
+
+    /// The row as a JSON object (`h`, `J`, every column and its rate, `null` on the first
+    /// row).
+    pub fn json(&self) -> serde_json::Value {
+        let mut o = serde_json::Map::new();
+        o.insert("h".into(), self.h.into());
+        o.insert("J".into(), self.nodes.into());
+        for (c, column) in Y2_COLUMNS.iter().enumerate() {
+            o.insert(column.name.into(), self.values[c].into());
+            o.insert(
+                column.rate.into(),
+                self.rates[c].map_or(serde_json::Value::Null, Into::into),
+            );
+        }
+        o.into()
+    }
 }
 
-/// The table rows with their rates.
-pub fn rows(levels: &[Y2Level]) -> Vec<Y2Row> {
-    let rate = |prev: Option<f64>, cur: f64| prev.map_or(f64::NAN, |p| (p / cur).log2());
-    let mut out = Vec::with_capacity(levels.len());
-    for (i, l) in levels.iter().enumerate() {
-        let p = i.checked_sub(1).map(|k| levels[k]);
-        let r = |f: fn(&Y2Level) -> f64| (f(l), rate(p.as_ref().map(f), f(l)));
-        let (defect, defect_rate) = r(|x| x.y2.defect);
-        let (tangential_defect, tangential_defect_rate) = r(|x| x.y2.tangential_defect);
-        let (superconvergence_error, superconvergence_rate) = r(|x| x.y2.superconvergence_error);
-        let (superconvergence_error_0h, superconvergence_0h_rate) =
-            r(|x| x.y2.superconvergence_error_0h);
-        let (defect_max, defect_max_rate) = r(|x| x.y2.defect_max);
-        let (tangential_defect_max, tangential_defect_max_rate) = r(|x| x.y2.tangential_defect_max);
-        let (y0_defect, y0_defect_rate) = r(|x| x.y0.defect);
-        let (y0_tangential_defect, y0_tangential_defect_rate) = r(|x| x.y0.tangential_defect);
-        let (y0_superconvergence_error, y0_superconvergence_rate) =
-            r(|x| x.y0.superconvergence_error);
-        let (y0_superconvergence_error_0h, y0_superconvergence_0h_rate) =
-            r(|x| x.y0.superconvergence_error_0h);
-        let (y0_defect_max, y0_defect_max_rate) = r(|x| x.y0.defect_max);
-        let (y0_tangential_defect_max, y0_tangential_defect_max_rate) =
-            r(|x| x.y0.tangential_defect_max);
-        let (defect_exact_velocity, defect_exact_velocity_rate) = r(|x| x.y2.defect_exact_velocity);
-        let (tangential_defect_exact_velocity, tangential_defect_exact_velocity_rate) =
-            r(|x| x.y2.tangential_defect_exact_velocity);
-        let (y0_defect_exact_velocity, y0_defect_exact_velocity_rate) =
-            r(|x| x.y0.defect_exact_velocity);
-        let (y0_tangential_defect_exact_velocity, y0_tangential_defect_exact_velocity_rate) =
-            r(|x| x.y0.tangential_defect_exact_velocity);
-        out.push(Y2Row {
-            h: l.h,
-            nodes: l.nodes,
-            defect,
-            defect_rate,
-            tangential_defect,
-            tangential_defect_rate,
-            superconvergence_error,
-            superconvergence_rate,
-            superconvergence_error_0h,
-            superconvergence_0h_rate,
-            defect_max,
-            defect_max_rate,
-            tangential_defect_max,
-            tangential_defect_max_rate,
-            y0_defect,
-            y0_defect_rate,
-            y0_tangential_defect,
-            y0_tangential_defect_rate,
-            y0_superconvergence_error,
-            y0_superconvergence_rate,
-            y0_superconvergence_error_0h,
-            y0_superconvergence_0h_rate,
-            y0_defect_max,
-            y0_defect_max_rate,
-            y0_tangential_defect_max,
-            y0_tangential_defect_max_rate,
-            defect_exact_velocity,
-            defect_exact_velocity_rate,
-            tangential_defect_exact_velocity,
-            tangential_defect_exact_velocity_rate,
-            y0_defect_exact_velocity,
-            y0_defect_exact_velocity_rate,
-            y0_tangential_defect_exact_velocity,
-            y0_tangential_defect_exact_velocity_rate,
-        });
+/// The CSV header: `h,J`, then every column of [`Y2_COLUMNS`] followed by its rate.
+pub fn y2_csv_header() -> String {
+    let mut out = String::from("h,J");
+    for c in &Y2_COLUMNS {
+        out.push_str(&format!(",{},{}", c.name, c.rate));
     }
     out
 }
 
+/// The table rows with their rates.
+pub fn rows(levels: &[Y2Level]) -> Vec<Y2Row> {
+    let rates: Vec<Vec<Option<f64>>> = Y2_COLUMNS
+        .iter()
+        .map(|c| spectral::rates(&levels.iter().map(c.value).collect::<Vec<_>>()))
+        .collect();
+    levels
+        .iter()
+        .enumerate()
+        .map(|(i, l)| Y2Row {
+            h: l.h,
+            nodes: l.nodes,
+            values: Y2_COLUMNS.map(|c| (c.value)(l)),
+            rates: std::array::from_fn(|c| rates[c][i]),
+        })
+        .collect()
+}
+
 /// The whole CSV text (header and rows).
 pub fn csv(rows: &[Y2Row]) -> String {
-    let mut out = String::from(Y2_CSV_HEADER);
+    let mut out = y2_csv_header();
     out.push('\n');
     for r in rows {
         out.push_str(&r.csv());
@@ -697,13 +685,7 @@ pub fn csv(rows: &[Y2Row]) -> String {
 /// A terminal table: `Y^[2]` (literal defects at `t = T - tau`, superconvergence error)
 /// beside `Y^[0]`, each with its rate.
 pub fn text_table(title: &str, rows: &[Y2Row]) -> String {
-    let rate = |x: f64| {
-        if x.is_nan() {
-            "    ".to_string()
-        } else {
-            format!("{x:4.2}")
-        }
-    };
+    let rate = |x: Option<f64>| x.map_or_else(|| "    ".to_string(), |x| format!("{x:4.2}"));
     let mut out = format!("{title}\n");
     out.push_str(
         "                 |             Y^[2]  (literal defects, t = T - tau)              |              Y^[0]\n",
@@ -713,24 +695,19 @@ pub fn text_table(title: &str, rows: &[Y2Row]) -> String {
     );
     for r in rows {
         out.push_str(&format!(
-            "  2^-{:<2} {:5}    | {:.3e}  {}  {:.3e}   {}  {:.3e}   {}  {:.3e}  {} | {:.3e}  {}  {:.3e}   {}  {:.3e}   {}\n",
+            "  2^-{:<2} {:5}    ",
             -(r.h.log2().round() as i64),
-            r.nodes,
-            r.defect,
-            rate(r.defect_rate),
-            r.tangential_defect,
-            rate(r.tangential_defect_rate),
-            r.superconvergence_error,
-            rate(r.superconvergence_rate),
-            r.superconvergence_error_0h,
-            rate(r.superconvergence_0h_rate),
-            r.y0_defect,
-            rate(r.y0_defect_rate),
-            r.y0_tangential_defect,
-            rate(r.y0_tangential_defect_rate),
-            r.y0_superconvergence_error,
-            rate(r.y0_superconvergence_rate),
+            r.nodes
         ));
+        for (name, before, gap) in PRINTED {
+            let c = y2_column(name);
+            out.push_str(&format!(
+                "{before}{:.3e}{gap}{}",
+                r.values[c],
+                rate(r.rates[c])
+            ));
+        }
+        out.push('\n');
     }
     out
 }
@@ -758,7 +735,7 @@ impl Y2Config {
             case: case.to_string(),
             shape,
             levels: (4, 8),
-            t_end: 13.0 / 128.0,
+            t_end: PAPER_T,
             n: 256,
             substeps: 1,
         }
@@ -837,7 +814,7 @@ impl Y2Result {
             "flow": "y2",
             "config": self.config,
             "wall_s": self.wall_s,
-            "rows": self.rows,
+            "rows": self.rows.iter().map(Y2Row::json).collect::<Vec<_>>(),
         })
     }
 
@@ -845,20 +822,19 @@ impl Y2Result {
     /// against `h`, with reference slopes 2, 4, 6.
     pub fn plot_svg(&self, path: &std::path::Path) -> Result<(), FlowError> {
         use crate::paper::plot::{ConvergenceSeries, convergence_svg};
-        type Pick = fn(&Y2Row) -> f64;
-        let picks: [(&str, Pick); 6] = [
-            ("Y2 defect", |r| r.defect),
-            ("Y2 tangential defect", |r| r.tangential_defect),
-            ("Y2 ||X - I_h Y||_1h", |r| r.superconvergence_error),
-            ("Y0 defect", |r| r.y0_defect),
-            ("Y0 tangential defect", |r| r.y0_tangential_defect),
-            ("Y0 ||X - I_h Y||_1h", |r| r.y0_superconvergence_error),
+        let picks = [
+            ("Y2 defect", "defect"),
+            ("Y2 tangential defect", "tangential_defect"),
+            ("Y2 ||X - I_h Y||_1h", "superconvergence_error"),
+            ("Y0 defect", "y0_defect"),
+            ("Y0 tangential defect", "y0_tangential_defect"),
+            ("Y0 ||X - I_h Y||_1h", "y0_superconvergence_error"),
         ];
         let series: Vec<ConvergenceSeries> = picks
             .iter()
-            .map(|(label, f)| ConvergenceSeries {
+            .map(|(label, name)| ConvergenceSeries {
                 label: label.to_string(),
-                points: self.rows.iter().map(|r| (r.h, f(r))).collect(),
+                points: self.rows.iter().map(|r| (r.h, r.value(name))).collect(),
             })
             .collect();
         let title = format!("BGN vs Y^[2] and Y^[0]: {} (tau = h^2)", self.config.case);

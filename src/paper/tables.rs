@@ -31,12 +31,10 @@ use crate::paper::measures::{self, ErrorNorms, Residuals};
 use crate::paper::reference_flow::{
     CheckedReference, ReferenceConfig, ReferenceError, ReferenceEstimate, Spectral,
 };
-
-/// The paper's end time `T = 13/128`.
-pub const PAPER_T: f64 = 13.0 / 128.0;
+use crate::paper::spectral::{self, PAPER_T};
 
 /// A result is refused when the estimated reference error of any quantity exceeds this
-/// fraction of the quantity (the issue: the reference must be converged far below what it
+/// fraction of the quantity (the reference must be converged far below what it
 /// measures).
 pub const REFERENCE_TOLERANCE: f64 = 1e-9;
 
@@ -713,7 +711,7 @@ impl PaperResult {
     /// [`rounding_floor`]: the rate of rounding noise means nothing).
     pub fn rates(&self, c: usize) -> Vec<Option<f64>> {
         let v: Vec<f64> = self.rows.iter().map(|r| r.values[c]).collect();
-        let mut rates = measures::rates(&v);
+        let mut rates = spectral::rates(&v);
         for (i, row) in self.rows.iter().enumerate() {
             let noise = |r: &Row| r.values[c].abs() <= rounding_floor(r, c);
             if noise(row) || (i > 0 && noise(&self.rows[i - 1])) {
