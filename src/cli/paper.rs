@@ -35,7 +35,7 @@ pub struct PaperArgs {
     format: String,
     /// Approximation flow to compare with: `y0` (the paper's tables) or `y2` (`Y^[2] =
     /// Y^[0] + h^2 Z`: O(h^4) defect, O(h^6) tangential defect, O(h^4) superconvergence,
-    /// beside Y^[0]; writes `<case>_y2.*` with --out).
+    /// beside `Y^[0]`; writes `<case>_y2.*` with --out).
     #[arg(long, default_value = "y0", value_parser = ["y0", "y2"])]
     flow: String,
     /// Also write `<case>.svg` (log-log plot), `<case>.csv` and `<case>.json` into DIR.

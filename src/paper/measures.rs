@@ -19,6 +19,17 @@ use rustfft::num_complex::Complex64 as C64;
 
 use crate::paper::reference_flow::Spectral;
 
+/// `(P_n(x), P_n'(x))` by the three-term recurrence (`n >= 1`, `|x| < 1`).
+fn legendre(n: usize, x: f64) -> (f64, f64) {
+    let (mut p0, mut p1) = (1.0, x);
+    for k in 2..=n {
+        let p2 = ((2 * k - 1) as f64 * x * p1 - (k - 1) as f64 * p0) / k as f64;
+        p0 = p1;
+        p1 = p2;
+    }
+    (p1, n as f64 * (x * p1 - p0) / (x * x - 1.0))
+}
+
 /// Gauss–Legendre nodes on `[0, 1]` and weights (summing to 1), by Newton's method on
 /// the Legendre polynomial (converged to rounding).
 pub fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
@@ -28,15 +39,8 @@ pub fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
     for i in 0..n {
         // Chebyshev-like initial guess of the i-th root of P_n on [-1, 1].
         let mut x = (std::f64::consts::PI * (i as f64 + 0.75) / (n as f64 + 0.5)).cos();
-        let mut dp;
         for _ in 0..100 {
-            let (mut p0, mut p1) = (1.0, x);
-            for k in 2..=n {
-                let p2 = ((2 * k - 1) as f64 * x * p1 - (k - 1) as f64 * p0) / k as f64;
-                p0 = p1;
-                p1 = p2;
-            }
-            dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
+            let (p1, dp) = legendre(n, x);
             let dx = p1 / dp;
             x -= dx;
             if dx.abs() < 1e-16 {
@@ -44,13 +48,7 @@ pub fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
             }
         }
         // The weight from P_n' at the converged root.
-        let (mut p0, mut p1) = (1.0, x);
-        for k in 2..=n {
-            let p2 = ((2 * k - 1) as f64 * x * p1 - (k - 1) as f64 * p0) / k as f64;
-            p0 = p1;
-            p1 = p2;
-        }
-        dp = n as f64 * (x * p1 - p0) / (x * x - 1.0);
+        let (_, dp) = legendre(n, x);
         nodes.push(0.5 * (1.0 - x));
         weights.push(1.0 / ((1.0 - x * x) * dp * dp));
     }

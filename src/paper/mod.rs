@@ -16,3 +16,17 @@ pub mod reference_flow;
 pub mod reference_flow_y2;
 pub mod spectral;
 pub mod tables;
+
+use crate::backend::solver::Flow;
+
+/// A [`crate::backend::Solver`] observer's answer after a measurement that may fail:
+/// continue, or keep the first error in `failure` and stop the run.
+pub(crate) fn continue_or_stop<E>(result: Result<(), E>, failure: &mut Option<E>) -> Flow {
+    match result {
+        Ok(()) => Flow::Continue,
+        Err(e) => {
+            *failure = Some(e);
+            Flow::Stop
+        }
+    }
+}

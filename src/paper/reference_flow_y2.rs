@@ -42,7 +42,7 @@
 use rustfft::num_complex::Complex64;
 
 use crate::backend::Backend;
-use crate::backend::solver::{Flow, RunConfig, Solver};
+use crate::backend::solver::{RunConfig, Solver};
 use crate::model::curve::Batch;
 use crate::model::real::Precision;
 use crate::model::shapes::Shape;
@@ -451,13 +451,7 @@ pub fn level(reference: &Y2Reference, nodes: usize) -> Result<Y2Level, FlowError
         } else {
             measure(m as usize, cp.ensemble.batch.curve(0))
         };
-        match result {
-            Ok(()) => Flow::Continue,
-            Err(e) => {
-                failure = Some(e);
-                Flow::Stop
-            }
-        }
+        crate::paper::continue_or_stop(result, &mut failure)
     })?;
     if let Some(e) = failure {
         return Err(e);

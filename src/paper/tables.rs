@@ -21,7 +21,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use crate::backend::Backend;
-use crate::backend::solver::{Flow, RunConfig, Solver};
+use crate::backend::solver::{RunConfig, Solver};
 use crate::model::curve::Batch;
 use crate::model::real::Precision;
 use crate::model::shapes::Shape;
@@ -494,13 +494,7 @@ fn run_once(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
             measures_s += t1.elapsed().as_secs_f64();
             Ok(())
         };
-        match step() {
-            Ok(()) => Flow::Continue,
-            Err(e) => {
-                failure = Some(e);
-                Flow::Stop
-            }
-        }
+        crate::paper::continue_or_stop(step(), &mut failure)
     })?;
     if let Some(e) = failure {
         return Err(e);
@@ -708,7 +702,7 @@ fn measure_step(
 
 impl PaperResult {
     /// Rates of column `c` down the rows (`None` where a value is zero to rounding, see
-    /// [`rounding_floor`]: the rate of rounding noise means nothing).
+    /// `rounding_floor`: the rate of rounding noise means nothing).
     pub fn rates(&self, c: usize) -> Vec<Option<f64>> {
         let v: Vec<f64> = self.rows.iter().map(|r| r.values[c]).collect();
         let mut rates = spectral::rates(&v);
