@@ -85,6 +85,16 @@ fn check_lemma(lemma: &str, claimed: f64, at: impl Fn(&SmoothCurve, usize) -> Re
     }
 }
 
+/// [`check_lemma`] of a lemma about a smooth vector field `u`, with the [`test_field`].
+fn check_field_lemma(
+    lemma: &str,
+    claimed: f64,
+    at: impl Fn(&SmoothCurve, &[V2], usize) -> Remainders,
+) {
+    let u = test_field();
+    check_lemma(lemma, claimed, |c, j| at(c, &u, j));
+}
+
 /// Asserts the finest-pair rates: `claimed` with the full expansion, `claimed - 2` without
 /// its highest term. Prints the table (`cargo test -- --nocapture`).
 fn check(lemma: &str, curve: &str, claimed: f64, r: &[Remainders]) {
@@ -159,20 +169,16 @@ fn lemma_frameexpansion_nodal_normal_and_tangent() {
 
 #[test]
 fn lemma_mass_lumping() {
-    let u = test_field();
-    check_lemma(
+    check_field_lemma(
         "lem:weakquadrature, mass-lumping (mass-expansion)",
         4.0,
-        |c, j| mass_lumping(c, &u, j),
+        mass_lumping,
     );
 }
 
 #[test]
 fn lemma_weakflux_stiffness() {
-    let u = test_field();
-    check_lemma("lem:weakflux (stiffness-expansion)", 4.0, |c, j| {
-        stiffness(c, &u, j)
-    });
+    check_field_lemma("lem:weakflux (stiffness-expansion)", 4.0, stiffness);
     // The same with u = Y, the case the defect uses.
     check_lemma("lem:weakflux (stiffness-expansion, u = Y)", 4.0, |c, j| {
         stiffness(c, &c.f.y, j)
@@ -190,11 +196,10 @@ fn lemma_tangentexpansion_s4() {
 
 #[test]
 fn lemma_tangentflux_s2() {
-    let u = test_field();
-    check_lemma(
+    check_field_lemma(
         "lem:tangentflux (tangential-stiffness-expansion, S_2)",
         4.0,
-        |c, j| tangential_stiffness(c, &u, j),
+        tangential_stiffness,
     );
 }
 

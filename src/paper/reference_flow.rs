@@ -37,7 +37,7 @@ use std::sync::Arc;
 use rustfft::num_complex::Complex64 as C64;
 use rustfft::{Fft, FftPlanner};
 
-use crate::paper::spectral::{Ode, Rk4};
+use crate::paper::spectral::{Ode, Rk4, to_points};
 
 use crate::model::shapes::Shape;
 
@@ -246,10 +246,6 @@ thread_local! {
 
 fn inverse_plan(n: usize) -> Arc<dyn Fft<f64>> {
     PLANNER.with(|p| p.borrow_mut().plan_fft_inverse(n))
-}
-
-fn to_points(v: &[C64]) -> Vec<[f64; 2]> {
-    v.iter().map(|z| [z.re, z.im]).collect()
 }
 
 /// Numerical settings of a reference flow.

@@ -50,7 +50,7 @@ use crate::model::state::{CurveParams, Ensemble};
 use crate::model::status::Status;
 use crate::paper::expansions::{FlowCoefficients, SmoothCurve, SolveError, velocity0};
 use crate::paper::measures::Residuals;
-use crate::paper::spectral::{self, Grid, Ode, PAPER_T, Rk4, V2};
+use crate::paper::spectral::{self, Grid, Ode, PAPER_T, Rk4, V2, to_complex, to_points};
 
 #[inline]
 fn axpy(y: &mut [V2], a: f64, x: &[V2]) {
@@ -175,14 +175,6 @@ impl Velocities {
         let (d1, d2) = (central(e)?, central(0.5 * e)?);
         Ok(lin(&[(4.0 / 3.0, &d2), (-1.0 / 3.0, &d1)]))
     }
-}
-
-fn to_complex(p: V2) -> Complex64 {
-    Complex64::new(p[0], p[1])
-}
-
-fn to_points(c: &[Complex64]) -> Vec<V2> {
-    c.iter().map(|z| [z.re, z.im]).collect()
 }
 
 /// The stacked flow `(Y^[0], Z)`, `Y_t = V_0[Y]`, `Z_t = DV_0[Y] Z + V_2[Y]`, for [`Rk4`]:

@@ -274,6 +274,16 @@ pub fn dual_norm_v(r: &[V2]) -> f64 {
     (r.iter().map(|&x| dot(x, x)).sum::<f64>() / h).sqrt()
 }
 
+/// The point `p` as the complex number `x + i y` (the layout of [`Ode`] states).
+pub fn to_complex(p: V2) -> C64 {
+    C64::new(p[0], p[1])
+}
+
+/// Complex numbers `x + i y` as points `[x, y]`.
+pub fn to_points(c: &[C64]) -> Vec<V2> {
+    c.iter().map(|z| [z.re, z.im]).collect()
+}
+
 /// An autonomous ODE `y' = F(y)` on a flat vector of complex numbers. The layout is the
 /// ODE's business (for `Y^[0]`: the `N` Fourier coefficients of `z = x + i y`).
 pub trait Ode {

@@ -3,16 +3,8 @@
 
 use bgn_ensemble::Shape;
 use bgn_ensemble::paper::reference_flow_y2::{FlowError, SpectralConfig, Velocities, Y2Reference};
-use bgn_ensemble::paper::spectral::{Ode, Rk4, V2};
+use bgn_ensemble::paper::spectral::{Ode, Rk4, to_complex, to_points};
 use rustfft::num_complex::Complex64;
-
-fn to_complex(p: V2) -> Complex64 {
-    Complex64::new(p[0], p[1])
-}
-
-fn to_points(c: &[Complex64]) -> Vec<V2> {
-    c.iter().map(|z| [z.re, z.im]).collect()
-}
 
 /// The truncated flow `Y_t = V_0[Y] + h^2 V_2[Y]` for [`Rk4`] (points as `x + i y`).
 struct TruncatedFlow<'a> {
