@@ -32,12 +32,17 @@ const N: usize = 2048;
 const LEVELS: [usize; 5] = [16, 32, 64, 128, 256];
 const TOL: f64 = 0.3;
 
-fn curves() -> Vec<(String, SmoothCurve)> {
-    let star = Shape::Star {
+/// The random smooth star of the checks (six modes, amplitude 0.3).
+fn star() -> Shape {
+    Shape::Star {
         seed: 20261212,
         modes: 6,
         amplitude: 0.3,
-    };
+    }
+}
+
+fn curves() -> Vec<(String, SmoothCurve)> {
+    let star = star();
     let star2 = Shape::Star {
         seed: 99,
         modes: 5,
@@ -207,14 +212,7 @@ fn lemma_tangentflux_s2() {
 fn lemma_general_defect_expansion() {
     let shapes = [
         ("flower", Shape::paper_flower()),
-        (
-            "star(20261212)",
-            Shape::Star {
-                seed: 20261212,
-                modes: 6,
-                amplitude: 0.3,
-            },
-        ),
+        ("star(20261212)", star()),
     ];
     for (name, s) in shapes {
         let flow = PolynomialFlow::from_shape(&s, N);
@@ -327,14 +325,7 @@ fn ellipse_nodal_tangent_is_exact() {
 fn comparison_flow_coefficients_cancel_pointwise() {
     for (name, s) in [
         ("flower", Shape::paper_flower()),
-        (
-            "star(20261212)",
-            Shape::Star {
-                seed: 20261212,
-                modes: 6,
-                amplitude: 0.3,
-            },
-        ),
+        ("star(20261212)", star()),
         ("ellipse", Shape::paper_ellipse()),
     ] {
         let c = SmoothCurve::from_shape(&s, 512);
