@@ -1246,6 +1246,50 @@ fn child_f64_missing() {
     }
 }
 
+/// A compute-only run prints nothing on stderr about the window system: Mesa's
+/// device-select layer would print `error: XDG_RUNTIME_DIR is invalid or not set` twice per
+/// Vulkan instance without a runtime directory (the context switches the layer off then).
+/// The child runs without `XDG_RUNTIME_DIR` and without the layer's own settings.
+#[test]
+fn no_window_system_noise_on_stderr() {
+    if context(false).is_none() {
+        return;
+    }
+    let exe = std::env::current_exe().unwrap();
+    let out = std::process::Command::new(exe)
+        .args([
+            "--ignored",
+            "--exact",
+            "child_small_run",
+            "--nocapture",
+            "--test-threads=1",
+        ])
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("NODEVICE_SELECT")
+        .env_remove("MESA_VK_DEVICE_SELECT")
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "child failed:\n{stdout}{stderr}");
+    assert!(stdout.contains("CHILD_OK"), "{stdout}{stderr}");
+    assert!(
+        !stderr.contains("XDG_RUNTIME_DIR") && !stderr.lines().any(|l| l.starts_with("error:")),
+        "stderr of a compute-only run:\n{stderr}"
+    );
+}
+
+#[test]
+#[ignore]
+fn child_small_run() {
+    let mut batch = Batch::new();
+    batch.push(&Shape::paper_flower().sample(32)).unwrap();
+    let ens = Ensemble::uniform(batch, 1.0 / 1024.0, 0.01).unwrap();
+    let ens = run(Backend::Gpu, Precision::F32, ens);
+    assert_eq!(ens.states[0].status, Status::Done);
+    println!("CHILD_OK");
+}
+
 // ---------------------------------------------------------------------------------------
 // f32 arithmetic with f64 positions through the Solver API
 

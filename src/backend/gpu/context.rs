@@ -10,7 +10,7 @@
 //! (the f64 kernels test finiteness on the 64-bit pattern). Kernel execution lives in
 //! `engine.rs`; this module never runs a kernel.
 
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, Mutex, Once, OnceLock};
 
 use crate::kernels::wgsl::{self, Kernel, Variant};
 use crate::model::error::{Error, Result};
@@ -53,6 +53,119 @@ fn no_adapter(why: &str) -> Error {
     ))
 }
 
+/// Keeps Mesa's Vulkan device-select layer from probing the window system when that
+/// probe can only fail.
+///
+/// Mesa's implicit `VK_LAYER_MESA_device_select` connects to Wayland/X11 inside every
+/// `vkCreateInstance` to rank the devices; without a valid `XDG_RUNTIME_DIR` (a headless
+/// CI box, a container, a Slurm job) libwayland prints `error: XDG_RUNTIME_DIR is invalid
+/// or not set in the environment.` twice on stderr. A compute-only run presents nothing
+/// and picks its adapter through wgpu (`WGPU_ADAPTER_NAME`, `WGPU_POWER_PREF`), so the
+/// layer has nothing to add: when the user has not configured it (`NODEVICE_SELECT`,
+/// `MESA_VK_DEVICE_SELECT` unset) and `XDG_RUNTIME_DIR` is not a directory, this sets
+/// `NODEVICE_SELECT=1`, the layer's own off switch (the Vulkan loader reads it at
+/// instance creation). With a valid `XDG_RUNTIME_DIR` nothing is printed and nothing is
+/// changed. wgpu 30 has no option to disable an implicit layer.
+///
+/// Runs once per process, from [`compute_instance`], the only place this crate creates a
+/// `wgpu::Instance`.
+fn quiet_device_select() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        let set = |k: &str| std::env::var_os(k).is_some_and(|v| !v.is_empty());
+        let runtime_dir_ok = std::env::var_os("XDG_RUNTIME_DIR")
+            .is_some_and(|d| !d.is_empty() && std::path::Path::new(&d).is_dir());
+        if set("NODEVICE_SELECT") || set("MESA_VK_DEVICE_SELECT") || runtime_dir_ok {
+            return;
+        }
+        // SAFETY: `set_var` is unsound only when another thread reads or writes the
+        // environment at the same time without std's environment lock, i.e. from C code
+        // calling `getenv`. Every std reader (`std::env::var`, `Command`) takes the same
+        // lock as `set_var`. The C code that reads the environment in this process is the
+        // Vulkan loader, Mesa and EGL, which first run inside `wgpu::Instance::new`; that
+        // call comes after this one, on this thread, and every instance of this crate is
+        // made through `compute_instance`, so none of that C code is running yet. (The
+        // crate's rayon pool and the test harness's threads read no environment from C.)
+        unsafe { std::env::set_var("NODEVICE_SELECT", "1") };
+    });
+}
+
+/// The wgpu instance for compute (backends from `WGPU_BACKEND`, no display handle), and
+/// the backends it was asked for. The one place this crate creates an instance.
+pub(crate) fn compute_instance() -> (wgpu::Instance, wgpu::Backends) {
+    quiet_device_select();
+    let desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    let backends = desc.backends;
+    (wgpu::Instance::new(desc), backends)
+}
+
+/// The adapter a run would use: the first whose name contains `WGPU_ADAPTER_NAME`, else
+/// wgpu's choice for `WGPU_POWER_PREF`, among the backends of `WGPU_BACKEND`.
+async fn choose_adapter() -> Result<wgpu::Adapter> {
+    let (instance, backends) = compute_instance();
+    let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
+        Ok(wanted) if !wanted.is_empty() => {
+            let adapters = instance.enumerate_adapters(backends).await;
+            let names: Vec<String> = adapters
+                .iter()
+                .map(|a| {
+                    let i = a.get_info();
+                    format!("{} ({:?})", i.name, i.backend)
+                })
+                .collect();
+            let lower = wanted.to_lowercase();
+            let found = adapters
+                .into_iter()
+                .find(|a| a.get_info().name.to_lowercase().contains(&lower));
+            match found {
+                Some(a) => a,
+                None if names.is_empty() => {
+                    return Err(no_adapter(&format!("WGPU_ADAPTER_NAME={wanted}")));
+                }
+                None => {
+                    return Err(Error::Gpu(format!(
+                        "WGPU_ADAPTER_NAME={wanted} matches none of the adapters: {}",
+                        names.join(", ")
+                    )));
+                }
+            }
+        }
+        _ => instance
+            .request_adapter(&wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::from_env().unwrap_or_default(),
+                ..Default::default()
+            })
+            .await
+            .map_err(|e| no_adapter(&e.to_string()))?,
+    };
+    Ok(adapter)
+}
+
+/// The adapter [`GpuContext::from_env`] would pick, without creating a device (for
+/// choosing a default backend); `None` when there is none.
+pub fn probe_adapter() -> Option<wgpu::AdapterInfo> {
+    pollster::block_on(choose_adapter())
+        .ok()
+        .map(|a| a.get_info())
+}
+
+/// Whether an adapter is a software rasteriser running on the CPU (llvmpipe/lavapipe,
+/// SwiftShader, WARP): its device type says so, or its name does (drivers that report
+/// `Other`).
+pub fn is_software(info: &wgpu::AdapterInfo) -> bool {
+    let name = info.name.to_lowercase();
+    info.device_type == wgpu::DeviceType::Cpu
+        || [
+            "llvmpipe",
+            "lavapipe",
+            "swiftshader",
+            "softpipe",
+            "basic render driver",
+        ]
+        .iter()
+        .any(|s| name.contains(s))
+}
+
 impl GpuContext {
     /// Picks the adapter from the environment and creates the device.
     pub fn from_env() -> Result<Self> {
@@ -60,44 +173,7 @@ impl GpuContext {
     }
 
     async fn from_env_async() -> Result<Self> {
-        let desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
-        let backends = desc.backends;
-        let instance = wgpu::Instance::new(desc);
-        let adapter = match std::env::var("WGPU_ADAPTER_NAME") {
-            Ok(wanted) if !wanted.is_empty() => {
-                let adapters = instance.enumerate_adapters(backends).await;
-                let names: Vec<String> = adapters
-                    .iter()
-                    .map(|a| {
-                        let i = a.get_info();
-                        format!("{} ({:?})", i.name, i.backend)
-                    })
-                    .collect();
-                let lower = wanted.to_lowercase();
-                let found = adapters
-                    .into_iter()
-                    .find(|a| a.get_info().name.to_lowercase().contains(&lower));
-                match found {
-                    Some(a) => a,
-                    None if names.is_empty() => {
-                        return Err(no_adapter(&format!("WGPU_ADAPTER_NAME={wanted}")));
-                    }
-                    None => {
-                        return Err(Error::Gpu(format!(
-                            "WGPU_ADAPTER_NAME={wanted} matches none of the adapters: {}",
-                            names.join(", ")
-                        )));
-                    }
-                }
-            }
-            _ => instance
-                .request_adapter(&wgpu::RequestAdapterOptions {
-                    power_preference: wgpu::PowerPreference::from_env().unwrap_or_default(),
-                    ..Default::default()
-                })
-                .await
-                .map_err(|e| no_adapter(&e.to_string()))?,
-        };
+        let adapter = choose_adapter().await?;
         let info = adapter.get_info();
         let f64_features = wgpu::Features::SHADER_F64 | wgpu::Features::SHADER_INT64;
         let has_f64 = adapter.features().contains(f64_features);
