@@ -1337,3 +1337,21 @@ fn f64_positions_through_the_solver_beat_plain_f32() {
         "f64 positions {dm:e} not much better than plain f32 {dp:e}"
     );
 }
+
+/// On the only adapter of CI (lavapipe, a software renderer) the default backend is the
+/// CPU, with a reason that names the adapter and says how to force the GPU.
+#[test]
+fn default_backend_on_a_software_adapter_is_the_cpu() {
+    let Some(ctx) = context(false) else { return };
+    let (b, why) = bgn_ensemble::backend::default_backend();
+    println!("default backend: {b} ({why})");
+    if bgn_ensemble::backend::gpu::context::is_software(&ctx.info) {
+        assert_eq!(b, Backend::Cpu, "{why}");
+        assert!(
+            why.contains(&ctx.info.name) && why.contains("--backend gpu"),
+            "{why}"
+        );
+    } else {
+        assert_eq!(b, Backend::Gpu, "{why}");
+    }
+}

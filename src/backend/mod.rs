@@ -78,3 +78,108 @@ pub trait Engine {
     /// The device this engine runs on.
     fn device(&self) -> String;
 }
+
+/// The fastest correct backend for this machine when none is asked for, and a one-line
+/// reason for the user: [`Backend::Gpu`] on a hardware adapter (discrete, integrated or a
+/// host GPU behind a hypervisor), else [`Backend::Cpu`]. A software adapter (llvmpipe /
+/// lavapipe, SwiftShader, WARP) runs the same kernels on the CPU cores through an
+/// emulated device and is slower than the batched CPU backend (docs: PLATFORM.md), so it
+/// is never the default; `--backend gpu` still forces it.
+///
+/// Looks at the adapter [`gpu::GpuContext::from_env`] would pick (`WGPU_BACKEND`,
+/// `WGPU_ADAPTER_NAME`, `WGPU_POWER_PREF` are honoured) without creating a device.
+pub fn default_backend() -> (Backend, String) {
+    choose_default(gpu::context::probe_adapter().as_ref())
+}
+
+/// The decision of [`default_backend`] over the adapter found (`None`: no adapter).
+pub fn choose_default(adapter: Option<&wgpu::AdapterInfo>) -> (Backend, String) {
+    use wgpu::DeviceType;
+    let Some(info) = adapter else {
+        return (
+            Backend::Cpu,
+            "no GPU adapter found; running on the CPU backend".into(),
+        );
+    };
+    let name = format!("{} ({:?}, {:?})", info.name, info.backend, info.device_type);
+    if gpu::context::is_software(info) {
+        return (
+            Backend::Cpu,
+            format!(
+                "GPU adapter {name} is a software renderer, slower than the CPU backend; \
+                 running on the CPU (force it with --backend gpu)"
+            ),
+        );
+    }
+    match info.device_type {
+        DeviceType::DiscreteGpu | DeviceType::IntegratedGpu | DeviceType::VirtualGpu => {
+            (Backend::Gpu, format!("running on the GPU adapter {name}"))
+        }
+        DeviceType::Cpu | DeviceType::Other => (
+            Backend::Cpu,
+            format!(
+                "GPU adapter {name} is not known to be hardware; running on the CPU \
+                 (force it with --backend gpu)"
+            ),
+        ),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn info(name: &str, device_type: wgpu::DeviceType) -> wgpu::AdapterInfo {
+        wgpu::AdapterInfo {
+            name: name.into(),
+            vendor: 0,
+            device: 0,
+            device_type,
+            device_pci_bus_id: String::new(),
+            driver: String::new(),
+            driver_info: String::new(),
+            backend: wgpu::Backend::Vulkan,
+            subgroup_min_size: 4,
+            subgroup_max_size: 128,
+            transient_saves_memory: None,
+            limit_bucket: None,
+        }
+    }
+
+    #[test]
+    fn hardware_adapters_pick_the_gpu() {
+        use wgpu::DeviceType::*;
+        for (name, t) in [
+            ("NVIDIA H100 80GB HBM3", DiscreteGpu),
+            ("AMD Radeon 780M (RADV PHOENIX)", IntegratedGpu),
+            ("Intel(R) UHD Graphics 770", IntegratedGpu),
+            ("Virtio-GPU Venus (NVIDIA A10)", VirtualGpu),
+        ] {
+            let (b, why) = choose_default(Some(&info(name, t)));
+            assert_eq!(b, Backend::Gpu, "{name}: {why}");
+            assert!(why.contains(name), "{why}");
+        }
+    }
+
+    #[test]
+    fn software_or_missing_adapters_pick_the_cpu() {
+        use wgpu::DeviceType::*;
+        for (name, t) in [
+            ("llvmpipe (LLVM 15.0.6, 256 bits)", Cpu),
+            ("SwiftShader Device (Subzero)", Cpu),
+            ("Microsoft Basic Render Driver", Cpu),
+            // A software renderer that reports another type is still caught by its name.
+            ("llvmpipe (LLVM 15.0.6, 256 bits)", Other),
+            ("SwiftShader Device (LLVM 10.0.0)", IntegratedGpu),
+            ("some unknown adapter", Other),
+        ] {
+            let (b, why) = choose_default(Some(&info(name, t)));
+            assert_eq!(b, Backend::Cpu, "{name}: {why}");
+            assert!(why.contains(name) && why.contains("--backend gpu"), "{why}");
+            assert!(!why.contains('\n'), "{why}");
+        }
+        let (b, why) = choose_default(None);
+        assert_eq!(b, Backend::Cpu);
+        assert!(why.contains("no GPU adapter"), "{why}");
+    }
+}
