@@ -42,16 +42,32 @@ struct Chunk {
     diagnostics: wgpu::Buffer,
     node_curve: wgpu::Buffer,
     x: wgpu::Buffer,
-    diag: wgpu::Buffer,
-    rhs: wgpu::Buffer,
-    sinv: wgpu::Buffer,
-    z: wgpu::Buffer,
-    d: wgpu::Buffer,
-    /// Indexed like [`Kernel::ALL`]; `None` for kernels the variant does not have.
+    /// The scratch buffers `diag`, `rhs`, `sinv`, `z`, `d` (indexed like [`SCRATCH`]),
+    /// allocated only once a kernel that binds them is played.
+    scratch: [Option<wgpu::Buffer>; 5],
+    /// Indexed like [`Kernel::ALL`]; `None` until the kernel is first played (or for
+    /// kernels the variant does not have).
     bind_groups: Vec<Option<wgpu::BindGroup>>,
+    /// Read-back buffers by source buffer name, made on the first read and reused.
+    staging: Vec<(&'static str, wgpu::Buffer)>,
 }
 
+/// The per-node scratch buffers and their reals per node.
+const SCRATCH: [(&str, u64); 5] = [("diag", 4), ("rhs", 2), ("sinv", 4), ("z", 4), ("d", 2)];
+
+/// Submissions between two looks at the per-curve states during an `advance`.
+const CHECK_EVERY: u64 = 4;
+
 impl Chunk {
+    fn staging_buffer(&self, name: &str) -> &wgpu::Buffer {
+        &self
+            .staging
+            .iter()
+            .find(|(n, _)| *n == name)
+            .expect("staging buffer made")
+            .1
+    }
+
     fn buffer(&self, name: &str) -> &wgpu::Buffer {
         match name {
             "curves" => &self.curves,
@@ -60,13 +76,32 @@ impl Chunk {
             "diagnostics" => &self.diagnostics,
             "node_curve" => &self.node_curve,
             "x" => &self.x,
-            "diag" => &self.diag,
-            "rhs" => &self.rhs,
-            "sinv" => &self.sinv,
-            "z" => &self.z,
-            "d" => &self.d,
-            other => unreachable!("no buffer named {other}"),
+            other => self
+                .scratch_slot(other)
+                .as_ref()
+                .expect("scratch buffer allocated"),
         }
+    }
+
+    /// Whether buffer `name` exists (the scratch buffers only once bound by a kernel).
+    fn has(&self, name: &str) -> bool {
+        SCRATCH.iter().all(|(s, _)| *s != name) || self.scratch_slot(name).is_some()
+    }
+
+    fn scratch_slot(&self, name: &str) -> &Option<wgpu::Buffer> {
+        match SCRATCH.iter().position(|(s, _)| *s == name) {
+            Some(i) => &self.scratch[i],
+            None => unreachable!("no buffer named {name}"),
+        }
+    }
+
+    /// Whether some curve of the chunk still takes a step (by the host copy `states` of
+    /// the device states, indexed by batch curve).
+    fn active(&self, states: &[GpuState]) -> bool {
+        self.curves_host.iter().enumerate().any(|(j, c)| {
+            let s = states[self.first_curve + j];
+            s.status == Status::Running.code() && s.step < c.stop
+        })
     }
 
     fn invocations(&self, k: Kernel) -> usize {
@@ -107,6 +142,14 @@ pub struct GpuEngine<T, P = T> {
     /// Largest node count of one chunk (defaults to what the storage binding limit allows).
     pub max_chunk_nodes: usize,
     _real: PhantomData<(T, P)>,
+}
+
+/// The first `n` elements of a read-back buffer (none for a buffer never allocated).
+fn nodes_of<X: bytemuck::Pod>(bytes: &[u8], n: usize) -> Vec<X> {
+    if bytes.is_empty() {
+        return Vec::new();
+    }
+    bytemuck::pod_collect_to_vec::<u8, X>(bytes)[..n].to_vec()
 }
 
 fn real_size<T>() -> u64 {
@@ -264,19 +307,35 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
             diagnostics: self.storage("diagnostics", bytemuck::cast_slice(&diags), none),
             node_curve: self.storage("node_curve", bytemuck::cast_slice(&node_curve), none),
             x: self.storage("x", bytemuck::cast_slice(&x), none),
-            diag: self.scratch_buffer("diag", nodes, 4),
-            rhs: self.scratch_buffer("rhs", nodes, 2),
-            sinv: self.scratch_buffer("sinv", nodes, 4),
-            z: self.scratch_buffer("z", nodes, 4),
-            d: self.scratch_buffer("d", nodes, 2),
+            scratch: [None, None, None, None, None],
             curves_host,
-            bind_groups: Vec::new(),
+            bind_groups: vec![None; Kernel::ALL.len()],
+            staging: Vec::new(),
         };
-        for k in Kernel::ALL {
-            let Some(layout) = self.pipes.layout(k) else {
-                chunk.bind_groups.push(None);
-                continue;
-            };
+        for d in self.sequence.dispatches() {
+            self.prepare_kernel(&mut chunk, d.kernel);
+        }
+        Ok(chunk)
+    }
+
+    /// Allocates the scratch buffers kernel `k` binds and its bind group, if not yet made
+    /// (a kernel the variant does not have is left alone).
+    fn prepare_kernel(&self, chunk: &mut Chunk, k: Kernel) {
+        let Some(layout) = self.pipes.layout(k) else {
+            return;
+        };
+        if chunk.bind_groups[k as usize].is_some() {
+            return;
+        }
+        for b in k.bindings() {
+            if let Some(i) = SCRATCH.iter().position(|(s, _)| *s == b.name)
+                && chunk.scratch[i].is_none()
+            {
+                chunk.scratch[i] = Some(self.scratch_buffer(b.name, chunk.nodes, SCRATCH[i].1));
+            }
+        }
+        let bg = {
+            let chunk = &*chunk;
             let entries: Vec<wgpu::BindGroupEntry> = k
                 .bindings()
                 .iter()
@@ -286,17 +345,24 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
                     resource: chunk.buffer(b.name).as_entire_binding(),
                 })
                 .collect();
-            let bg = self
-                .ctx
+            self.ctx
                 .device
                 .create_bind_group(&wgpu::BindGroupDescriptor {
                     label: Some(k.name()),
                     layout,
                     entries: &entries,
-                });
-            chunk.bind_groups.push(Some(bg));
+                })
+        };
+        chunk.bind_groups[k as usize] = Some(bg);
+    }
+
+    /// [`Self::prepare_kernel`] on every chunk.
+    fn prepare(&mut self, k: Kernel) {
+        let mut chunks = std::mem::take(&mut self.chunks);
+        for c in &mut chunks {
+            self.prepare_kernel(c, k);
         }
-        Ok(chunk)
+        self.chunks = chunks;
     }
 
     /// Sets the per-curve stop steps (`min(stop, steps)`) on the device.
@@ -334,13 +400,14 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
 
     /// Records one dispatch over every chunk (its kernel checked by
     /// [`Self::check_kernel`]).
-    fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>, dispatch: Dispatch) {
+    /// Chunks with `active[c]` false are left out (none of their curves takes a step).
+    fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>, dispatch: Dispatch, active: &[bool]) {
         let k = dispatch.kernel;
         let Some(pipeline) = self.pipes.pipeline(k) else {
             return;
         };
         pass.set_pipeline(pipeline);
-        for chunk in &self.chunks {
+        for (chunk, _) in self.chunks.iter().zip(active).filter(|(_, a)| **a) {
             let n = chunk.invocations(k) as u32;
             if n == 0 {
                 continue;
@@ -353,13 +420,34 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
         }
     }
 
-    /// Records and submits `steps` time steps of [`Self::sequence`] (no waiting).
-    fn submit_steps(&self, steps: u64) -> Result<()> {
+    /// The most steps a curve still takes (by the host copy of the states), and per chunk
+    /// whether any of its curves does.
+    fn steps_left(&self) -> (u64, Vec<bool>) {
+        let mut k = 0u64;
+        for chunk in &self.chunks {
+            for (j, c) in chunk.curves_host.iter().enumerate() {
+                let s = self.states[chunk.first_curve + j];
+                if s.status == Status::Running.code() && s.step < c.stop {
+                    k = k.max((c.stop - s.step) as u64);
+                }
+            }
+        }
+        let active = self.chunks.iter().map(|c| c.active(&self.states)).collect();
+        (k, active)
+    }
+
+    /// Records and submits time steps of [`Self::sequence`] until every curve has reached
+    /// its stop step or is frozen. Every [`CHECK_EVERY`] submissions it waits for the
+    /// device and reads the per-curve states back: once no curve takes a step nothing more
+    /// is submitted, and chunks whose curves are all done are no longer dispatched (the
+    /// kernels would skip those curves anyway, so the results are the same).
+    fn submit_steps(&mut self) -> Result<()> {
         let dispatches = self.sequence.dispatches();
         for d in dispatches {
             self.check_kernel(d.kernel)?;
+            self.prepare(d.kernel);
         }
-        let mut left = steps;
+        let (mut left, mut active) = self.steps_left();
         let mut submissions = 0u64;
         while left > 0 {
             let m = left.min(self.steps_per_submit.max(1) as u64);
@@ -376,20 +464,21 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
                 });
                 for _ in 0..m {
                     for &d in dispatches {
-                        self.dispatch(&mut pass, d);
+                        self.dispatch(&mut pass, d, &active);
                     }
                 }
             }
             self.ctx.queue.submit([enc.finish()]);
             left -= m;
             submissions += 1;
-            // Bound the queue of a very long advance: every 16 submissions, let the
-            // device catch up (it is busy anyway; the host only waits).
-            if submissions.is_multiple_of(16) && left > 0 {
-                self.ctx
-                    .device
-                    .poll(wgpu::PollType::wait_indefinitely())
-                    .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
+            // This also bounds the queue of a very long advance (the device is busy
+            // anyway; the host only waits).
+            if submissions.is_multiple_of(CHECK_EVERY) && left > 0 {
+                let states = self.read_gpu_states()?;
+                self.states = states;
+                let (still, now_active) = self.steps_left();
+                left = left.min(still);
+                active = now_active;
             }
         }
         Ok(())
@@ -400,6 +489,8 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
     /// curves are active.
     pub fn run_kernel(&mut self, k: Kernel) -> Result<()> {
         self.check_kernel(k)?;
+        self.prepare(k);
+        let all = vec![true; self.chunks.len()];
         let scope = ErrorScope::push(&self.ctx.device);
         let mut enc = self
             .ctx
@@ -412,57 +503,68 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
                 label: Some(k.name()),
                 timestamp_writes: None,
             });
-            self.dispatch(&mut pass, Dispatch { kernel: k });
+            self.dispatch(&mut pass, Dispatch { kernel: k }, &all);
         }
         self.ctx.queue.submit([enc.finish()]);
         scope.pop(&format!("running {}", k.name()))
     }
 
-    /// Copies `(buffer name, bytes)` of every chunk to the host, in one submission.
-    fn read(&self, names: &[&str]) -> Result<Vec<Vec<Vec<u8>>>> {
-        let mut enc = self
-            .ctx
+    /// Copies the buffers `names` of every chunk to the host, in one submission (an empty
+    /// vector for a scratch buffer that was never allocated). The read-back buffers are
+    /// made on first use and kept with the chunk.
+    fn read(&mut self, names: &[&'static str]) -> Result<Vec<Vec<Vec<u8>>>> {
+        let ctx = self.ctx.clone();
+        let mut enc = ctx
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some("read"),
             });
-        let mut staging = Vec::new();
-        for chunk in &self.chunks {
-            let mut per = Vec::new();
-            for name in names {
-                let src = chunk.buffer(name);
-                let st = self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
-                    label: Some("staging"),
-                    size: src.size(),
-                    usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                    mapped_at_creation: false,
-                });
-                enc.copy_buffer_to_buffer(src, 0, &st, 0, src.size());
-                per.push(st);
+        for chunk in &mut self.chunks {
+            for &name in names {
+                if !chunk.has(name) {
+                    continue;
+                }
+                let size = chunk.buffer(name).size();
+                if !chunk.staging.iter().any(|(n, _)| *n == name) {
+                    let st = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                        label: Some("staging"),
+                        size,
+                        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                        mapped_at_creation: false,
+                    });
+                    chunk.staging.push((name, st));
+                }
+                let st = chunk.staging_buffer(name);
+                enc.copy_buffer_to_buffer(chunk.buffer(name), 0, st, 0, size);
             }
-            staging.push(per);
         }
-        self.ctx.queue.submit([enc.finish()]);
+        ctx.queue.submit([enc.finish()]);
         let (tx, rx) = std::sync::mpsc::channel();
-        for per in &staging {
-            for st in per {
+        for chunk in &self.chunks {
+            for &name in names.iter().filter(|n| chunk.has(n)) {
                 let tx = tx.clone();
-                st.slice(..)
+                chunk
+                    .staging_buffer(name)
+                    .slice(..)
                     .map_async(wgpu::MapMode::Read, move |r| drop(tx.send(r)));
             }
         }
         drop(tx);
-        self.ctx
-            .device
+        ctx.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map_err(|e| Error::Gpu(format!("waiting for the GPU: {e}")))?;
         for r in rx.iter() {
             r.map_err(|e| Error::Gpu(format!("reading back GPU buffers: {e}")))?;
         }
         let mut out = Vec::new();
-        for per in staging {
+        for chunk in &self.chunks {
             let mut v = Vec::new();
-            for st in per {
+            for &name in names {
+                if !chunk.has(name) {
+                    v.push(Vec::new());
+                    continue;
+                }
+                let st = chunk.staging_buffer(name);
                 let bytes = st
                     .slice(..)
                     .get_mapped_range()
@@ -472,6 +574,17 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
                 v.push(bytes);
             }
             out.push(v);
+        }
+        Ok(out)
+    }
+
+    /// The device states of the whole batch (waits for the device).
+    fn read_gpu_states(&mut self) -> Result<Vec<GpuState>> {
+        let data = self.read(&["state"])?;
+        let mut out = Vec::with_capacity(self.states.len());
+        for (chunk, bufs) in self.chunks.iter().zip(&data) {
+            let st: &[GpuState] = bytemuck::cast_slice(&bufs[0]);
+            out.extend_from_slice(&st[..chunk.curves_host.len()]);
         }
         Ok(out)
     }
@@ -506,23 +619,43 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
         Ok(())
     }
 
-    /// The per-node scratch and positions of the whole batch.
+    /// The per-node scratch and positions of the whole batch (a scratch buffer that no
+    /// kernel played so far binds is not allocated and comes back empty).
     pub fn scratch(&mut self) -> Result<Scratch<T, P>> {
         let data = self.read(&["x", "diag", "rhs", "sinv", "z", "d"])?;
         let mut s = Scratch::default();
         for (chunk, bufs) in self.chunks.iter().zip(&data) {
             let n = chunk.nodes;
-            s.x.extend_from_slice(&bytemuck::cast_slice::<u8, [P; 2]>(&bufs[0])[..n]);
-            s.diag
-                .extend_from_slice(&bytemuck::cast_slice::<u8, [T; 4]>(&bufs[1])[..n]);
-            s.rhs
-                .extend_from_slice(&bytemuck::cast_slice::<u8, [T; 2]>(&bufs[2])[..n]);
-            s.sinv
-                .extend_from_slice(&bytemuck::cast_slice::<u8, [T; 4]>(&bufs[3])[..n]);
-            s.z.extend_from_slice(&bytemuck::cast_slice::<u8, [T; 4]>(&bufs[4])[..n]);
-            s.d.extend_from_slice(&bytemuck::cast_slice::<u8, [T; 2]>(&bufs[5])[..n]);
+            s.x.extend_from_slice(&nodes_of::<[P; 2]>(&bufs[0], n));
+            s.diag.extend_from_slice(&nodes_of::<[T; 4]>(&bufs[1], n));
+            s.rhs.extend_from_slice(&nodes_of::<[T; 2]>(&bufs[2], n));
+            s.sinv.extend_from_slice(&nodes_of::<[T; 4]>(&bufs[3], n));
+            s.z.extend_from_slice(&nodes_of::<[T; 4]>(&bufs[4], n));
+            s.d.extend_from_slice(&nodes_of::<[T; 2]>(&bufs[5], n));
         }
         Ok(s)
+    }
+
+    /// Bytes of device memory allocated for the batch (storage buffers, including the
+    /// scratch of the kernels played so far; read-back buffers not counted).
+    pub fn device_bytes(&self) -> u64 {
+        self.chunks
+            .iter()
+            .map(|c| {
+                [
+                    &c.curves,
+                    &c.curve_real,
+                    &c.state,
+                    &c.diagnostics,
+                    &c.node_curve,
+                    &c.x,
+                ]
+                .iter()
+                .map(|b| b.size())
+                .sum::<u64>()
+                    + c.scratch.iter().flatten().map(|b| b.size()).sum::<u64>()
+            })
+            .sum()
     }
 
     /// Number of chunks the batch was split into.
@@ -581,17 +714,7 @@ impl<T: Real, P: Real> Engine for GpuEngine<T, P> {
     fn advance(&mut self, stop: &[u64], states: &mut [CurveState]) -> Result<()> {
         let scope = ErrorScope::push(&self.ctx.device);
         self.set_stops(stop)?;
-        // Steps needed by the curve that is furthest from its stop.
-        let mut k = 0u64;
-        for chunk in &self.chunks {
-            for (j, c) in chunk.curves_host.iter().enumerate() {
-                let s = self.states[chunk.first_curve + j];
-                if s.status == Status::Running.code() && s.step < c.stop {
-                    k = k.max((c.stop - s.step) as u64);
-                }
-            }
-        }
-        let submitted = self.submit_steps(k);
+        let submitted = self.submit_steps();
         scope.pop("advancing the batch")?;
         submitted?;
         self.read_states(states)?;
