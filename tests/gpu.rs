@@ -429,6 +429,123 @@ fn fused_step_kernel_matches_cpu_port_f64() {
     );
 }
 
+fn to_f64<const N: usize>(v: &[[f32; N]]) -> Vec<[f64; N]> {
+    v.iter().map(|a| a.map(|t| t as f64)).collect()
+}
+
+/// Plain f32 (f32 arithmetic, f32 positions): the fused `step` kernel against its CPU
+/// port `kernels::step::<f32, f32>`, one step.
+#[test]
+fn fused_step_kernel_matches_cpu_port_f32() {
+    let Some(ctx) = context(false) else { return };
+    let batch = random_batch(41, &mixed_nodes(43, 10));
+    let params = params_h2(&batch, 1e-3, 5);
+    let ens = ensemble(batch.clone(), params.clone());
+    let (_, states, after) = one_dispatch::<f32, f32>(&ctx, &ens, Kernel::Step);
+    let eps = f32::EPSILON as f64;
+    let mut worst = 0.0f64;
+    for i in 0..batch.len() {
+        let n = batch.nodes(i);
+        // The upload rounds positions to f32 exactly as this does (`as f32`).
+        let x0: Vec<[f32; 2]> = batch.curve(i).iter().map(|p| p.map(|t| t as f32)).collect();
+        let mut x = x0.clone();
+        let (mut sinv, mut z, mut d) = (
+            vec![[0.0f32; 4]; n],
+            vec![[0.0f32; 4]; n],
+            vec![[0.0f32; 2]; n],
+        );
+        step::step::<f32, f32>(&mut x, params[i].tau as f32, &mut sinv, &mut z, &mut d).unwrap();
+        // Model: both increments are f32 solves of the same f32 system, so they agree to
+        // `two_solves_bound` in eps_f32 (cond from the f64 assembly, which differs from
+        // the f32 one's by O(eps_f32)); each new position is x + d rounded to f32, which
+        // adds eps_f32 |x| per node to the recovered increment, for each side: 4 eps |x|
+        // / |d| with a factor 2. One step, so no growth over steps.
+        let (x0, x) = (to_f64(&x0), to_f64(&x));
+        let inc = sub(&x, &x0);
+        let e = norm(&sub(after.curve(i), &x)) / norm(&inc);
+        let bound = two_solves_bound(&x0, params[i].tau, eps) + 4.0 * eps * norm(&x0) / norm(&inc);
+        worst = worst.max(e);
+        assert!(e <= bound, "curve {i} (J={n}): {e:e} > {bound:e}");
+        assert_eq!(
+            (states[i].step, states[i].status),
+            (1, Status::Running),
+            "curve {i}"
+        );
+    }
+    eprintln!(
+        "one fused step, plain f32 GPU vs kernels::step: worst increment difference {worst:.2e}"
+    );
+}
+
+/// Plain f32: the unfused kernels `assemble`, `solve`, `update` one by one against their
+/// f32 CPU ports, each on the GPU's own input.
+#[test]
+fn unfused_kernels_match_cpu_ports_f32() {
+    let Some(ctx) = context(false) else { return };
+    let nodes = mixed_nodes(47, 10);
+    let batch = random_batch(53, &nodes);
+    let params = params_h2(&batch, 1e-3, 5);
+    let ens = ensemble(batch.clone(), params.clone());
+    let mut gpu = GpuEngine::<f32>::with_context(ctx.clone()).unwrap();
+    gpu.sequence = Sequence::Unfused;
+    let eps = f32::EPSILON as f64;
+    let (assembled, solved) = scoped(&ctx, "one f32 step kernel by kernel", || {
+        gpu.load(&ens, &Limits::default()).unwrap();
+        gpu.set_stops(&vec![1; ens.len()]).unwrap();
+        gpu.run_kernel(Kernel::Assemble).unwrap();
+        let a = gpu.scratch().unwrap();
+        gpu.run_kernel(Kernel::Solve).unwrap();
+        let s = gpu.scratch().unwrap();
+        gpu.run_kernel(Kernel::Update).unwrap();
+        (a, s)
+    });
+    let mut after = batch.clone();
+    gpu.positions(&mut after).unwrap();
+    for i in 0..batch.len() {
+        let r = batch.offsets()[i] as usize..batch.offsets()[i + 1] as usize;
+        let n = r.len();
+        let tau = params[i].tau as f32;
+        let x0 = &assembled.x[r.clone()];
+        // assemble: a handful of flops per entry on O(1) data: within 16 eps_f32 of the
+        // entry's scale (as in the f64 test, same argument in eps_f32).
+        let (mut diag, mut rhs) = (vec![[0.0f32; 4]; n], vec![[0.0f32; 2]; n]);
+        assemble::assemble::<f32>(x0, tau, &mut diag, &mut rhs);
+        for j in 0..n {
+            let (g, c) = (assembled.diag[r.start + j], diag[j]);
+            let scale = (c[0].abs() + c[2].abs()).max(c[3]) as f64;
+            for k in 0..4 {
+                let e = (g[k] - c[k]).abs() as f64 / scale;
+                assert!(e <= 16.0 * eps, "curve {i} node {j} diag[{k}]: {e:e}");
+            }
+            for k in 0..2 {
+                let e = (assembled.rhs[r.start + j][k] - rhs[j][k]).abs() as f64;
+                assert!(e <= 16.0 * eps, "curve {i} node {j} rhs[{k}]: {e:e}");
+            }
+        }
+        // solve on the GPU's own system: two backward-stable eliminations, each within
+        // cond * 4 J eps_f32 of the exact solution: they differ by at most twice that.
+        let gdiag = &assembled.diag[r.clone()];
+        let grhs = &assembled.rhs[r.clone()];
+        let (mut sinv, mut z, mut d) = (
+            vec![[0.0f32; 4]; n],
+            vec![[0.0f32; 4]; n],
+            vec![[0.0f32; 2]; n],
+        );
+        solve::solve::<f32>(gdiag, grhs, &mut sinv, &mut z, &mut d).unwrap();
+        let (lmax, lmin) = extreme_eigenvalues(&to_f64(gdiag));
+        let gd = &solved.d[r.clone()];
+        let e = norm(&sub(&to_f64(gd), &to_f64(&d))) / norm(&to_f64(&d));
+        let bound = 2.0 * lmax / lmin * 4.0 * n as f64 * eps;
+        assert!(e <= bound, "curve {i} (J={n}): solve {e:e} > {bound:e}");
+        // update on the GPU's own x and d: x + d is one correctly rounded f32 add on each
+        // side, so the positions agree to 1 ulp (2 eps_f32 relative).
+        let mut x = x0.to_vec();
+        update::update::<f32>(&mut x, gd, tau);
+        let e = max_rel_dev(after.curve(i), &x);
+        assert!(e <= 2.0 * eps, "curve {i}: x + d differs by {e:e}");
+    }
+}
+
 /// The f32 kernel with f64 positions against its CPU port `kernels::step::<f32, f64>`.
 #[test]
 fn f64_positions_variant_matches_cpu_port() {
@@ -728,6 +845,10 @@ fn f32_gpu_error_on_the_paper_flower_at_h_2_pow_minus_8() {
     // increment (~tau |kappa| ~ 3e-5) carries cond * eps relative error on top. Measured
     // on lavapipe: 1.0e-7. 4 eps = 4.8e-7 allows for the increment's own error.
     assert!(e1 <= 4.0 * f32::EPSILON as f64, "1 step: {e1:e}");
+    // REGRESSION PIN, not a derived bound: no model of the 6656-step growth is derived
+    // here (a worst-case eps_32 x cond x steps bound is orders of magnitude too loose to
+    // catch anything). Measured how: this test's own `em`, printed above, on lavapipe
+    // (Mesa 22.3.6, LLVM 15) with the fused f32 kernel at commit f619f1c.
     // 6656 steps: measured 3.95e-5 on lavapipe (PLATFORM.md's independent f32
     // implementation: 3.6e-5). The rounding of x + d each step (eps |x|) accumulates
     // along the curve, with the tangential conditioning ~1/h^2 making it grow faster than
@@ -751,7 +872,8 @@ fn f32_gpu_error_on_the_paper_flower_at_h_2_pow_minus_8() {
         "f32 with f64 positions vs f64 CPU, flower J=256, 6656 steps: max node deviation {ex:.2e}; L2(I) {ex_l2:.2e}"
     );
     assert_eq!(mm.states[0].status, Status::Done);
-    // Measured 1.58e-6 on lavapipe (25x below plain f32: the rounding of X + d to f32 is
+    // REGRESSION PIN, not a derived bound (measured like MEASURED above: this test's `ex`,
+    // lavapipe, commit f619f1c). Measured 1.58e-6 on lavapipe (25x below plain f32: the rounding of X + d to f32 is
     // gone; what is left is the f32 solve of each increment). Factor 2 as above.
     const MEASURED_MIXED: f64 = 1.58e-6;
     assert!(
@@ -1327,7 +1449,10 @@ fn f64_positions_through_the_solver_beat_plain_f32() {
     // J = 256). With f64 positions only the f32 error of the increment remains, ~|d|/|X|
     // ~ tau kappa smaller per step. Measured here: plain 3.9e-5, f64 positions 1.6e-6
     // (25x; at J = 128 it is only 2.9x, 2.0e-6 vs 6.8e-7, as the conditioning is milder).
-    // Require a factor 8, and the plain f32 deviation to be of the expected size.
+    // REGRESSION PIN, not a derived bound: the factor 8 (under the measured 25x) and the
+    // 1e-5 floor come from these lavapipe measurements (the `println!` above, commit
+    // f619f1c), not from a model. Require a factor 8, and the plain f32 deviation to be
+    // of the expected size.
     assert!(
         dp > 1e-5,
         "plain f32 deviation {dp:e} is not the expected ~4e-5"
