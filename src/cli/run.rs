@@ -289,15 +289,22 @@ fn choose_solver(backend: Option<Backend>, precision: Option<Precision>) -> anyh
             Solver::new(b, p).with_context(|| format!("starting the {b} backend in {p}"))
         }
         None => {
-            let p = precision.unwrap_or(Precision::F32);
-            match Solver::new(Backend::Gpu, p) {
+            // The fastest correct default: a hardware GPU, else the fast CPU backend (a
+            // software rasteriser such as lavapipe is slower than it and computes in f32).
+            let (b, why) = bgn_ensemble::backend::default_backend();
+            if b == Backend::Cpu {
+                eprintln!("note: {why}");
+            }
+            let p = precision.unwrap_or(default_precision(b));
+            match Solver::new(b, p) {
                 Ok(s) => Ok(s),
-                Err(e) => {
+                Err(e) if b == Backend::Gpu => {
                     let p = precision.unwrap_or(Precision::F64);
                     eprintln!("note: no GPU backend ({e}); running on the CPU backend in {p}");
                     Solver::new(Backend::Cpu, p)
                         .with_context(|| format!("starting the CPU backend in {p}"))
                 }
+                Err(e) => Err(e).with_context(|| format!("starting the {b} backend in {p}")),
             }
         }
     }
