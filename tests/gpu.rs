@@ -429,6 +429,42 @@ fn fused_step_kernel_matches_cpu_port_f64() {
     );
 }
 
+/// One step of the fused port `kernels::step::<f32, P>` (f32 arithmetic, positions in `P`).
+fn port_step<P: Real>(x0: &[[P; 2]], tau: f64) -> Vec<[P; 2]> {
+    let n = x0.len();
+    let mut x = x0.to_vec();
+    let (mut sinv, mut z, mut d) = (
+        vec![[0.0f32; 4]; n],
+        vec![[0.0f32; 4]; n],
+        vec![[0.0f32; 2]; n],
+    );
+    step::step::<f32, P>(&mut x, tau as f32, &mut sinv, &mut z, &mut d).unwrap();
+    x
+}
+
+/// Curve `i` after one GPU step against the port's `port` from `x0`: the increments
+/// differ by at most `bound(|port - x0|)` relative to the port's, and the curve is still
+/// running at step 1. Returns the relative difference.
+fn check_one_step(
+    i: usize,
+    gpu: &[[f64; 2]],
+    port: &[[f64; 2]],
+    x0: &[[f64; 2]],
+    state: &CurveState,
+    bound: impl Fn(f64) -> f64,
+) -> f64 {
+    let inc = norm(&sub(port, x0));
+    let e = norm(&sub(gpu, port)) / inc;
+    let bound = bound(inc);
+    assert!(e <= bound, "curve {i} (J={}): {e:e} > {bound:e}", gpu.len());
+    assert_eq!(
+        (state.step, state.status),
+        (1, Status::Running),
+        "curve {i}"
+    );
+    e
+}
+
 fn to_f64<const N: usize>(v: &[[f32; N]]) -> Vec<[f64; N]> {
     v.iter().map(|a| a.map(|t| t as f64)).collect()
 }
@@ -445,32 +481,21 @@ fn fused_step_kernel_matches_cpu_port_f32() {
     let eps = f32::EPSILON as f64;
     let mut worst = 0.0f64;
     for i in 0..batch.len() {
-        let n = batch.nodes(i);
         // The upload rounds positions to f32 exactly as this does (`as f32`).
         let x0: Vec<[f32; 2]> = batch.curve(i).iter().map(|p| p.map(|t| t as f32)).collect();
-        let mut x = x0.clone();
-        let (mut sinv, mut z, mut d) = (
-            vec![[0.0f32; 4]; n],
-            vec![[0.0f32; 4]; n],
-            vec![[0.0f32; 2]; n],
-        );
-        step::step::<f32, f32>(&mut x, params[i].tau as f32, &mut sinv, &mut z, &mut d).unwrap();
+        let x = port_step(&x0, params[i].tau);
         // Model: both increments are f32 solves of the same f32 system, so they agree to
         // `two_solves_bound` in eps_f32 (cond from the f64 assembly, which differs from
         // the f32 one's by O(eps_f32)); each new position is x + d rounded to f32, which
         // adds eps_f32 |x| per node to the recovered increment, for each side: 4 eps |x|
         // / |d| with a factor 2. One step, so no growth over steps.
         let (x0, x) = (to_f64(&x0), to_f64(&x));
-        let inc = sub(&x, &x0);
-        let e = norm(&sub(after.curve(i), &x)) / norm(&inc);
-        let bound = two_solves_bound(&x0, params[i].tau, eps) + 4.0 * eps * norm(&x0) / norm(&inc);
+        let solves = two_solves_bound(&x0, params[i].tau, eps);
+        let rounding = 4.0 * eps * norm(&x0);
+        let e = check_one_step(i, after.curve(i), &x, &x0, &states[i], |inc| {
+            solves + rounding / inc
+        });
         worst = worst.max(e);
-        assert!(e <= bound, "curve {i} (J={n}): {e:e} > {bound:e}");
-        assert_eq!(
-            (states[i].step, states[i].status),
-            (1, Status::Running),
-            "curve {i}"
-        );
     }
     eprintln!(
         "one fused step, plain f32 GPU vs kernels::step: worst increment difference {worst:.2e}"
@@ -561,26 +586,12 @@ fn f64_positions_variant_matches_cpu_port() {
     let eps = f32::EPSILON as f64;
     let mut worst = 0.0f64;
     for i in 0..batch.len() {
-        let n = batch.nodes(i);
-        let mut x = batch.curve(i).to_vec();
-        let (mut sinv, mut z, mut d) = (
-            vec![[0.0f32; 4]; n],
-            vec![[0.0f32; 4]; n],
-            vec![[0.0f32; 2]; n],
-        );
-        step::step::<f32, f64>(&mut x, params[i].tau as f32, &mut sinv, &mut z, &mut d).unwrap();
+        let x = port_step(batch.curve(i), params[i].tau);
         // Both increments are f32 solves of the same f32 system (edges from the same f64
         // positions): they agree to `two_solves_bound` in eps_f32.
-        let inc = sub(&x, batch.curve(i));
-        let e = norm(&sub(after.curve(i), &x)) / norm(&inc);
         let bound = two_solves_bound(batch.curve(i), params[i].tau, eps);
+        let e = check_one_step(i, after.curve(i), &x, batch.curve(i), &states[i], |_| bound);
         worst = worst.max(e);
-        assert!(e <= bound, "curve {i} (J={n}): {e:e} > {bound:e}");
-        assert_eq!(
-            (states[i].step, states[i].status),
-            (1, Status::Running),
-            "curve {i}"
-        );
     }
     eprintln!(
         "one step, f32 with f64 positions, GPU vs kernels::step: worst increment difference {worst:.2e}"
