@@ -148,7 +148,7 @@ fn benches(c: &mut Criterion) {
         .collect();
     bench_engine(c, "gpu-f32-unfused", &unfused, &key, unlimited);
     // f32 arithmetic on f64 positions (the accuracy fix for plain f32, see tests/gpu.rs).
-    let mixed = || match GpuEngine::<f32, f64>::new() {
+    let mixed = || match GpuEngine::<f32, [f64; 2]>::new() {
         Ok(e) => Some(Box::new(e) as Box<dyn Engine>),
         Err(e) => {
             eprintln!("GPU f32 with f64 positions skipped: {e}");

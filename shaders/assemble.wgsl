@@ -26,8 +26,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     let j = node - cu.offset;
     let here = x[node];
     // Edges h_j = X_j - X_{j-1} and h_{j+1} = X_{j+1} - X_j.
-    let h0 = diff(x[cu.offset + prev_node(j, n)], here);
-    let h1 = diff(here, x[cu.offset + next_node(j, n)]);
+    let h0 = pos_diff(x[cu.offset + prev_node(j, n)], here);
+    let h1 = pos_diff(here, x[cu.offset + next_node(j, n)]);
     let nd = assemble_edges(h0, h1, curve_real[c].tau);
     diag[node] = nd.diag;
     rhs[node] = nd.rhs;

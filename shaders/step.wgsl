@@ -11,8 +11,9 @@
 // Bindings (declared by src/kernels/wgsl.rs from `Kernel::bindings`): the batch
 // (curves, curve_real, state, diagnostics), then the arguments of `kernels::step::step`
 // in order (x, sinv, z, d).
-// Positions are `pos` (= real, or f64 in the "f32, f64 positions" variant); every
-// difference of positions is formed in `pos` and then rounded to `real`.
+// Positions are `pos2` as the variant stores them (shared/position.wgsl: floats in `real`
+// or f64, or fixed point): differences are formed exactly or in `pos` and then rounded to
+// `real`; area and length are summed as the positions are stored.
 
 //!include shared/batch.wgsl
 //!include shared/per_curve.wgsl
@@ -30,7 +31,7 @@ fn run(c: u32, cu: Curve) {
 
     let x0_old = x[o];
     let x_last_old = x[o + n - 1u];
-    let node0 = assemble_edges(diff(x_last_old, x0_old), diff(x0_old, x[o + 1u]), tau);
+    let node0 = assemble_edges(pos_diff(x_last_old, x0_old), pos_diff(x0_old, x[o + 1u]), tau);
 
     // Forward sweep: assemble and eliminate node j; g in d, c in z.
     var sw = sweep_start();
@@ -38,7 +39,7 @@ fn run(c: u32, cu: Curve) {
     var here = x[o + 1u];
     for (var j = 1u; j < n; j++) {
         let next = x[o + next_node(j, n)];
-        let nd = assemble_edges(diff(prev, here), diff(here, next), tau);
+        let nd = assemble_edges(pos_diff(prev, here), pos_diff(here, next), tau);
         prev = here;
         here = next;
         if !store_pivot(c, o + j, eliminate(&sw, j, n, nd.diag, nd.rhs, node0.diag.w)) {
@@ -58,11 +59,11 @@ fn run(c: u32, cu: Curve) {
     // position, increment and a_{j+1}.
     var old_next = x0_old;
     var len_next = edge_length(x_last_old, x0_old);
-    let x0_new = x0_old + pos2(d0);
+    let x0_new = pos_add(x0_old, d0);
     var new_next = x0_new;
     var d_next = real2(real(0.0));
     var a_next = real(0.0);
-    var acc = measure_start();
+    var acc = measure_start(diagnostics[c].length);
     // Old X_j, read as X_{j-1} in the iteration before (the CPU port reads x[j]).
     var here_carry = x_last_old;
     for (var k = 1u; k < n; k++) {
@@ -73,9 +74,9 @@ fn run(c: u32, cu: Curve) {
         let prev_old = x[o + j - 1u];
         here_carry = prev_old;
         let len_here = edge_length(prev_old, here_old);
-        let new_here = here_old + pos2(dj);
+        let new_here = pos_add(here_old, dj);
         add_curvature(&acc, prev_old, old_next, len_here, len_next, dj, tau);
-        add_edge(&acc, new_here, new_next);
+        add_edge(&acc, x0_new, new_here, new_next);
         x[o + j] = new_here;
         old_next = here_old;
         len_next = len_here;
@@ -85,7 +86,7 @@ fn run(c: u32, cu: Curve) {
     }
     let len0 = edge_length(x_last_old, x0_old);
     add_curvature(&acc, x_last_old, old_next, len0, len_next, d0, tau);
-    add_edge(&acc, x0_new, new_next);
+    add_edge(&acc, x0_new, x0_new, new_next);
     x[o] = x0_new;
     d[o] = d0;
     finish(c, cu, cr, acc);

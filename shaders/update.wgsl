@@ -19,7 +19,7 @@ fn run(c: u32, cu: Curve) {
     let o = cu.offset;
     let cr = curve_real[c];
 
-    var acc = measure_start();
+    var acc = measure_start(diagnostics[c].length);
     for (var j = 0u; j < n; j++) {
         let prev = x[o + prev_node(j, n)];
         let next = x[o + next_node(j, n)];
@@ -29,10 +29,11 @@ fn run(c: u32, cu: Curve) {
         add_curvature(&acc, prev, next, len_here, len_next, d[o + j], cr.tau);
     }
     for (var j = 0u; j < n; j++) {
-        x[o + j] = x[o + j] + pos2(d[o + j]);
+        x[o + j] = pos_add(x[o + j], d[o + j]);
     }
+    let x0 = x[o];
     for (var j = 0u; j < n; j++) {
-        add_edge(&acc, x[o + prev_node(j, n)], x[o + j]);
+        add_edge(&acc, x0, x[o + prev_node(j, n)], x[o + j]);
     }
     finish(c, cu, cr, acc);
 }

@@ -65,6 +65,7 @@ fn run_into(
         backend: solver.backend(),
         adapter: solver.device(),
         precision: solver.precision(),
+        positions: solver.positions(),
         sweep_file: "test".into(),
         wall_s: 0.0,
         earlier_runs: Vec::new(),

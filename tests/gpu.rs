@@ -17,11 +17,13 @@ use std::sync::Arc;
 use bgn_ensemble::backend::Engine;
 use bgn_ensemble::backend::gpu::context::ErrorScope;
 use bgn_ensemble::backend::gpu::{GpuContext, GpuEngine};
-use bgn_ensemble::backend::solver::{RunConfig, Solver};
+use bgn_ensemble::backend::solver::{RunConfig, Solver, accurate_f32_positions, default_positions};
+use bgn_ensemble::kernels::position::{Fixed, Position};
 use bgn_ensemble::kernels::sequence::{HostBatch, Sequence};
 use bgn_ensemble::kernels::wgsl::Kernel;
 use bgn_ensemble::kernels::{assemble, solve, step, update};
 use bgn_ensemble::model::curve::Batch;
+use bgn_ensemble::model::real::Positions;
 use bgn_ensemble::model::record::{Limits, StepDiagnostics};
 use bgn_ensemble::model::state::{CurveParams, CurveState, Ensemble};
 use bgn_ensemble::{Backend, Precision, Real, Shape, Status};
@@ -184,8 +186,22 @@ fn params_h2(batch: &Batch<f64>, cap: f64, steps: u64) -> Vec<CurveParams> {
 }
 
 /// Runs an ensemble on `backend` to its end; returns the final ensemble.
+/// Runs `ens` on `Solver::new(backend, precision)` (positions as the solver chooses).
 fn run(backend: Backend, precision: Precision, mut ens: Ensemble) -> Ensemble {
     let mut solver = Solver::new(backend, precision).unwrap();
+    solver.run(&mut ens, &RunConfig::default()).unwrap();
+    ens
+}
+
+/// Runs `ens` with positions stored as `positions`.
+fn run_with(
+    backend: Backend,
+    precision: Precision,
+    positions: Positions,
+    mut ens: Ensemble,
+) -> Ensemble {
+    let mut solver = Solver::with_positions(backend, precision, positions).unwrap();
+    assert_eq!(solver.positions(), positions);
     solver.run(&mut ens, &RunConfig::default()).unwrap();
     ens
 }
@@ -286,7 +302,7 @@ fn kernels_match_cpu_ports_f64_on_a_random_ragged_batch() {
         // agreement up to 1 ulp); the diagnostics are sums of n terms (error <= n eps
         // times the sum of |terms|, twice for two implementations).
         let mut x = batch.curve(i).to_vec();
-        let cd: StepDiagnostics<f64> = update::update(&mut x, gd, tau);
+        let cd: StepDiagnostics<f64> = update::update(&mut x, gd, tau, ens.states[i].length);
         let e = max_rel_dev(after.curve(i), &x);
         assert!(e <= 2.0 * eps, "curve {i}: x + d differs by {e:e}");
         let s = &states[i];
@@ -340,12 +356,12 @@ fn kernels_match_cpu_ports_f64_on_a_random_ragged_batch() {
 
 /// Loads `ens`, runs one dispatch of kernel `k` (stop step 1) and reads the states and the
 /// positions back.
-fn one_dispatch<T: Real, P: Real>(
+fn one_dispatch<T: Real, X: Position<T>>(
     ctx: &Arc<GpuContext>,
     ens: &Ensemble,
     k: Kernel,
-) -> (GpuEngine<T, P>, Vec<CurveState>, Batch<f64>) {
-    let mut gpu = GpuEngine::<T, P>::with_context(ctx.clone()).unwrap();
+) -> (GpuEngine<T, X>, Vec<CurveState>, Batch<f64>) {
+    let mut gpu = GpuEngine::<T, X>::with_context(ctx.clone()).unwrap();
     let mut states = ens.states.clone();
     let mut after = ens.batch.clone();
     scoped(ctx, &format!("one {} dispatch", k.name()), || {
@@ -385,14 +401,23 @@ fn fused_step_kernel_matches_cpu_port_f64() {
     let batch = random_batch(17, &mixed_nodes(13, 10));
     let params = params_h2(&batch, 1e-3, 5);
     let ens = ensemble(batch.clone(), params.clone());
-    let (_, states, after) = one_dispatch::<f64, f64>(&ctx, &ens, Kernel::Step);
+    let (_, states, after) = one_dispatch::<f64, [f64; 2]>(&ctx, &ens, Kernel::Step);
     let eps = f64::EPSILON;
     let mut worst = 0.0f64;
     for i in 0..batch.len() {
         let n = batch.nodes(i);
         let mut x = batch.curve(i).to_vec();
         let (mut sinv, mut z, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
-        let cd = step::step(&mut x, params[i].tau, &mut sinv, &mut z, &mut d).unwrap();
+        let prev_length = ens.states[i].length;
+        let cd = step::step(
+            &mut x,
+            params[i].tau,
+            prev_length,
+            &mut sinv,
+            &mut z,
+            &mut d,
+        )
+        .unwrap();
         // The two increments agree to `two_solves_bound`; both are recovered from the
         // positions here, which adds the rounding of x + d (eps |x| per node, twice).
         let inc = sub(&x, batch.curve(i));
@@ -429,8 +454,9 @@ fn fused_step_kernel_matches_cpu_port_f64() {
     );
 }
 
-/// One step of the fused port `kernels::step::<f32, P>` (f32 arithmetic, positions in `P`).
-fn port_step<P: Real>(x0: &[[P; 2]], tau: f64) -> Vec<[P; 2]> {
+/// One step of the fused port `kernels::step::<f32, X>` (f32 arithmetic, positions stored
+/// as `X`) of a curve whose previous length was `prev_length`.
+fn port_step<X: Position<f32>>(x0: &[X], tau: f64, prev_length: f64) -> Vec<X> {
     let n = x0.len();
     let mut x = x0.to_vec();
     let (mut sinv, mut z, mut d) = (
@@ -438,7 +464,15 @@ fn port_step<P: Real>(x0: &[[P; 2]], tau: f64) -> Vec<[P; 2]> {
         vec![[0.0f32; 4]; n],
         vec![[0.0f32; 2]; n],
     );
-    step::step::<f32, P>(&mut x, tau as f32, &mut sinv, &mut z, &mut d).unwrap();
+    step::step::<f32, X>(
+        &mut x,
+        tau as f32,
+        prev_length as f32,
+        &mut sinv,
+        &mut z,
+        &mut d,
+    )
+    .unwrap();
     x
 }
 
@@ -477,13 +511,13 @@ fn fused_step_kernel_matches_cpu_port_f32() {
     let batch = random_batch(41, &mixed_nodes(43, 10));
     let params = params_h2(&batch, 1e-3, 5);
     let ens = ensemble(batch.clone(), params.clone());
-    let (_, states, after) = one_dispatch::<f32, f32>(&ctx, &ens, Kernel::Step);
+    let (_, states, after) = one_dispatch::<f32, [f32; 2]>(&ctx, &ens, Kernel::Step);
     let eps = f32::EPSILON as f64;
     let mut worst = 0.0f64;
     for i in 0..batch.len() {
         // The upload rounds positions to f32 exactly as this does (`as f32`).
         let x0: Vec<[f32; 2]> = batch.curve(i).iter().map(|p| p.map(|t| t as f32)).collect();
-        let x = port_step(&x0, params[i].tau);
+        let x = port_step(&x0, params[i].tau, ens.states[i].length);
         // Model: both increments are f32 solves of the same f32 system, so they agree to
         // `two_solves_bound` in eps_f32 (cond from the f64 assembly, which differs from
         // the f32 one's by O(eps_f32)); each new position is x + d rounded to f32, which
@@ -534,7 +568,7 @@ fn unfused_kernels_match_cpu_ports_f32() {
         // assemble: a handful of flops per entry on O(1) data: within 16 eps_f32 of the
         // entry's scale (as in the f64 test, same argument in eps_f32).
         let (mut diag, mut rhs) = (vec![[0.0f32; 4]; n], vec![[0.0f32; 2]; n]);
-        assemble::assemble::<f32>(x0, tau, &mut diag, &mut rhs);
+        assemble::assemble::<f32, [f32; 2]>(x0, tau, &mut diag, &mut rhs);
         for j in 0..n {
             let (g, c) = (assembled.diag[r.start + j], diag[j]);
             let scale = (c[0].abs() + c[2].abs()).max(c[3]) as f64;
@@ -565,7 +599,7 @@ fn unfused_kernels_match_cpu_ports_f32() {
         // update on the GPU's own x and d: x + d is one correctly rounded f32 add on each
         // side, so the positions agree to 1 ulp (2 eps_f32 relative).
         let mut x = x0.to_vec();
-        update::update::<f32>(&mut x, gd, tau);
+        update::update::<f32, [f32; 2]>(&mut x, gd, tau, ens.states[i].length as f32);
         let e = max_rel_dev(after.curve(i), &x);
         assert!(e <= 2.0 * eps, "curve {i}: x + d differs by {e:e}");
     }
@@ -578,15 +612,11 @@ fn f64_positions_variant_matches_cpu_port() {
     let batch = random_batch(23, &mixed_nodes(29, 4));
     let params = params_h2(&batch, 1e-3, 5);
     let ens = ensemble(batch.clone(), params.clone());
-    let (mut gpu, states, after) = one_dispatch::<f32, f64>(&ctx, &ens, Kernel::Step);
-    assert!(
-        gpu.run_kernel(Kernel::Solve).is_err(),
-        "no unfused kernels in this variant"
-    );
+    let (_, states, after) = one_dispatch::<f32, [f64; 2]>(&ctx, &ens, Kernel::Step);
     let eps = f32::EPSILON as f64;
     let mut worst = 0.0f64;
     for i in 0..batch.len() {
-        let x = port_step(batch.curve(i), params[i].tau);
+        let x = port_step(batch.curve(i), params[i].tau, ens.states[i].length);
         // Both increments are f32 solves of the same f32 system (edges from the same f64
         // positions): they agree to `two_solves_bound` in eps_f32.
         let bound = two_solves_bound(batch.curve(i), params[i].tau, eps);
@@ -596,6 +626,56 @@ fn f64_positions_variant_matches_cpu_port() {
     eprintln!(
         "one step, f32 with f64 positions, GPU vs kernels::step: worst increment difference {worst:.2e}"
     );
+}
+
+/// f32 arithmetic on fixed-point positions (the representation for adapters without f64,
+/// forced here on lavapipe): both sequences, fused and unfused, one step on the GPU
+/// against the CPU player over the ports (`HostBatch<f32, Fixed>`).
+#[test]
+fn fixed_positions_variant_matches_cpu_ports_in_both_sequences() {
+    let Some(ctx) = context(false) else { return };
+    let batch = random_batch(31, &mixed_nodes(37, 6));
+    let params = params_h2(&batch, 1e-3, 5);
+    let ens = ensemble(batch.clone(), params.clone());
+    let eps = f32::EPSILON as f64;
+    let stop = vec![1; ens.len()];
+    for seq in Sequence::ALL {
+        let mut gpu = GpuEngine::<f32, Fixed>::with_context(ctx.clone()).unwrap();
+        gpu.sequence = seq;
+        let mut states = ens.states.clone();
+        let mut after = ens.batch.clone();
+        scoped(&ctx, &format!("one fixed-point {seq} step"), || {
+            gpu.load(&ens, &Limits::default()).unwrap();
+            gpu.advance(&stop, &mut states).unwrap();
+            gpu.positions(&mut after).unwrap();
+        });
+        let mut host = HostBatch::<f32, Fixed>::new(&ens, &Limits::default()).unwrap();
+        host.play(seq, &stop);
+        let mut worst = 0.0f64;
+        for i in 0..batch.len() {
+            let x: Vec<[f64; 2]> = host.x[host.range(i)].iter().map(|p| p.to_f64()).collect();
+            // Both increments are f32 solves of the same f32 system (edges formed exactly
+            // from the same fixed-point positions, then rounded once): they agree to
+            // `two_solves_bound` in eps_f32; X += d adds one rounding to the 2^-40 grid.
+            let bound = two_solves_bound(batch.curve(i), params[i].tau, eps);
+            let e = check_one_step(i, after.curve(i), &x, batch.curve(i), &states[i], |inc| {
+                bound + 2f64.powi(-40) * (x.len() as f64).sqrt() / inc
+            });
+            worst = worst.max(e);
+            // The area and length are exact sums of f32 terms on both sides: equal to the
+            // rounding of the terms, which follows the positions (relative 4 eps_f32 per
+            // term on a sum of like-signed terms, as in `kernels::position`'s tests).
+            let (g, c) = (&states[i], &host.states[i]);
+            assert_eq!((g.step, g.status), (c.step, c.status), "curve {i}");
+            for (what, a, b) in [("area", g.area, c.area), ("length", g.length, c.length)] {
+                assert!(
+                    (a - b).abs() <= (8.0 * eps + e) * b.abs(),
+                    "curve {i}: {what} {a} vs {b}"
+                );
+            }
+        }
+        eprintln!("one {seq} step, f32 on fixed-point positions, GPU vs ports: {worst:.2e}");
+    }
 }
 
 /// Both sequences played dispatch by dispatch on the GPU and on the CPU player
@@ -620,7 +700,7 @@ fn sequences_played_on_gpu_and_cpu_agree_buffer_by_buffer() {
     let stop = vec![1; ens.len()];
     for seq in Sequence::ALL {
         let mut gpu = GpuEngine::<f64>::with_context(ctx.clone()).unwrap();
-        let mut host = HostBatch::<f64>::new(&ens, &Limits::default());
+        let mut host = HostBatch::<f64>::new(&ens, &Limits::default()).unwrap();
         scoped(&ctx, "load", || {
             gpu.load(&ens, &Limits::default()).unwrap();
             gpu.set_stops(&stop).unwrap();
@@ -814,8 +894,8 @@ fn thousand_steps_f64_match_reference() {
     eprintln!("1000 steps f64, unfused kernels: worst relative deviation {worst:.2e}");
 }
 
-/// f32 on the GPU against f64 on the CPU, paper's flower at h = 2^-8, tau = h^2, to
-/// T = 13/128 (6656 steps).
+/// Plain f32 on the GPU (`--positions f32`) against f64 on the CPU, paper's flower at
+/// h = 2^-8, tau = h^2, to T = 13/128 (6656 steps).
 #[test]
 fn f32_gpu_error_on_the_paper_flower_at_h_2_pow_minus_8() {
     let Some(ctx) = context(false) else { return };
@@ -830,8 +910,8 @@ fn f32_gpu_error_on_the_paper_flower_at_h_2_pow_minus_8() {
     let gm_input = full.clone();
     let (g1, gm) = scoped(&ctx, "f32 flower", || {
         (
-            run(Backend::Gpu, Precision::F32, one.clone()),
-            run(Backend::Gpu, Precision::F32, full.clone()),
+            run_with(Backend::Gpu, Precision::F32, Positions::F32, one.clone()),
+            run_with(Backend::Gpu, Precision::F32, Positions::F32, full.clone()),
         )
     });
     let c1 = run(Backend::Reference, Precision::F64, one);
@@ -873,7 +953,7 @@ fn f32_gpu_error_on_the_paper_flower_at_h_2_pow_minus_8() {
     if !ctx.has_f64 {
         return;
     }
-    let mut mixed = GpuEngine::<f32, f64>::with_context(ctx.clone()).unwrap();
+    let mut mixed = GpuEngine::<f32, [f64; 2]>::with_context(ctx.clone()).unwrap();
     let mm = scoped(&ctx, "f32 with f64 positions", || {
         run_engine(&mut mixed, gm_input)
     });
@@ -962,9 +1042,13 @@ fn isolation_case(precision: Precision, ctx: &GpuContext) {
             ensemble(poisoned.clone(), p_poisoned.clone()),
         )
     });
-    let r = run(
+    // The reference engine storing positions as the GPU solver does (f64 or fixed point
+    // in f32), so that both see the same polygons.
+    let positions = default_positions(Backend::Gpu, precision).unwrap();
+    let r = run_with(
         Backend::Reference,
         precision,
+        positions,
         ensemble(poisoned, p_poisoned),
     );
     // The poisoned curves: same status and status step as the reference engine.
@@ -1277,7 +1361,7 @@ fn f32_effect_on_the_l2_column() {
         let mut b = Batch::new();
         b.push(&Shape::paper_flower().sample(n)).unwrap();
         let ens = Ensemble::uniform(b, h * h, t_end).unwrap();
-        let mut mixed = GpuEngine::<f32, f64>::with_context(ctx.clone()).unwrap();
+        let mut mixed = GpuEngine::<f32, [f64; 2]>::with_context(ctx.clone()).unwrap();
         let xm = run_engine(&mut mixed, ens).batch.curve(0).to_vec();
         let dm = dist(&xm, &fine);
         eprintln!(
@@ -1426,40 +1510,48 @@ fn child_small_run() {
 // ---------------------------------------------------------------------------------------
 // f32 arithmetic with f64 positions through the Solver API
 
-/// `Solver::with_positions(Gpu, F32, F64)` is the fix for plain f32's accuracy: on the
-/// paper's flower at J = 256 to T = 13/128 (6656 steps, the paper's finest level) it must
-/// sit much closer to the f64 reference than plain f32 does, and the CPU backends refuse the combination with a
-/// clear error instead of silently running something else.
+/// f64 and fixed-point positions are the fix for plain f32's accuracy, and `Solver::new`
+/// on the GPU in f32 picks one of them: on the paper's flower at J = 256 to T = 13/128
+/// (6656 steps, the paper's finest level) each must sit much closer to the f64 reference
+/// than plain f32 does. The fast CPU backend refuses the combination with a clear error
+/// instead of silently running something else.
 #[test]
-fn f64_positions_through_the_solver_beat_plain_f32() {
-    let err = Solver::with_positions(Backend::Cpu, Precision::F32, Precision::F64)
+fn accurate_positions_through_the_solver_beat_plain_f32() {
+    let err = Solver::with_positions(Backend::Cpu, Precision::F32, Positions::F64)
         .err()
-        .expect("the CPU backends have no f64-position variant");
-    assert!(err.to_string().contains("GPU backend"), "{err}");
-    let Some(_ctx) = context(true) else { return };
+        .expect("the fast CPU backend has no f64-position variant");
+    assert!(err.to_string().contains("gpu and reference"), "{err}");
+    let Some(ctx) = context(true) else { return };
+    assert_eq!(
+        Solver::new(Backend::Gpu, Precision::F32)
+            .unwrap()
+            .positions(),
+        accurate_f32_positions(ctx.has_f64)
+    );
     let n = 256;
     let mut batch = Batch::new();
     batch.push(&Shape::paper_flower().sample(n)).unwrap();
     let h = 1.0 / n as f64;
     let ens0 = Ensemble::uniform(batch, h * h, 13.0 / 128.0).unwrap();
     let reference = run(Backend::Reference, Precision::F64, ens0.clone());
-    let plain = run(Backend::Gpu, Precision::F32, ens0.clone());
-    let mut mixed = ens0;
-    let mut solver = Solver::with_positions(Backend::Gpu, Precision::F32, Precision::F64).unwrap();
-    assert_eq!(solver.positions(), Precision::F64);
-    solver.run(&mut mixed, &RunConfig::default()).unwrap();
-    for e in [&plain, &mixed] {
+    let plain = run_with(Backend::Gpu, Precision::F32, Positions::F32, ens0.clone());
+    let mixed = run_with(Backend::Gpu, Precision::F32, Positions::F64, ens0.clone());
+    let fixed = run_with(Backend::Gpu, Precision::F32, Positions::Fixed, ens0);
+    for e in [&plain, &mixed, &fixed] {
         assert_eq!(e.states[0].status, Status::Done);
         assert_eq!(e.states[0].step, reference.states[0].step);
     }
     let dev = |e: &Ensemble| max_rel_dev(e.batch.curve(0), reference.batch.curve(0));
-    let (dp, dm) = (dev(&plain), dev(&mixed));
-    println!("flower J=256 after 6656 steps: plain f32 {dp:.3e}, f32 with f64 positions {dm:.3e}");
+    let (dp, dm, df) = (dev(&plain), dev(&mixed), dev(&fixed));
+    println!(
+        "flower J=256 after 6656 steps: plain f32 {dp:.3e}, f64 positions {dm:.3e}, fixed {df:.3e}"
+    );
     // Plain f32 rounds X += d to eps_32 |X| every step, and the tangential conditioning
     // (~1/h^2) lets those errors grow faster than the step count (PLATFORM.md: 3.6e-5 at
     // J = 256). With f64 positions only the f32 error of the increment remains, ~|d|/|X|
-    // ~ tau kappa smaller per step. Measured here: plain 3.9e-5, f64 positions 1.6e-6
-    // (25x; at J = 128 it is only 2.9x, 2.0e-6 vs 6.8e-7, as the conditioning is milder).
+    // ~ tau kappa smaller per step; fixed point rounds X += d to 2^-40 ~ 9e-13, far
+    // below that. Measured here: plain 3.9e-5, f64 positions 1.6e-6 (25x; at J = 128 it
+    // is only 2.9x, 2.0e-6 vs 6.8e-7, as the conditioning is milder).
     // REGRESSION PIN, not a derived bound: the factor 8 (under the measured 25x) and the
     // 1e-5 floor come from these lavapipe measurements (the `println!` above, commit
     // f619f1c), not from a model. Require a factor 8, and the plain f32 deviation to be
@@ -1468,10 +1560,75 @@ fn f64_positions_through_the_solver_beat_plain_f32() {
         dp > 1e-5,
         "plain f32 deviation {dp:e} is not the expected ~4e-5"
     );
+    for (what, d) in [("f64 positions", dm), ("fixed-point positions", df)] {
+        assert!(
+            d * 8.0 < dp,
+            "{what} {d:e} not much better than plain f32 {dp:e}"
+        );
+    }
+    // Fixed point and f64 positions both leave only the f32 increment's error: the two
+    // runs' deviations are of the same size (they round differently, so not equal).
     assert!(
-        dm * 8.0 < dp,
-        "f64 positions {dm:e} not much better than plain f32 {dp:e}"
+        df <= 4.0 * dm && dm <= 4.0 * df,
+        "fixed {df:e} vs f64 positions {dm:e}"
     );
+}
+
+/// The done-when of accurate f32 (issue: "GPU f32 default vs CPU f64"): random stars at
+/// J = 192, tau = h^2, to t = 0.1 (3687 steps). The area of every curve on the GPU in f32
+/// with f64 and with fixed-point positions differs from the f64 reference's by at most
+/// 5% of that curve's area-law error `A - (A_0 - 2 pi t)` (the method's own error,
+/// ~3e-5 here) for 95% of the curves. Why that holds: with exact (or f64) positions and
+/// sums, what is left is the f32 solve of each increment (its normal part moves the area
+/// by ~eps_32 |d| L per step, ~1e-10 over the run) and the f32 rounding of the reported
+/// area (eps_32 A ~ 3e-7, 1% of the area-law error). Plain f32 misses it by ~70x
+/// (measured 3.7x the area-law error at the 95th percentile): checked too, so the test
+/// sees the difference it is about.
+#[test]
+fn accurate_f32_area_is_within_5_percent_of_the_area_law_error() {
+    let Some(_ctx) = context(false) else { return };
+    let n = 192;
+    let mut batch = Batch::new();
+    for seed in 0..16 {
+        let star = Shape::Star {
+            seed,
+            modes: 6,
+            amplitude: 0.2,
+        };
+        batch.push(&star.sample(n)).unwrap();
+    }
+    let ens0 = Ensemble::uniform(batch, 1.0 / (n * n) as f64, 0.1).unwrap();
+    let reference = run(Backend::Cpu, Precision::F64, ens0.clone());
+    let law = |e: &Ensemble, i: usize| {
+        let t = e.states[i].step as f64 * e.params[i].tau;
+        e.states[i].area - (e.states[i].area0 - 2.0 * std::f64::consts::PI * t)
+    };
+    let p95 = |e: &Ensemble| {
+        let mut q: Vec<f64> = (0..e.len())
+            .map(|i| (e.states[i].area - reference.states[i].area).abs() / law(&reference, i).abs())
+            .collect();
+        q.sort_by(f64::total_cmp);
+        q[(0.95 * q.len() as f64).ceil() as usize - 1]
+    };
+    for i in 0..reference.len() {
+        assert_eq!(reference.states[i].status, Status::Done, "curve {i}");
+        assert!(
+            law(&reference, i).abs() > 1e-6,
+            "curve {i}: area-law error too small to test against"
+        );
+    }
+    let mut ratios = Vec::new();
+    for positions in [Positions::F64, Positions::Fixed, Positions::F32] {
+        let e = run_with(Backend::Gpu, Precision::F32, positions, ens0.clone());
+        ratios.push((positions, p95(&e)));
+    }
+    println!("95th percentile of |area - f64 area| / |area-law error|: {ratios:?}");
+    for &(positions, r) in &ratios {
+        match positions {
+            Positions::F32 => assert!(r > 0.05, "plain f32 {r}: the test no longer sees rounding"),
+            _ => assert!(r <= 0.05, "{positions} positions: {r} > 5%"),
+        }
+    }
 }
 
 /// On the only adapter of CI (lavapipe, a software renderer) the default backend is the

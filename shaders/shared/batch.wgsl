@@ -1,6 +1,8 @@
 // batch: which invocation is which, and whether a curve takes a step. Included by every
 // kernel (see src/kernels/wgsl.rs for the include directive).
 
+//!include shared/position.wgsl
+
 // The flat invocation index of a 2-D dispatch (the engine splits more than 65535
 // workgroups over y).
 fn invocation(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
@@ -33,12 +35,8 @@ fn next_node(j: u32, n: u32) -> u32 {
     return select(j + 1u, 0u, j + 1u == n);
 }
 
-// b - a of two positions, formed in `pos` and rounded to `real` (exact when pos = real).
-fn diff(a: pos2, b: pos2) -> real2 {
-    return real2(b - a);
-}
-
+// |b - a| of two positions (pos_diff: shared/position.wgsl).
 fn edge_length(a: pos2, b: pos2) -> real {
-    let e = diff(a, b);
+    let e = pos_diff(a, b);
     return sqrt(e.x * e.x + e.y * e.y);
 }

@@ -2,18 +2,20 @@
 // `model::record::{measure, classify}` and `CurveState::record`. Needs the
 // kernel's `state` and `diagnostics` bindings (read_write).
 
-// The running diagnostics of one step.
+// The running diagnostics of one step; area and length are summed as the positions are
+// stored (`Sums`, shared/position.wgsl).
 struct Measure {
     max_curvature: real,
-    area: real,
-    length: real,
+    sums: Sums,
     min_edge: real,
     max_edge: real,
 }
 
-fn measure_start() -> Measure {
+// prev_length: the polygon's length after the previous step (the fixed-point sums take
+// their scales from it).
+fn measure_start(prev_length: real) -> Measure {
     let zero = real(0.0);
-    return Measure(zero, zero, zero, real_infinity(), zero);
+    return Measure(zero, sums_start(prev_length), real_infinity(), zero);
 }
 
 // kappa_j = -(d_j . w_j) / (tau l_j) on the old polygon (SPEC §2): prev and next are the
@@ -23,7 +25,7 @@ fn add_curvature(
     dj: real2, tau: real,
 ) {
     let half = real(0.5);
-    let wn = diff(prev, next);
+    let wn = pos_diff(prev, next);
     let w = real2(half * wn.y, -half * wn.x);
     let l = half * (len_here + len_next);
     let kappa = -(dj.x * w.x + dj.y * w.y) / (tau * l);
@@ -33,11 +35,11 @@ fn add_curvature(
     }
 }
 
-// The new edge from a to b: its area term, length and the extreme edges (SPEC §3).
-fn add_edge(acc: ptr<function, Measure>, a: pos2, b: pos2) {
-    (*acc).area += real(a.x * b.y - a.y * b.x);
+// The new edge from a to b: its area term (o is the new node 0), length and the extreme
+// edges (SPEC §3).
+fn add_edge(acc: ptr<function, Measure>, o: pos2, a: pos2, b: pos2) {
     let e = edge_length(a, b);
-    (*acc).length += e;
+    (*acc).sums = sums_add_edge((*acc).sums, o, a, b, e);
     // Written so that a NaN edge makes min_edge NaN.
     if e < (*acc).min_edge || is_nan(e) {
         (*acc).min_edge = e;
@@ -52,11 +54,12 @@ fn add_edge(acc: ptr<function, Measure>, a: pos2, b: pos2) {
 fn finish(c: u32, cu: Curve, cr: CurveReal, acc: Measure) {
     var st = state[c];
     let n = cu.nodes;
-    let area = acc.area * real(0.5);
+    let area = sums_area(acc.sums);
+    let length = sums_length(acc.sums);
     st.step += 1u;
     var dg = diagnostics[c];
     dg.area = area;
-    dg.length = acc.length;
+    dg.length = length;
     dg.min_edge = acc.min_edge;
     dg.max_edge = acc.max_edge;
     dg.max_curvature = acc.max_curvature;
@@ -65,14 +68,14 @@ fn finish(c: u32, cu: Curve, cr: CurveReal, acc: Measure) {
         dg.max_mesh_ratio = ratio;
     }
     diagnostics[c] = dg;
-    let finite = is_finite(area) && is_finite(acc.length) && is_finite(acc.min_edge)
+    let finite = is_finite(area) && is_finite(length) && is_finite(acc.min_edge)
         && is_finite(acc.max_edge) && is_finite(acc.max_curvature);
     var status = STATUS_RUNNING;
     if !finite {
         status = STATUS_NON_FINITE;
     } else if area < cr.extinct_below {
         status = STATUS_EXTINCT;
-    } else if acc.min_edge < cr.min_edge_fraction * (acc.length / real(n)) {
+    } else if acc.min_edge < cr.min_edge_fraction * (length / real(n)) {
         status = STATUS_EDGE_COLLAPSE;
     } else if st.step >= cu.steps {
         status = STATUS_DONE;

@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use crate::backend::reference::ReferenceEngine;
 use crate::backend::{Backend, Engine};
 use crate::model::error::{Error, Result};
-use crate::model::real::Precision;
+use crate::model::real::{Positions, Precision};
 use crate::model::record::Limits;
 use crate::model::state::Ensemble;
 
@@ -76,6 +76,28 @@ impl Report {
     }
 }
 
+/// How [`Solver::new`] stores positions on `backend` in `precision`: plainly, except f32
+/// arithmetic on the GPU, which gets f64 positions where the adapter has f64 and
+/// fixed-point positions where it has not ([`accurate_f32_positions`]).
+pub fn default_positions(backend: Backend, precision: Precision) -> Result<Positions> {
+    Ok(match (backend, precision) {
+        (Backend::Gpu, Precision::F32) => {
+            accurate_f32_positions(crate::backend::gpu::GpuContext::shared()?.has_f64)
+        }
+        _ => Positions::plain(precision),
+    })
+}
+
+/// The accurate storage for f32 arithmetic on a device with or without f64: f64, or the
+/// portable fixed point.
+pub fn accurate_f32_positions(device_has_f64: bool) -> Positions {
+    if device_has_f64 {
+        Positions::F64
+    } else {
+        Positions::Fixed
+    }
+}
+
 /// The front door: one API for every backend and precision.
 ///
 /// A circle of radius `R0` shrinks under curve-shortening flow with radius
@@ -106,13 +128,20 @@ impl Report {
 pub struct Solver {
     backend: Backend,
     precision: Precision,
-    positions: Precision,
+    positions: Positions,
     engine: Box<dyn Engine>,
 }
 
 impl Solver {
-    /// A solver on `backend` computing in `precision` (positions in the same precision).
+    /// A solver on `backend` computing in `precision`, with positions stored as
+    /// [`default_positions`] says: plainly, except f32 on the GPU, which keeps positions,
+    /// area and length in f64 where the adapter has f64 and in fixed point where not.
     pub fn new(backend: Backend, precision: Precision) -> Result<Self> {
+        Self::with_positions(backend, precision, default_positions(backend, precision)?)
+    }
+
+    /// Positions stored plainly in `precision`.
+    fn plain(backend: Backend, precision: Precision) -> Result<Self> {
         let engine: Box<dyn Engine> = match (backend, precision) {
             (Backend::Reference, Precision::F64) => Box::new(ReferenceEngine::<f64>::new(false)),
             (Backend::Reference, Precision::F32) => Box::new(ReferenceEngine::<f32>::new(false)),
@@ -132,34 +161,47 @@ impl Solver {
         Ok(Solver {
             backend,
             precision,
-            positions: precision,
+            positions: Positions::plain(precision),
             engine,
         })
     }
 
-    /// Arithmetic in `precision`, node positions stored and accumulated in `positions`.
+    /// Arithmetic in `precision`, node positions stored (and area and length summed) as
+    /// `positions` says (`kernels::position`).
     ///
-    /// f32 arithmetic with f64 positions keeps the paper's finest L2 entry to three digits
-    /// where plain f32 moves it by a few percent (the increment is solved in f32, the
-    /// position update `X += d` and the edges are formed in f64; README, GPU backend). It
-    /// exists on the GPU backend, which is where f32 pays; the CPU backends run f64 directly.
+    /// With f32 arithmetic, f64 or fixed-point positions keep the paper's finest L2 entry
+    /// to three digits where plain f32 moves it by a few percent (the increment is solved
+    /// in f32; the position update `X += d`, the edges, area and length are exact or f64).
+    /// They exist on the GPU, where f32 pays, and on the reference backend, which checks
+    /// them; the fast CPU backend runs f32 plainly or f64 directly.
     pub fn with_positions(
         backend: Backend,
         precision: Precision,
-        positions: Precision,
+        positions: Positions,
     ) -> Result<Self> {
-        if positions == precision {
-            return Self::new(backend, precision);
+        use crate::backend::gpu::GpuEngine;
+        use crate::kernels::position::Fixed;
+        if positions.is_plain(precision) {
+            return Self::plain(backend, precision);
         }
         let engine: Box<dyn Engine> = match (backend, precision, positions) {
-            (Backend::Gpu, Precision::F32, Precision::F64) => {
-                Box::new(crate::backend::gpu::GpuEngine::<f32, f64>::new()?)
+            (Backend::Gpu, Precision::F32, Positions::F64) => {
+                Box::new(GpuEngine::<f32, [f64; 2]>::new()?)
+            }
+            (Backend::Gpu, Precision::F32, Positions::Fixed) => {
+                Box::new(GpuEngine::<f32, Fixed>::new()?)
+            }
+            (Backend::Reference, Precision::F32, Positions::F64) => {
+                Box::new(ReferenceEngine::<f32, [f64; 2]>::new(false))
+            }
+            (Backend::Reference, Precision::F32, Positions::Fixed) => {
+                Box::new(ReferenceEngine::<f32, Fixed>::new(false))
             }
             _ => {
                 return Err(Error::Unsupported(format!(
-                    "{} arithmetic with {} positions is not available on the {} backend \
-                     (only f32 arithmetic with f64 positions, on the GPU backend)",
-                    precision, positions, backend
+                    "{precision} arithmetic with {positions} positions is not available on the \
+                     {backend} backend (f32 arithmetic with f64 or fixed positions runs on the \
+                     gpu and reference backends)"
                 )));
             }
         };
@@ -171,8 +213,8 @@ impl Solver {
         })
     }
 
-    /// The precision node positions are stored in (usually the arithmetic precision).
-    pub fn positions(&self) -> Precision {
+    /// How node positions are stored (usually plainly in the arithmetic precision).
+    pub fn positions(&self) -> Positions {
         self.positions
     }
 

@@ -5,6 +5,7 @@ use std::path::Path;
 use std::process::ExitCode;
 
 use anyhow::Context;
+use bgn_ensemble::model::real::Positions;
 use bgn_ensemble::paper::tables::{self, Case, PaperConfig};
 use bgn_ensemble::{Backend, Precision};
 
@@ -25,11 +26,11 @@ pub struct PaperArgs {
     /// BGN precision.
     #[arg(long, default_value = "f64", value_parser = ["f64", "f32"])]
     precision: String,
-    /// Precision of the stored node positions (default: the same as --precision).
-    /// `--precision f32 --positions f64` (GPU backend) solves in f32 and accumulates the
-    /// positions in f64, which keeps the finest L2 entry to three digits.
-    #[arg(long, value_parser = ["f64", "f32"])]
-    positions: Option<String>,
+    /// How node positions are stored: f32, f64 or fixed (default: as the arithmetic, but
+    /// f64 or fixed point for f32 on the GPU, which keeps the finest L2 entry to three
+    /// digits; `--positions f32` is plain f32).
+    #[arg(long, value_enum)]
+    positions: Option<Positions>,
     /// Output format on stdout.
     #[arg(long, default_value = "table", value_parser = ["table", "csv", "json"])]
     format: String,
@@ -87,12 +88,7 @@ pub fn main(args: PaperArgs) -> anyhow::Result<ExitCode> {
         .precision
         .parse::<Precision>()
         .map_err(anyhow::Error::msg)?;
-    cfg.positions = args
-        .positions
-        .as_deref()
-        .map(str::parse::<Precision>)
-        .transpose()
-        .map_err(anyhow::Error::msg)?;
+    cfg.positions = args.positions;
     let result = tables::run(&cfg).with_context(|| format!("bgn paper --case {}", case.name()))?;
     emit(
         &args.format,

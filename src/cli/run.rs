@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use bgn_ensemble::backend::solver::Flow;
+use bgn_ensemble::model::real::Positions;
 use bgn_ensemble::run::ensemble::{self, Plan, Progress, Shard};
 use bgn_ensemble::run::output::{self, RunInfo};
 use bgn_ensemble::run::sweep::{DEFAULT_SWEEP, Sweep};
@@ -27,12 +28,17 @@ pub struct RunArgs {
     /// Output directory [default: bgn-out].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
-    /// Backend [default: gpu if an adapter exists, else cpu].
+    /// Backend [default: gpu on a hardware GPU adapter, else cpu (with a note saying why)].
     #[arg(long, value_enum)]
     backend: Option<Backend>,
     /// Precision [default: f32 on the GPU, f64 on the CPU].
     #[arg(long, value_enum)]
     precision: Option<Precision>,
+    /// How node positions are stored with f32 arithmetic [default on the GPU: f64 where
+    /// the adapter has f64, else fixed point; plain elsewhere]. `f32` is plain f32, for
+    /// experiments (its rounding shows in the area after a few thousand steps).
+    #[arg(long, value_enum)]
+    positions: Option<Positions>,
     /// No progress and no final table (errors still go to stderr).
     #[arg(long)]
     quiet: bool,
@@ -154,17 +160,25 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
                 bail!("the interrupted run names no single backend");
             };
             let p = m.precision;
-            if args.backend.is_some_and(|a| a != b) || args.precision.is_some_and(|a| a != p) {
+            // Manifests from before positions were recorded stored them plainly.
+            let x = m.positions.unwrap_or(Positions::plain(p));
+            if args.backend.is_some_and(|a| a != b)
+                || args.precision.is_some_and(|a| a != p)
+                || args.positions.is_some_and(|a| a != x)
+            {
                 bail!(
-                    "the interrupted run used --backend {b} --precision {p}; resume it with those"
+                    "the interrupted run used --backend {b} --precision {p} --positions {x}; \
+                     resume it with those"
                 );
             }
-            Solver::new(b, p)
-                .with_context(|| format!("the {b} backend in {p} of the interrupted run"))?
+            Solver::with_positions(b, p, x).with_context(|| {
+                format!("the {b} backend in {p} with {x} positions of the interrupted run")
+            })?
         }
         None => choose_solver(
             args.backend.or(sweep.settings.backend),
             args.precision.or(sweep.settings.precision),
+            args.positions.or(sweep.settings.positions),
         )?,
     };
 
@@ -183,7 +197,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             si(plan.work(&ids) as f64),
             solver.backend(),
             solver.device(),
-            solver.precision(),
+            precision_name(&solver),
             out.display()
         );
     }
@@ -214,6 +228,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         backend: solver.backend(),
         adapter: solver.device(),
         precision: solver.precision(),
+        positions: solver.positions(),
         sweep_file,
         wall_s: started.elapsed().as_secs_f64(),
         earlier_runs,
@@ -235,7 +250,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             r.node_steps_per_s() / 1e6,
             r.backend,
             r.device,
-            r.precision,
+            precision_name(&solver),
             if resumed { ", this resumed part" } else { "" }
         );
         println!("outputs in {}", out.display());
@@ -276,35 +291,59 @@ fn read_sweep(path: &Path) -> anyhow::Result<Sweep> {
     Sweep::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
-/// The backend asked for, or the default: the GPU when it can start, else the CPU with a
-/// one-line notice. f32 on the GPU and f64 on the CPU unless a precision is asked for.
-fn choose_solver(backend: Option<Backend>, precision: Option<Precision>) -> anyhow::Result<Solver> {
+/// `f32`, or `f32 with f64 positions` where positions are not stored plainly.
+fn precision_name(solver: &Solver) -> String {
+    if solver.positions().is_plain(solver.precision()) {
+        solver.precision().to_string()
+    } else {
+        format!(
+            "{} with {} positions",
+            solver.precision(),
+            solver.positions()
+        )
+    }
+}
+
+/// The backend asked for, or the default: the GPU on a hardware adapter, else the CPU
+/// with a one-line notice. f32 on the GPU and f64 on the CPU unless a precision is asked
+/// for; positions as asked, else the backend's accurate default
+/// (`backend::solver::default_positions`).
+fn choose_solver(
+    backend: Option<Backend>,
+    precision: Option<Precision>,
+    positions: Option<Positions>,
+) -> anyhow::Result<Solver> {
     let default_precision = |b: Backend| match b {
         Backend::Gpu => Precision::F32,
         _ => Precision::F64,
     };
+    let start = |b: Backend, p: Precision| -> anyhow::Result<Solver> {
+        let s = match positions {
+            Some(x) => Solver::with_positions(b, p, x),
+            None => Solver::new(b, p),
+        };
+        s.with_context(|| match positions {
+            Some(x) => format!("starting the {b} backend in {p} with {x} positions"),
+            None => format!("starting the {b} backend in {p}"),
+        })
+    };
     match backend {
-        Some(b) => {
-            let p = precision.unwrap_or(default_precision(b));
-            Solver::new(b, p).with_context(|| format!("starting the {b} backend in {p}"))
-        }
+        Some(b) => start(b, precision.unwrap_or(default_precision(b))),
         None => {
             // The fastest correct default: a hardware GPU, else the fast CPU backend (a
-            // software rasteriser such as lavapipe is slower than it and computes in f32).
+            // software rasteriser such as lavapipe is slower than it).
             let (b, why) = bgn_ensemble::backend::default_backend();
             if b == Backend::Cpu {
                 eprintln!("note: {why}");
             }
-            let p = precision.unwrap_or(default_precision(b));
-            match Solver::new(b, p) {
+            match start(b, precision.unwrap_or(default_precision(b))) {
                 Ok(s) => Ok(s),
                 Err(e) if b == Backend::Gpu => {
                     let p = precision.unwrap_or(Precision::F64);
-                    eprintln!("note: no GPU backend ({e}); running on the CPU backend in {p}");
-                    Solver::new(Backend::Cpu, p)
-                        .with_context(|| format!("starting the CPU backend in {p}"))
+                    eprintln!("note: no GPU backend ({e:#}); running on the CPU backend in {p}");
+                    start(Backend::Cpu, p)
                 }
-                Err(e) => Err(e).with_context(|| format!("starting the {b} backend in {p}")),
+                Err(e) => Err(e),
             }
         }
     }

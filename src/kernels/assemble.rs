@@ -14,19 +14,18 @@
 
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
 
+use crate::kernels::position::Position;
 use crate::model::real::Real;
 
 /// The per-node entries of one node: what one GPU invocation of `assemble` writes.
 #[inline]
-pub fn assemble_node<T: Real>(x: &[[T; 2]], j: usize, tau: T) -> ([T; 4], [T; 2]) {
+pub fn assemble_node<T: Real, X: Position<T>>(x: &[X], j: usize, tau: T) -> ([T; 4], [T; 2]) {
     let n = x.len();
     let prev = x[(j + n - 1) % n];
     let here = x[j];
     let next = x[(j + 1) % n];
     // Edges h_j = X_j - X_{j-1} and h_{j+1} = X_{j+1} - X_j.
-    let h0 = [here[0] - prev[0], here[1] - prev[1]];
-    let h1 = [next[0] - here[0], next[1] - here[1]];
-    assemble_edges(h0, h1, tau)
+    assemble_edges(X::diff(prev, here), X::diff(here, next), tau)
 }
 
 /// The entries of the node between the edges `h0 = h_j` and `h1 = h_{j+1}`.
@@ -52,7 +51,7 @@ pub fn assemble_edges<T: Real>(h0: [T; 2], h1: [T; 2], tau: T) -> ([T; 4], [T; 2
 }
 
 /// Assembles every node of one curve.
-pub fn assemble<T: Real>(x: &[[T; 2]], tau: T, diag: &mut [[T; 4]], rhs: &mut [[T; 2]]) {
+pub fn assemble<T: Real, X: Position<T>>(x: &[X], tau: T, diag: &mut [[T; 4]], rhs: &mut [[T; 2]]) {
     for j in 0..x.len() {
         let (dj, rj) = assemble_node(x, j, tau);
         diag[j] = dj;

@@ -6,12 +6,14 @@
 //! list, each kernel's bindings, the `#[repr(C)]` records shared with WGSL and the
 //! f32/f64 preprocessing with the include step for `shaders/shared/`; [`sequence`]
 //! describes a time step once, as the ordered dispatches that every engine plays (and
-//! plays it on the CPU ports); [`scheme`] is the unfused step of one curve, a thin API
+//! plays it on the CPU ports); [`position`] is how positions are stored and the area and
+//! length summed (`shaders/shared/position_*.wgsl`); [`scheme`] is the unfused step of one curve, a thin API
 //! over that player.
 //!
 //! This layer depends only on `model`.
 
 pub mod assemble;
+pub mod position;
 pub mod scheme;
 pub mod sequence;
 pub mod solve;

@@ -2,6 +2,7 @@
 //! unfused [`Sequence`] (`assemble`, `solve`, `update`) played on one curve by the CPU
 //! player of `kernels::sequence`. A thin API for tests and `paper`.
 
+use crate::kernels::position::Position;
 use crate::kernels::sequence::{Buffers, Sequence};
 use crate::kernels::{assemble, solve};
 use crate::model::real::Real;
@@ -45,7 +46,7 @@ impl<T: Real> Workspace<T> {
     }
 
     /// The buffers of the curve `x` (resized to its node count).
-    pub fn buffers<'a>(&'a mut self, x: &'a mut [[T; 2]]) -> Buffers<'a, T> {
+    pub fn buffers<'a, X: Position<T>>(&'a mut self, x: &'a mut [X]) -> Buffers<'a, T, X> {
         let n = x.len();
         self.resize(n);
         Buffers {
@@ -78,7 +79,8 @@ impl<T: Real> Workspace<T> {
     /// One full step of [`Sequence::Unfused`]: `x <- x + d`; returns the diagnostics of
     /// the new polygon.
     pub fn step(&mut self, x: &mut [[T; 2]], tau: T) -> Result<StepDiagnostics<T>, SolveFailure> {
-        self.buffers(x).play(Sequence::Unfused, tau)
+        let prev_length = crate::model::record::measure(x, T::zero()).length;
+        self.buffers(x).play(Sequence::Unfused, tau, prev_length)
     }
 }
 

@@ -14,9 +14,9 @@
 //! curve that does not take a step; a failed solve freezes it; the kernel that writes
 //! `diagnostics` records the step.
 
+use crate::kernels::position::Position;
 use crate::kernels::wgsl::{Binding, Kernel};
 use crate::kernels::{assemble, solve, step, update};
-use crate::model::curve::Batch;
 use crate::model::real::Real;
 use crate::model::record::{Limits, StepDiagnostics};
 use crate::model::state::{CurveParams, CurveState, Ensemble};
@@ -114,9 +114,10 @@ impl std::fmt::Display for Sequence {
 }
 
 /// The node buffers of one curve, named like the GPU buffers (`x`, `diag`, `rhs`, `sinv`,
-/// `z`, `d`; each one entry per node).
-pub struct Buffers<'a, T> {
-    pub x: &'a mut [[T; 2]],
+/// `z`, `d`; each one entry per node). Positions are stored as `X` (`kernels::position`;
+/// plainly in `T` by default).
+pub struct Buffers<'a, T, X = [T; 2]> {
+    pub x: &'a mut [X],
     pub diag: &'a mut [[T; 4]],
     pub rhs: &'a mut [[T; 2]],
     pub sinv: &'a mut [[T; 4]],
@@ -124,13 +125,15 @@ pub struct Buffers<'a, T> {
     pub d: &'a mut [[T; 2]],
 }
 
-impl<T: Real> Buffers<'_, T> {
+impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
     /// Runs kernel `k`'s CPU port on the curve: `Some` diagnostics from the kernel that
-    /// writes them (`update`, `step`), an error from a failed solve.
+    /// writes them (`update`, `step`), an error from a failed solve. `prev_length` is the
+    /// curve's length after its previous step (its diagnostics).
     pub fn run_kernel(
         &mut self,
         k: Kernel,
         tau: T,
+        prev_length: T,
     ) -> Result<Option<StepDiagnostics<T>>, SolveFailure> {
         match k {
             Kernel::Assemble => {
@@ -141,17 +144,24 @@ impl<T: Real> Buffers<'_, T> {
                 solve::solve(self.diag, self.rhs, self.sinv, self.z, self.d)?;
                 Ok(None)
             }
-            Kernel::Update => Ok(Some(update::update(self.x, self.d, tau))),
-            Kernel::Step => step::step(self.x, tau, self.sinv, self.z, self.d).map(Some),
+            Kernel::Update => Ok(Some(update::update(self.x, self.d, tau, prev_length))),
+            Kernel::Step => {
+                step::step(self.x, tau, prev_length, self.sinv, self.z, self.d).map(Some)
+            }
         }
     }
 
     /// Plays one time step of `seq`: `x <- x + d`; returns the diagnostics of the new
     /// polygon. On failure `x` is unchanged.
-    pub fn play(&mut self, seq: Sequence, tau: T) -> Result<StepDiagnostics<T>, SolveFailure> {
+    pub fn play(
+        &mut self,
+        seq: Sequence,
+        tau: T,
+        prev_length: T,
+    ) -> Result<StepDiagnostics<T>, SolveFailure> {
         let mut out = None;
         for k in seq.kernels() {
-            out = self.run_kernel(k, tau)?.or(out);
+            out = self.run_kernel(k, tau, prev_length)?.or(out);
         }
         Ok(out.expect("every sequence ends with a kernel that writes the diagnostics"))
     }
@@ -169,7 +179,7 @@ impl<T: Real> Buffers<'_, T> {
         if !state.takes_step(params, stop) {
             return;
         }
-        match self.run_kernel(k, T::of(params.tau)) {
+        match self.run_kernel(k, T::of(params.tau), T::of(state.length)) {
             Ok(None) => {}
             Ok(Some(d)) => state.record(&d, self.x.len(), params, limits),
             Err(_) => state.fail_solve(),
@@ -198,9 +208,9 @@ impl<T: Real> Buffers<'_, T> {
 /// A whole batch on the host, laid out like the GPU's buffers (flat node arrays in curve
 /// order, per-curve states): the CPU player of a [`Sequence`] for cross-checks.
 #[derive(Clone, Debug)]
-pub struct HostBatch<T> {
+pub struct HostBatch<T, X = [T; 2]> {
     pub offsets: Vec<u32>,
-    pub x: Vec<[T; 2]>,
+    pub x: Vec<X>,
     pub diag: Vec<[T; 4]>,
     pub rhs: Vec<[T; 2]>,
     pub sinv: Vec<[T; 4]>,
@@ -211,14 +221,20 @@ pub struct HostBatch<T> {
     pub limits: Limits,
 }
 
-impl<T: Real> HostBatch<T> {
-    /// The ensemble's positions (rounded to `T`) and states, with zeroed scratch.
-    pub fn new(ens: &Ensemble, limits: &Limits) -> Self {
-        let batch: Batch<T> = ens.batch.convert();
-        let n = batch.points().len();
-        HostBatch {
-            offsets: batch.offsets().to_vec(),
-            x: batch.points().to_vec(),
+impl<T: Real, X: Position<T>> HostBatch<T, X> {
+    /// The ensemble's positions (rounded to `X`) and states, with zeroed scratch; `None`
+    /// where a position has no value in `X` (fixed point beyond its range).
+    pub fn new(ens: &Ensemble, limits: &Limits) -> Option<Self> {
+        let x = ens
+            .batch
+            .points()
+            .iter()
+            .map(|p| X::from_f64(*p))
+            .collect::<Option<Vec<X>>>()?;
+        let n = x.len();
+        Some(HostBatch {
+            offsets: ens.batch.offsets().to_vec(),
+            x,
             diag: vec![[T::zero(); 4]; n],
             rhs: vec![[T::zero(); 2]; n],
             sinv: vec![[T::zero(); 4]; n],
@@ -227,7 +243,7 @@ impl<T: Real> HostBatch<T> {
             params: ens.params.clone(),
             states: ens.states.clone(),
             limits: *limits,
-        }
+        })
     }
 
     /// The node range of curve `i`.
@@ -236,7 +252,7 @@ impl<T: Real> HostBatch<T> {
     }
 
     /// The buffers of curve `i`.
-    pub fn curve(&mut self, i: usize) -> Buffers<'_, T> {
+    pub fn curve(&mut self, i: usize) -> Buffers<'_, T, X> {
         let r = self.range(i);
         Buffers {
             x: &mut self.x[r.clone()],

@@ -21,42 +21,36 @@
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
 
 use crate::kernels::assemble::assemble_edges;
+use crate::kernels::position::Position;
 use crate::kernels::solve::{SolveFailure, Sweep, back_substitute};
 use crate::kernels::update::add_curvature;
 use crate::model::real::Real;
 use crate::model::record::StepDiagnostics;
 
-/// `b - a` of two positions, formed in the position precision `P` and rounded to the
-/// compute precision `T` (exact when `P = T`).
-#[inline]
-fn diff<T: Real, P: Real>(a: [P; 2], b: [P; 2]) -> [T; 2] {
-    [T::of((b[0] - a[0]).f64()), T::of((b[1] - a[1]).f64())]
-}
-
-#[inline]
-fn edge_length<T: Real, P: Real>(a: [P; 2], b: [P; 2]) -> T {
-    let e = diff::<T, P>(a, b);
-    e[0].hypot(e[1])
-}
-
 /// One step of one curve: `x <- x + d`; returns the diagnostics of the new polygon. On
-/// failure `x` is unchanged. `sinv`, `z`, `d` are scratch of one entry per node.
+/// failure `x` is unchanged. `sinv`, `z`, `d` are scratch of one entry per node;
+/// `prev_length` is the polygon's length after the previous step (the diagnostics the
+/// curve carries), from which fixed-point positions scale their sums.
 ///
-/// Positions are kept in `P`, everything else is computed in `T`: with `P = T` this is
-/// the plain f32 or f64 step; with `T = f32, P = f64` the increment is solved in f32 from
-/// edges formed in f64 and accumulated into f64 positions (the "f32, f64 positions"
-/// variant, which removes the rounding of `X + d` to f32 that dominates plain f32's error
-/// after thousands of steps).
-pub fn step<T: Real, P: Real>(
-    x: &mut [[P; 2]],
+/// Everything is computed in `T`; positions are kept as `X` stores them
+/// (`kernels::position`): with `X = [T; 2]` this is the plain f32 or f64 step; with
+/// `T = f32` and `X = [f64; 2]` or [`Fixed`](crate::kernels::position::Fixed) the
+/// increment is solved in f32 from edges formed exactly (or in f64) and accumulated into
+/// f64 or fixed-point positions, with area and length summed the same way. That removes
+/// the rounding of `X + d` to f32 that dominates plain f32's error after thousands of
+/// steps.
+pub fn step<T: Real, X: Position<T>>(
+    x: &mut [X],
     tau: T,
+    prev_length: T,
     sinv: &mut [[T; 4]],
     z: &mut [[T; 4]],
     d: &mut [[T; 2]],
 ) -> Result<StepDiagnostics<T>, SolveFailure> {
     let n = x.len();
     let zero = T::zero();
-    let half = T::of(0.5);
+    let diff = X::diff;
+    let edge_length = X::edge_length;
     let (diag0, rhs0) = assemble_edges(diff(x[n - 1], x[0]), diff(x[0], x[1 % n]), tau);
 
     // Forward sweep: assemble and eliminate node j (the sweep of `solve`); g in d, c in z.
@@ -80,45 +74,35 @@ pub fn step<T: Real, P: Real>(
     let x_last_old = x[n - 1];
     let mut old_next = x0_old;
     let mut len_next: T = edge_length(x[n - 1], x0_old);
-    let x0_new = [
-        x0_old[0] + P::of(d0[0].f64()),
-        x0_old[1] + P::of(d0[1].f64()),
-    ];
+    let x0_new = x0_old.moved(d0);
     let mut new_next = x0_new;
     let mut d_next = [zero; 2];
     let mut a_next = zero;
     let mut max_curvature = zero;
-    let mut area = zero;
-    let mut length = zero;
+    let mut sums = X::sums_start(prev_length);
     let mut min_edge = T::infinity();
     let mut max_edge = zero;
     // kappa of one node and the new edge ending at the next: shared by nodes j and 0.
-    let mut node = |prev: [P; 2],
-                    next: [P; 2],
-                    len_here: T,
-                    len_next: T,
-                    dj: [T; 2],
-                    new_here: [P; 2],
-                    new_next: [P; 2]| {
-        let wn = diff::<T, P>(prev, next);
-        add_curvature(&mut max_curvature, wn, len_here, len_next, dj, tau);
-        area += T::of((new_here[0] * new_next[1] - new_here[1] * new_next[0]).f64());
-        let e: T = edge_length(new_here, new_next);
-        length += e;
-        if e < min_edge || e.is_nan() {
-            min_edge = e;
-        }
-        if e > max_edge || e.is_nan() {
-            max_edge = e;
-        }
-    };
+    let mut node =
+        |prev: X, next: X, len_here: T, len_next: T, dj: [T; 2], new_here: X, new_next: X| {
+            let wn = diff(prev, next);
+            add_curvature(&mut max_curvature, wn, len_here, len_next, dj, tau);
+            let e: T = edge_length(new_here, new_next);
+            X::sums_add_edge(&mut sums, x0_new, new_here, new_next, e);
+            if e < min_edge || e.is_nan() {
+                min_edge = e;
+            }
+            if e > max_edge || e.is_nan() {
+                max_edge = e;
+            }
+        };
     for j in (1..n).rev() {
         let p = sinv[j];
         let dj = back_substitute(p, d[j], z[j], d0, j < n - 1, a_next, d_next);
         let here = x[j];
         let prev = x[j - 1];
         let len_here: T = edge_length(prev, here);
-        let new_here = [here[0] + P::of(dj[0].f64()), here[1] + P::of(dj[1].f64())];
+        let new_here = here.moved(dj);
         node(prev, old_next, len_here, len_next, dj, new_here, new_next);
         x[j] = new_here;
         old_next = here;
@@ -132,8 +116,8 @@ pub fn step<T: Real, P: Real>(
     x[0] = x0_new;
     d[0] = d0;
     Ok(StepDiagnostics {
-        area: area * half,
-        length,
+        area: X::sums_area(&sums),
+        length: X::sums_length(&sums),
         min_edge,
         max_edge,
         max_curvature,
@@ -169,7 +153,8 @@ mod tests {
             vec![[T::zero(); 4]; n],
             vec![[T::zero(); 2]; n],
         );
-        let db = step(&mut b, tau, &mut sinv, &mut z, &mut d).unwrap();
+        let prev_length = crate::model::record::measure(&x0, T::zero()).length;
+        let db = step(&mut b, tau, prev_length, &mut sinv, &mut z, &mut d).unwrap();
         assert_eq!(a, b, "J={n}: positions");
         let tol = 2.0 * n as f64 * T::epsilon().f64();
         let rel = |p: T, q: T, scale: f64| (p.f64() - q.f64()).abs() / scale;
@@ -205,7 +190,7 @@ mod tests {
         let before = x.clone();
         let n = x.len();
         let (mut sinv, mut z, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
-        assert!(step(&mut x, 1e-3, &mut sinv, &mut z, &mut d).is_err());
+        assert!(step(&mut x, 1e-3, 4.0, &mut sinv, &mut z, &mut d).is_err());
         assert_eq!(x, before);
     }
 }

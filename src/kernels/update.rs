@@ -3,13 +3,14 @@
 //!
 //! Per curve: `kappa_j = -(d_j . w_j) / (tau l_j)` on the old polygon (SPEC §2), then
 //! `X_j += d_j`, then area, length and the extreme edge lengths of the new polygon
-//! (SPEC §3) by [`measure`]; the status checks are `model::record::classify`, applied by
+//! (SPEC §3), summed as the positions are stored (`kernels::position`); the status checks are `model::record::classify`, applied by
 //! `CurveState::record` (the WGSL kernel does both, in `shaders/shared/record.wgsl`).
 
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
 
+use crate::kernels::position::Position;
 use crate::model::real::Real;
-use crate::model::record::{StepDiagnostics, measure};
+use crate::model::record::StepDiagnostics;
 
 /// The curvature of one node, `kappa_j = -(d_j . w_j) / (tau l_j)` on the old polygon
 /// (SPEC §2), with `w_j = R (X_{j+1} - X_{j-1}) / 2` from `wn = X_{j+1} - X_{j-1}` and
@@ -34,8 +35,14 @@ pub fn add_curvature<T: Real>(
     }
 }
 
-/// Applies `d` to `x` and returns the diagnostics of the new polygon.
-pub fn update<T: Real>(x: &mut [[T; 2]], d: &[[T; 2]], tau: T) -> StepDiagnostics<T> {
+/// Applies `d` to `x` and returns the diagnostics of the new polygon (`prev_length`: its
+/// length after the previous step, for the fixed-point sums; `kernels::position`).
+pub fn update<T: Real, X: Position<T>>(
+    x: &mut [X],
+    d: &[[T; 2]],
+    tau: T,
+    prev_length: T,
+) -> StepDiagnostics<T> {
     let n = x.len();
     // Curvature on the old polygon.
     let mut max_curvature = T::zero();
@@ -43,13 +50,42 @@ pub fn update<T: Real>(x: &mut [[T; 2]], d: &[[T; 2]], tau: T) -> StepDiagnostic
         let prev = x[(j + n - 1) % n];
         let next = x[(j + 1) % n];
         let here = x[j];
-        let len_here = (here[0] - prev[0]).hypot(here[1] - prev[1]);
-        let len_next = (next[0] - here[0]).hypot(next[1] - here[1]);
-        let wn = [next[0] - prev[0], next[1] - prev[1]];
-        add_curvature(&mut max_curvature, wn, len_here, len_next, d[j], tau);
+        let len_here = X::edge_length(prev, here);
+        let len_next = X::edge_length(here, next);
+        add_curvature(
+            &mut max_curvature,
+            X::diff(prev, next),
+            len_here,
+            len_next,
+            d[j],
+            tau,
+        );
     }
     for j in 0..n {
-        x[j] = [x[j][0] + d[j][0], x[j][1] + d[j][1]];
+        x[j] = x[j].moved(d[j]);
     }
-    measure(x, max_curvature)
+    // Area, length and the extreme edges of the new polygon (add_edge in
+    // shaders/shared/record.wgsl): the edge from node j-1 to node j, node 0 first.
+    let mut sums = X::sums_start(prev_length);
+    let mut min_edge = T::infinity();
+    let mut max_edge = T::zero();
+    for j in 0..n {
+        let (a, b) = (x[(j + n - 1) % n], x[j]);
+        let e = X::edge_length(a, b);
+        X::sums_add_edge(&mut sums, x[0], a, b, e);
+        // Written so that a NaN edge makes min_edge NaN (the comparison fails).
+        if e < min_edge || e.is_nan() {
+            min_edge = e;
+        }
+        if e > max_edge || e.is_nan() {
+            max_edge = e;
+        }
+    }
+    StepDiagnostics {
+        area: X::sums_area(&sums),
+        length: X::sums_length(&sums),
+        min_edge,
+        max_edge,
+        max_curvature,
+    }
 }

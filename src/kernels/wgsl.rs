@@ -22,7 +22,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::kernels::solve::SINGULAR_FACTOR;
-use crate::model::real::Precision;
+use crate::model::real::{Positions, Precision};
 use crate::model::status::Status;
 
 /// Invocations per workgroup of every kernel.
@@ -203,43 +203,48 @@ impl Kernel {
         }
     }
 
-    /// Whether the kernel is built for `variant`: the unfused kernels store positions in
-    /// the arithmetic precision, only `step` has the f64-positions variant.
-    pub fn supports(self, variant: Variant) -> bool {
-        self == Kernel::Step || variant.real == variant.positions
-    }
-
     /// Whether the kernel runs one invocation per node (else one per curve).
     pub fn per_node(self) -> bool {
         matches!(self, Kernel::Assemble)
     }
 }
 
-/// The precisions a kernel is built for: `real` for all arithmetic, `pos` for the stored
-/// positions (the same, or f64 positions with f32 arithmetic).
+/// The precisions a kernel is built for: `real` for all arithmetic, `positions` for how
+/// node positions are stored and area and length summed (`kernels::position`): plainly
+/// in `real`, or with f32 arithmetic in f64 or in fixed point.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Variant {
     pub real: Precision,
-    pub positions: Precision,
+    pub positions: Positions,
 }
 
 impl Variant {
     pub const F32: Variant = Variant {
         real: Precision::F32,
-        positions: Precision::F32,
+        positions: Positions::F32,
     };
     pub const F64: Variant = Variant {
         real: Precision::F64,
-        positions: Precision::F64,
+        positions: Positions::F64,
     };
-    /// f32 arithmetic, f64 positions (only the fused `step` kernel).
+    /// f32 arithmetic, f64 positions.
     pub const F32_F64_POSITIONS: Variant = Variant {
         real: Precision::F32,
-        positions: Precision::F64,
+        positions: Positions::F64,
     };
-    pub const ALL: [Variant; 3] = [Variant::F32, Variant::F64, Variant::F32_F64_POSITIONS];
+    /// f32 arithmetic, fixed-point positions.
+    pub const F32_FIXED_POSITIONS: Variant = Variant {
+        real: Precision::F32,
+        positions: Positions::Fixed,
+    };
+    pub const ALL: [Variant; 4] = [
+        Variant::F32,
+        Variant::F64,
+        Variant::F32_F64_POSITIONS,
+        Variant::F32_FIXED_POSITIONS,
+    ];
 
-    pub fn new(real: Precision, positions: Precision) -> Option<Variant> {
+    pub fn new(real: Precision, positions: Positions) -> Option<Variant> {
         Variant::ALL
             .into_iter()
             .find(|v| v.real == real && v.positions == positions)
@@ -250,12 +255,17 @@ impl Variant {
         Variant::ALL.iter().position(|v| *v == self).unwrap_or(0)
     }
 
+    /// Whether positions are stored in the arithmetic precision.
+    pub fn is_plain(self) -> bool {
+        self.positions.is_plain(self.real)
+    }
+
     pub fn needs_f64(self) -> bool {
-        self.real == Precision::F64 || self.positions == Precision::F64
+        self.real == Precision::F64 || self.positions == Positions::F64
     }
 
     pub fn name(self) -> String {
-        if self.real == self.positions {
+        if self.is_plain() {
             self.real.name().to_string()
         } else {
             format!("{} with {} positions", self.real, self.positions)
@@ -273,7 +283,14 @@ impl std::fmt::Display for Variant {
 pub fn preamble(variant: Variant) -> String {
     let precision = variant.real;
     let ty = precision.name();
-    let pos = variant.positions.name();
+    // Float positions are `pos2 = vec2<pos>`; fixed point is two u32 words per coordinate.
+    let positions = match variant.positions {
+        Positions::F32 | Positions::F64 => {
+            let p = variant.positions.name();
+            format!("alias pos = {p};\nalias pos2 = vec2<{p}>;")
+        }
+        Positions::Fixed => "alias pos2 = vec4<u32>;".to_string(),
+    };
     // 64 eps of the precision, printed exactly (Rust prints the shortest round-trip
     // decimal, and naga converts the abstract literal to the nearest `real`).
     let singular = match precision {
@@ -309,8 +326,7 @@ fn real_infinity() -> real { return bitcast<f64>(0x7ff0000000000000lu); }"
 alias real = {ty};
 alias real2 = vec2<{ty}>;
 alias real4 = vec4<{ty}>;
-alias pos = {pos};
-alias pos2 = vec2<{pos}>;
+{positions}
 const WORKGROUP_SIZE: u32 = {WORKGROUP_SIZE}u;
 {statuses}{STRUCTS}
 {bits}
@@ -370,6 +386,14 @@ pub const SHARED: &[(&str, &str)] = &[
         include_str!("../../shaders/shared/batch.wgsl"),
     ),
     (
+        "shared/position_float.wgsl",
+        include_str!("../../shaders/shared/position_float.wgsl"),
+    ),
+    (
+        "shared/position_fixed.wgsl",
+        include_str!("../../shaders/shared/position_fixed.wgsl"),
+    ),
+    (
         "shared/per_curve.wgsl",
         include_str!("../../shaders/shared/per_curve.wgsl"),
     ),
@@ -406,11 +430,12 @@ pub struct Assembled {
 
 impl Assembled {
     /// Resolves the include directives of `text` (the file `shaders/<file>`) with
-    /// `resolve` (name relative to `shaders/` -> text).
+    /// `resolve` (the name an include gives, relative to `shaders/` -> the file it stands
+    /// for, relative to `shaders/`, and its text).
     pub fn new(
         file: &str,
         text: &str,
-        resolve: &dyn Fn(&str) -> Option<&'static str>,
+        resolve: &dyn Fn(&str) -> Option<(&'static str, &'static str)>,
     ) -> Result<Assembled, String> {
         let mut a = Assembled {
             text: String::new(),
@@ -425,7 +450,7 @@ impl Assembled {
         &mut self,
         file: &str,
         text: &str,
-        resolve: &dyn Fn(&str) -> Option<&'static str>,
+        resolve: &dyn Fn(&str) -> Option<(&'static str, &'static str)>,
         seen: &mut Vec<String>,
     ) -> Result<(), String> {
         for (i, line) in text.lines().enumerate() {
@@ -435,10 +460,10 @@ impl Assembled {
                     continue;
                 }
                 seen.push(name.to_string());
-                let inner = resolve(name).ok_or_else(|| {
+                let (path, inner) = resolve(name).ok_or_else(|| {
                     format!("{file}:{}: no shared WGSL file `{name}` to include", i + 1)
                 })?;
-                self.push_file(&format!("shaders/{name}"), inner, resolve, seen)?;
+                self.push_file(&format!("shaders/{path}"), inner, resolve, seen)?;
                 continue;
             }
             self.push_line(file, i + 1, line);
@@ -529,11 +554,30 @@ fn shared(name: &str) -> Option<&'static str> {
     SHARED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
 }
 
+/// The include that stands for the variant's position representation.
+pub const POSITION_INCLUDE: &str = "shared/position.wgsl";
+
+/// The shared file behind [`POSITION_INCLUDE`] for `positions`.
+pub fn position_file(positions: Positions) -> &'static str {
+    match positions {
+        Positions::F32 | Positions::F64 => "shared/position_float.wgsl",
+        Positions::Fixed => "shared/position_fixed.wgsl",
+    }
+}
+
 /// The kernel file with its includes resolved, then its binding declarations and the
 /// preamble of `variant`.
 pub fn assembled(kernel: Kernel, variant: Variant) -> Assembled {
+    let resolve = |name: &str| {
+        let path = if name == POSITION_INCLUDE {
+            position_file(variant.positions)
+        } else {
+            SHARED.iter().find(|(n, _)| *n == name)?.0
+        };
+        Some((path, shared(path)?))
+    };
     let mut a =
-        Assembled::new(kernel.file(), kernel.text(), &shared).unwrap_or_else(|e| panic!("{e}"));
+        Assembled::new(kernel.file(), kernel.text(), &resolve).unwrap_or_else(|e| panic!("{e}"));
     a.push_generated(
         &format!("<bindings of {}, src/kernels/wgsl.rs>", kernel.name()),
         &bindings_wgsl(kernel),
@@ -578,7 +622,7 @@ mod tests {
     fn every_kernel_validates_in_both_precisions() {
         let mut failures = Vec::new();
         for k in Kernel::ALL {
-            for v in Variant::ALL.into_iter().filter(|v| k.supports(*v)) {
+            for v in Variant::ALL {
                 if let Err(e) = validate(k, v) {
                     failures.push(e);
                 }
@@ -643,15 +687,21 @@ mod tests {
     }
 
     /// Resolves the test's own shared files.
-    fn test_files(name: &str) -> Option<&'static str> {
-        match name {
-            "shared/good.wgsl" => Some("fn good() -> real {\n    return real(1.0);\n}\n"),
-            "shared/broken.wgsl" => {
-                Some("// a comment\nfn broken() -> real {\n    return 1.0 +;\n}\n")
-            }
-            "shared/bad_type.wgsl" => Some("\nfn bad() -> real {\n    return vec2<u32>(1u);\n}\n"),
-            _ => None,
-        }
+    fn test_files(name: &str) -> Option<(&'static str, &'static str)> {
+        let text = match name {
+            "shared/good.wgsl" => "fn good() -> real {\n    return real(1.0);\n}\n",
+            "shared/broken.wgsl" => "// a comment\nfn broken() -> real {\n    return 1.0 +;\n}\n",
+            "shared/bad_type.wgsl" => "\nfn bad() -> real {\n    return vec2<u32>(1u);\n}\n",
+            _ => return None,
+        };
+        let path = [
+            "shared/good.wgsl",
+            "shared/broken.wgsl",
+            "shared/bad_type.wgsl",
+        ]
+        .into_iter()
+        .find(|p| *p == name)?;
+        Some((path, text))
     }
 
     fn check(file: &str, text: &str) -> String {
@@ -738,7 +788,7 @@ mod tests {
     #[test]
     fn struct_layouts_match_rust() {
         for p in [Precision::F32, Precision::F64] {
-            let v = Variant::new(p, p).unwrap();
+            let v = Variant::new(p, Positions::plain(p)).unwrap();
             let module = validate(Kernel::Update, v).unwrap();
             let real = match p {
                 Precision::F32 => 4u32,

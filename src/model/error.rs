@@ -23,6 +23,16 @@ pub enum CurveProblem {
     Clockwise { signed_area: f64 },
     #[error("is self-intersecting: edge {edge_a} crosses edge {edge_b}")]
     SelfIntersecting { edge_a: usize, edge_b: usize },
+    #[error(
+        "node {node} has a coordinate of magnitude {value:e}, beyond the {limit:e} that {what} \
+         can hold: move the curve nearer the origin or choose --positions f64"
+    )]
+    OutOfRange {
+        node: usize,
+        value: f64,
+        limit: f64,
+        what: &'static str,
+    },
 }
 
 /// A bad time step.

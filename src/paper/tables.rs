@@ -21,9 +21,9 @@ use std::path::Path;
 use std::time::Instant;
 
 use crate::backend::Backend;
-use crate::backend::solver::{RunConfig, Solver};
+use crate::backend::solver::{RunConfig, Solver, default_positions};
 use crate::model::curve::Batch;
-use crate::model::real::Precision;
+use crate::model::real::{Positions, Precision};
 use crate::model::shapes::Shape;
 use crate::model::state::{CurveParams, Ensemble};
 use crate::model::status::Status;
@@ -99,9 +99,10 @@ pub struct PaperConfig {
     pub levels: (u32, u32),
     pub backend: Backend,
     pub precision: Precision,
-    /// Precision of BGN's stored positions; `None`: the same as `precision`
-    /// (`Solver::with_positions`).
-    pub positions: Option<Precision>,
+    /// How BGN stores positions; `None`: the solver's default for the backend and
+    /// precision (`backend::solver::default_positions`; f64 or fixed point for f32 on the
+    /// GPU).
+    pub positions: Option<Positions>,
     pub t_end: f64,
     /// Fourier collocation points `N` of the reference (its companion uses `3N/2`).
     pub reference_modes: usize,
@@ -279,6 +280,8 @@ pub struct ReferenceReport {
 pub struct PaperResult {
     pub config: PaperConfig,
     pub device: String,
+    /// How BGN stored its positions (the solver's choice where the config left it open).
+    pub positions: Positions,
     pub rows: Vec<Row>,
     pub reference: ReferenceReport,
     /// Wall time of the whole run (BGN, reference and measures).
@@ -407,7 +410,10 @@ fn run_once(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
     let mut solver = Solver::with_positions(
         cfg.backend,
         cfg.precision,
-        cfg.positions.unwrap_or(cfg.precision),
+        match cfg.positions {
+            Some(p) => p,
+            None => default_positions(cfg.backend, cfg.precision)?,
+        },
     )?;
     let run_cfg = RunConfig {
         output_times: (1..=max_index).map(|i| i as f64 * tau_finest).collect(),
@@ -561,6 +567,7 @@ fn run_once(cfg: &PaperConfig) -> Result<PaperResult, PaperError> {
     let result = PaperResult {
         config: cfg.clone(),
         device: report.device.clone(),
+        positions: solver.positions(),
         rows,
         reference: ReferenceReport {
             lambda: ref_lambda,
@@ -727,8 +734,8 @@ impl PaperResult {
             c.lambda,
             c.backend,
             c.precision,
-            match c.positions {
-                Some(p) if p != c.precision => format!(" with {p} positions"),
+            match self.positions {
+                p if !p.is_plain(c.precision) => format!(" with {p} positions"),
                 _ => String::new(),
             },
             self.device,
@@ -865,6 +872,7 @@ impl PaperResult {
         serde_json::json!({
             "config": self.config,
             "device": self.device,
+            "positions": self.positions,
             "reference": self.reference,
             "wall_s": self.wall_s,
             "reference_s": self.reference_s,

@@ -12,7 +12,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::backend::Backend;
-use crate::model::real::Precision;
+use crate::model::real::{Positions, Precision};
 use crate::run::ensemble::Shard;
 use crate::run::sweep::SweepRecord;
 use crate::run::tables::{MANIFEST, OutputError, format_err, io_err, write_atomic};
@@ -43,6 +43,10 @@ pub struct Manifest {
     pub node_steps: u64,
     pub node_steps_per_s: f64,
     pub precision: Precision,
+    /// How node positions were stored (`f32`, `f64`, `fixed`; absent in manifests written
+    /// before it was recorded, which stored them plainly).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub positions: Option<Positions>,
     /// Always [`PROGRAM`].
     pub program: String,
     /// Every invocation of the run (several when resumed; absent in a merged manifest).

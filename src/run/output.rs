@@ -14,7 +14,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use crate::backend::Backend;
-use crate::model::real::Precision;
+use crate::model::real::{Positions, Precision};
 use crate::model::shapes::Shape;
 use crate::model::state::CurveState;
 use crate::model::status::Status;
@@ -201,6 +201,7 @@ pub struct RunInfo {
     pub backend: Backend,
     pub adapter: String,
     pub precision: Precision,
+    pub positions: Positions,
     /// The sweep file as given, or "built-in default".
     pub sweep_file: String,
     /// Wall time of this invocation, in seconds.
@@ -244,6 +245,7 @@ pub fn write_run(
     let mut sweep = plan.sweep.record();
     sweep.backend = Some(info.backend);
     sweep.precision = Some(info.precision);
+    sweep.positions = Some(info.positions);
     let counts = status_counts(plan, outcome)
         .into_iter()
         .map(|(k, v)| (k, v as u64))
@@ -260,6 +262,7 @@ pub fn write_run(
         node_steps: outcome.node_steps_total,
         node_steps_per_s: r.node_steps_per_s(),
         precision: info.precision,
+        positions: Some(info.positions),
         program: crate::run::manifest::PROGRAM.to_string(),
         runs: Some(runs),
         shard: outcome.shard,
@@ -385,6 +388,8 @@ fn check_shards(dirs: &[PathBuf], manifests: &[Manifest]) -> Result<(), OutputEr
             Some("sweep_toml")
         } else if m.precision != first.precision {
             Some("precision")
+        } else if m.positions != first.positions {
+            Some("positions")
         } else {
             None
         };
@@ -515,6 +520,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, OutputError> 
         node_steps,
         node_steps_per_s: node_steps as f64 / wall.max(1e-12),
         precision: first.precision,
+        positions: first.positions,
         program: crate::run::manifest::PROGRAM.to_string(),
         runs: None,
         shard: Shard::WHOLE,

@@ -172,6 +172,7 @@ struct TopKeys {
     output_every: Option<f64>,
     backend: Option<crate::backend::Backend>,
     precision: Option<crate::model::real::Precision>,
+    positions: Option<crate::model::real::Positions>,
     min_edge_fraction: Option<f64>,
     extinction_area_fraction: Option<f64>,
 }
@@ -463,6 +464,12 @@ fn precision_ok(v: &Value) -> Result<(), String> {
         .map(|_| ())
 }
 
+fn positions_ok(v: &Value) -> Result<(), String> {
+    text_of(v)?
+        .parse::<crate::model::real::Positions>()
+        .map(|_| ())
+}
+
 fn shape_ok(v: &Value) -> Result<(), String> {
     match text_of(v)? {
         "circle" | "ellipse" | "flower" | "star" | "file" => Ok(()),
@@ -510,6 +517,7 @@ const TOP: &[KeySpec] = &[
     key("output_every", Kind::Float, false, None, positive),
     key("backend", Kind::Str, false, None, backend_ok),
     key("precision", Kind::Str, false, None, precision_ok),
+    key("positions", Kind::Str, false, None, positions_ok),
     key("min_edge_fraction", Kind::Float, false, None, fraction),
     key(
         "extinction_area_fraction",
@@ -573,6 +581,9 @@ pub struct Settings {
     pub output_every: f64,
     pub backend: Option<crate::backend::Backend>,
     pub precision: Option<crate::model::real::Precision>,
+    /// How positions are stored with f32 arithmetic (`None`: the backend's accurate
+    /// default, `backend::solver::default_positions`).
+    pub positions: Option<crate::model::real::Positions>,
     pub limits: crate::model::record::Limits,
 }
 
@@ -975,7 +986,8 @@ impl Sweep {
                     &k.span(),
                     format!(
                         "unknown key `{name}` (top-level keys: t_end, lambda, tau, output_every, \
-                         backend, precision, min_edge_fraction, extinction_area_fraction, and \
+                         backend, precision, positions, min_edge_fraction, \
+                         extinction_area_fraction, and \
                          [[curves]] tables)"
                     ),
                 ));
@@ -1007,6 +1019,7 @@ impl Sweep {
             output_every: keys.output_every.unwrap_or(keys.t_end / 16.0),
             backend: keys.backend,
             precision: keys.precision,
+            positions: keys.positions,
             limits: crate::model::record::Limits {
                 min_edge_fraction: keys.min_edge_fraction.unwrap_or(defaults.min_edge_fraction),
                 extinction_area_fraction: keys
@@ -1138,6 +1151,7 @@ impl Sweep {
             lambda: s.step.lambda(),
             min_edge_fraction: s.limits.min_edge_fraction,
             output_every: s.output_every,
+            positions: s.positions,
             precision: s.precision,
             t_end: s.t_end,
             tau: match s.step {
@@ -1167,6 +1181,10 @@ pub struct SweepRecord {
     pub lambda: Option<f64>,
     pub min_edge_fraction: f64,
     pub output_every: f64,
+    /// How positions were stored (in a manifest), or the sweep file's `positions`
+    /// (absent in manifests written before it existed: plain storage).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub positions: Option<crate::model::real::Positions>,
     /// The precision that ran (in a manifest), or the sweep file's `precision`.
     pub precision: Option<crate::model::real::Precision>,
     pub t_end: f64,

@@ -43,7 +43,7 @@ pub struct GpuContext {
     pub has_f64: bool,
     pub limits: wgpu::Limits,
     /// Compiled on first use, one set per variant (indexed like [`Variant::ALL`]).
-    pipelines: [Mutex<Option<Arc<Pipelines>>>; 3],
+    pipelines: [Mutex<Option<Arc<Pipelines>>>; Variant::ALL.len()],
 }
 
 fn no_adapter(why: &str) -> Error {
@@ -213,7 +213,7 @@ impl GpuContext {
             info,
             has_f64,
             limits,
-            pipelines: [Mutex::new(None), Mutex::new(None), Mutex::new(None)],
+            pipelines: std::array::from_fn(|_| Mutex::new(None)),
         })
     }
 
@@ -270,11 +270,6 @@ impl GpuContext {
         let mut layouts = Vec::new();
         let mut pipelines = Vec::new();
         for k in Kernel::ALL {
-            if !k.supports(variant) {
-                layouts.push(None);
-                pipelines.push(None);
-                continue;
-            }
             let entries: Vec<wgpu::BindGroupLayoutEntry> = k
                 .bindings()
                 .iter()

@@ -19,6 +19,8 @@ use std::sync::Arc;
 
 use crate::backend::Engine;
 use crate::backend::gpu::context::{ErrorScope, GpuContext, Pipelines};
+use crate::backend::reference::positions_as;
+use crate::kernels::position::Position;
 use crate::kernels::sequence::{Dispatch, Sequence};
 use crate::kernels::wgsl::{GpuCurve, GpuState, Kernel, Variant, WORKGROUP_SIZE, curve_real, diag};
 use crate::model::curve::Batch;
@@ -114,9 +116,9 @@ impl Chunk {
 }
 
 /// The per-node scratch of the last step, read back for tests and diagnosis.
-#[derive(Clone, Debug, Default)]
-pub struct Scratch<T, P = T> {
-    pub x: Vec<[P; 2]>,
+#[derive(Clone, Debug)]
+pub struct Scratch<T, X = [T; 2]> {
+    pub x: Vec<X>,
     pub diag: Vec<[T; 4]>,
     pub rhs: Vec<[T; 2]>,
     pub sinv: Vec<[T; 4]>,
@@ -124,10 +126,10 @@ pub struct Scratch<T, P = T> {
     pub d: Vec<[T; 2]>,
 }
 
-/// The wgpu backend computing in precision `T` (`f32` or `f64`) with positions stored in
-/// `P` (by default `T`; `GpuEngine<f32, f64>` is f32 arithmetic on f64 positions, see
-/// `kernels::step`).
-pub struct GpuEngine<T, P = T> {
+/// The wgpu backend computing in precision `T` (`f32` or `f64`) with positions stored as
+/// `X` (`kernels::position`; by default plainly in `T`; `GpuEngine<f32, [f64; 2]>` is f32
+/// arithmetic on f64 positions, `GpuEngine<f32, Fixed>` on fixed-point positions).
+pub struct GpuEngine<T, X = [T; 2]> {
     ctx: Arc<GpuContext>,
     pipes: Arc<Pipelines>,
     chunks: Vec<Chunk>,
@@ -141,7 +143,7 @@ pub struct GpuEngine<T, P = T> {
     pub sequence: Sequence,
     /// Largest node count of one chunk (defaults to what the storage binding limit allows).
     pub max_chunk_nodes: usize,
-    _real: PhantomData<(T, P)>,
+    _real: PhantomData<(T, X)>,
 }
 
 /// The first `n` elements of a read-back buffer (none for a buffer never allocated).
@@ -156,14 +158,14 @@ fn real_size<T>() -> u64 {
     std::mem::size_of::<T>() as u64
 }
 
-impl<T: Real, P: Real> GpuEngine<T, P> {
-    /// The kernel variant of `(T, P)`.
+impl<T: Real, X: Position<T>> GpuEngine<T, X> {
+    /// The kernel variant of `(T, X)`.
     pub fn variant() -> Result<Variant> {
-        Variant::new(T::PRECISION, P::PRECISION).ok_or_else(|| {
+        Variant::new(T::PRECISION, X::KIND).ok_or_else(|| {
             Error::Unsupported(format!(
                 "the GPU has no {} kernels with {} positions",
                 T::PRECISION,
-                P::PRECISION
+                X::KIND
             ))
         })
     }
@@ -180,7 +182,7 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
             .limits
             .max_storage_buffer_binding_size
             .min(ctx.limits.max_buffer_size);
-        let per_node = (4 * real_size::<T>()).max(2 * real_size::<P>());
+        let per_node = (4 * real_size::<T>()).max(real_size::<X>());
         let max_chunk_nodes = (binding / per_node).min(u32::MAX as u64) as usize;
         Ok(GpuEngine {
             ctx,
@@ -231,6 +233,7 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
     fn build_chunk(
         &self,
         ens: &Ensemble,
+        positions: &[X],
         limits: &Limits,
         first_curve: usize,
         end_curve: usize,
@@ -292,10 +295,7 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
             dg[diag::MAX_MESH_RATIO] = T::of(s.max_mesh_ratio);
             diags.extend_from_slice(&dg);
         }
-        let x: Vec<[P; 2]> = ens.batch.points()[first_node..first_node + nodes]
-            .iter()
-            .map(|p| [P::of(p[0]), P::of(p[1])])
-            .collect();
+        let x: Vec<X> = positions[first_node..first_node + nodes].to_vec();
         let none = wgpu::BufferUsages::empty();
         let mut chunk = Chunk {
             first_curve,
@@ -621,12 +621,19 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
 
     /// The per-node scratch and positions of the whole batch (a scratch buffer that no
     /// kernel played so far binds is not allocated and comes back empty).
-    pub fn scratch(&mut self) -> Result<Scratch<T, P>> {
+    pub fn scratch(&mut self) -> Result<Scratch<T, X>> {
         let data = self.read(&["x", "diag", "rhs", "sinv", "z", "d"])?;
-        let mut s = Scratch::default();
+        let mut s = Scratch {
+            x: Vec::new(),
+            diag: Vec::new(),
+            rhs: Vec::new(),
+            sinv: Vec::new(),
+            z: Vec::new(),
+            d: Vec::new(),
+        };
         for (chunk, bufs) in self.chunks.iter().zip(&data) {
             let n = chunk.nodes;
-            s.x.extend_from_slice(&nodes_of::<[P; 2]>(&bufs[0], n));
+            s.x.extend_from_slice(&nodes_of::<X>(&bufs[0], n));
             s.diag.extend_from_slice(&nodes_of::<[T; 4]>(&bufs[1], n));
             s.rhs.extend_from_slice(&nodes_of::<[T; 2]>(&bufs[2], n));
             s.sinv.extend_from_slice(&nodes_of::<[T; 4]>(&bufs[3], n));
@@ -664,7 +671,7 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
     }
 }
 
-impl<T: Real, P: Real> Engine for GpuEngine<T, P> {
+impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
     fn load(&mut self, ens: &Ensemble, limits: &Limits) -> Result<()> {
         for i in 0..ens.len() {
             let nodes = ens.batch.nodes(i);
@@ -682,6 +689,7 @@ impl<T: Real, P: Real> Engine for GpuEngine<T, P> {
                 )));
             }
         }
+        let positions: Vec<X> = positions_as(ens)?;
         let scope = ErrorScope::push(&self.ctx.device);
         let mut chunks = Vec::new();
         let mut start = 0;
@@ -693,7 +701,7 @@ impl<T: Real, P: Real> Engine for GpuEngine<T, P> {
             {
                 end += 1;
             }
-            chunks.push(self.build_chunk(ens, limits, start, end)?);
+            chunks.push(self.build_chunk(ens, &positions, limits, start, end)?);
             start = end;
         }
         self.chunks = chunks;
@@ -747,12 +755,12 @@ impl<T: Real, P: Real> Engine for GpuEngine<T, P> {
         let data = self.read(&["x"])?;
         let points = batch.points_mut();
         for (chunk, bufs) in self.chunks.iter().zip(&data) {
-            let x: &[[P; 2]] = bytemuck::cast_slice(&bufs[0]);
+            let x: Vec<X> = nodes_of(&bufs[0], chunk.nodes);
             for (dst, src) in points[chunk.first_node..chunk.first_node + chunk.nodes]
                 .iter_mut()
                 .zip(x)
             {
-                *dst = [src[0].f64(), src[1].f64()];
+                *dst = src.to_f64();
             }
         }
         Ok(())
