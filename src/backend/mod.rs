@@ -79,6 +79,41 @@ pub trait Engine {
     fn positions(&mut self, batch: &mut Batch<f64>) -> Result<()>;
     /// The device this engine runs on.
     fn device(&self) -> String;
+    /// Starts recording the device time of each kernel in every later `advance`
+    /// (`bgn bench --profile`), or says why this engine cannot. Off by default: an
+    /// engine that is never asked records nothing and runs as fast as it can.
+    fn enable_profiling(&mut self) -> std::result::Result<(), String> {
+        Err("this backend has no device timestamps (only the GPU backend is profiled)".into())
+    }
+    /// The kernel times of each `advance` since profiling was enabled or last taken, one
+    /// entry per `advance`, oldest first (empty when not profiling).
+    fn take_profile(&mut self) -> Vec<KernelTimes> {
+        Vec::new()
+    }
+}
+
+/// Device time of one kernel over one `advance`, from GPU timestamp queries.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KernelTime {
+    /// The kernel's name (`step`, or `assemble`, `solve`, `update`).
+    pub kernel: &'static str,
+    /// Summed device time of its dispatches (each over every active chunk).
+    pub seconds: f64,
+    /// Timed dispatches (one per time step per kernel of the sequence).
+    pub dispatches: u64,
+}
+
+/// The kernels' device times over one `advance`, in order of first dispatch.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct KernelTimes {
+    pub kernels: Vec<KernelTime>,
+}
+
+impl KernelTimes {
+    /// Summed device time of all kernels.
+    pub fn seconds(&self) -> f64 {
+        self.kernels.iter().map(|k| k.seconds).sum()
+    }
 }
 
 /// The fastest correct backend for this machine when none is asked for, and a one-line

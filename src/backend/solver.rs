@@ -191,6 +191,21 @@ impl Solver {
         self.engine.device()
     }
 
+    /// Records the device time of each kernel from now on (GPU timestamp queries), or says
+    /// why not (a CPU backend, an adapter without `TIMESTAMP_QUERY`). Profiling changes how
+    /// the GPU engine records its passes (one per dispatch), so a profiled rate is not
+    /// the unprofiled one.
+    pub fn enable_profiling(&mut self) -> std::result::Result<(), String> {
+        self.engine.enable_profiling()
+    }
+
+    /// The kernel times of each `advance` of the engine since the last call, oldest first
+    /// (one per output time of a run, including the final end time; empty when not
+    /// profiling).
+    pub fn take_profile(&mut self) -> Vec<crate::backend::KernelTimes> {
+        self.engine.take_profile()
+    }
+
     /// Runs every curve to its end time, stopping at each output time for the observer.
     pub fn run_observed(
         &mut self,

@@ -28,6 +28,11 @@ pub struct BenchArgs {
     /// Node counts J instead of the default grid (comma-separated).
     #[arg(long, value_delimiter = ',')]
     nodes: Vec<usize>,
+    /// Also time every GPU kernel with timestamp queries: device ns per node-step and the
+    /// fraction of the wall time, per kernel (JSON: `profile` in each GPU record). Each
+    /// dispatch then runs in a pass of its own, so compare rates with an unprofiled run.
+    #[arg(long)]
+    profile: bool,
 }
 
 pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
@@ -48,6 +53,7 @@ pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
     if !args.nodes.is_empty() {
         cfg.nodes = args.nodes;
     }
+    cfg.profile = args.profile;
     if let Some(&j) = cfg.nodes.iter().find(|&&j| j < 3) {
         anyhow::bail!("--nodes {j}: a closed polygon needs at least 3 nodes");
     }

@@ -16,11 +16,17 @@
 //! calibration run so that a repeat takes about [`BenchConfig::repeat_s`] (but is at least
 //! [`MIN_STEPS`] steps), and a point whose repeat of [`MIN_STEPS`] steps is predicted to
 //! take longer than [`BenchConfig::max_repeat_s`] is skipped and reported as such.
+//!
+//! With [`BenchConfig::profile`] the GPU backend also times every kernel dispatch with
+//! timestamp queries (`backend::gpu::profile`) and a GPU record carries the device time
+//! per kernel ([`KernelProfile`]). That recording puts each dispatch in a pass of its own,
+//! so the rate of a profiled run is that of the profiled recording; the default run never
+//! profiles.
 
 use std::time::{Duration, Instant};
 
-use crate::backend::Backend;
 use crate::backend::solver::{Flow, RunConfig, Solver};
+use crate::backend::{Backend, KernelTimes};
 use crate::model::curve::Batch;
 use crate::model::error::{Error, Result};
 use crate::model::real::Precision;
@@ -44,6 +50,8 @@ pub struct BenchConfig {
     pub max_repeat_s: f64,
     /// A point with more nodes than this in all is skipped (memory and set-up time).
     pub max_total_nodes: usize,
+    /// Time each GPU kernel with timestamp queries (`bgn bench --profile`).
+    pub profile: bool,
 }
 
 impl BenchConfig {
@@ -59,6 +67,7 @@ impl BenchConfig {
             repeats: 5,
             max_repeat_s: 10.0,
             max_total_nodes: 1 << 26,
+            profile: false,
         }
     }
 
@@ -94,6 +103,25 @@ pub struct Record {
     pub tau: f64,
     /// `Solver::device()`: which engine and device ran.
     pub device: String,
+    /// Device time per kernel over the timed repeats (GPU with `--profile` only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub profile: Option<Vec<KernelProfile>>,
+}
+
+/// One kernel's device time at one point, from GPU timestamp queries over the timed
+/// repeats (the `profile` entries of a JSON record).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct KernelProfile {
+    /// `step` (the fused sequence) or `assemble`, `solve`, `update`.
+    pub kernel: String,
+    /// Device time per node-step (summed over the repeats, over their node-steps).
+    pub ns_per_node_step: f64,
+    /// Device time over the wall time of the same repeats.
+    pub fraction_of_wall: f64,
+    /// Timed dispatches in all repeats (one per step).
+    pub dispatches: u64,
+    /// Device time in each repeat, in the order of `repeat_s`.
+    pub repeat_s: Vec<f64>,
 }
 
 /// A point that was not measured, and why.
@@ -115,6 +143,10 @@ pub struct BenchReport {
     pub machine: String,
     /// The GPU adapter, or why there is none.
     pub adapter: String,
+    /// With `--profile`: why the GPU kernels could not be timed (absent when they were,
+    /// or when not asked).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub profile_unavailable: Option<String>,
     /// Threads of the fast CPU backend (rayon); the reference runs on one.
     pub threads: usize,
     pub quick: bool,
@@ -177,12 +209,14 @@ pub fn process_cpu_time() -> Option<Duration> {
     Some(Duration::from_nanos(ns))
 }
 
-/// One timed interval: wall time, CPU time of the process (if known), node-steps done.
-#[derive(Clone, Copy, Debug)]
+/// One timed interval: wall time, CPU time of the process (if known), node-steps done,
+/// and the device time per kernel of the `advance` inside it (when profiling).
+#[derive(Clone, Debug)]
 pub struct Interval {
     pub wall: Duration,
     pub cpu: Option<Duration>,
     pub node_steps: u64,
+    pub kernels: Option<KernelTimes>,
 }
 
 /// Runs `ens` through `solver` for one warm-up step and then `repeats` intervals of
@@ -233,6 +267,7 @@ pub fn time_steps(
                 wall: enter - t,
                 cpu: cpu_enter.zip(c).map(|(a, b)| a.saturating_sub(b)),
                 node_steps: done - d,
+                kernels: None,
             });
         }
         if let Some(s) =
@@ -251,7 +286,59 @@ pub fn time_steps(
             "a benchmark curve stopped early with status `{status}`"
         )));
     }
+    // `run_observed` calls `advance` once before each checkpoint, so advance `k + 1` is
+    // the one inside interval `k` (interval k runs from checkpoint k to k + 1). A final
+    // advance to the end time, if the end time is not the last checkpoint's, has no
+    // interval.
+    let profile = solver.take_profile();
+    if !profile.is_empty() {
+        for (interval, times) in out.iter_mut().zip(profile.into_iter().skip(1)) {
+            interval.kernels = Some(times);
+        }
+    }
     Ok(out)
+}
+
+/// The per-kernel profile of timed repeats, or `None` unless every repeat has one.
+fn kernel_profile(runs: &[Interval]) -> Option<Vec<KernelProfile>> {
+    let times: Vec<&KernelTimes> = runs
+        .iter()
+        .map(|i| i.kernels.as_ref())
+        .collect::<Option<_>>()?;
+    let wall: f64 = runs.iter().map(|i| i.wall.as_secs_f64()).sum();
+    let node_steps: u64 = runs.iter().map(|i| i.node_steps).sum();
+    let mut names: Vec<&'static str> = Vec::new();
+    for t in &times {
+        for k in &t.kernels {
+            if !names.contains(&k.kernel) {
+                names.push(k.kernel);
+            }
+        }
+    }
+    let profile = names
+        .into_iter()
+        .map(|name| {
+            let of = |t: &KernelTimes| t.kernels.iter().find(|k| k.kernel == name).cloned();
+            let repeat_s: Vec<f64> = times
+                .iter()
+                .map(|t| of(t).map_or(0.0, |k| k.seconds))
+                .collect();
+            let dispatches = times
+                .iter()
+                .filter_map(|t| of(t))
+                .map(|k| k.dispatches)
+                .sum();
+            let total: f64 = repeat_s.iter().sum();
+            KernelProfile {
+                kernel: name.to_string(),
+                ns_per_node_step: total * 1e9 / (node_steps.max(1) as f64),
+                fraction_of_wall: total / wall.max(1e-12),
+                dispatches,
+                repeat_s,
+            }
+        })
+        .collect();
+    Some(profile)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -341,6 +428,7 @@ fn measure(
         steps_per_repeat: steps,
         tau,
         device: solver.device(),
+        profile: kernel_profile(&runs),
     })
 }
 
@@ -348,6 +436,8 @@ fn measure(
 pub enum Row<'a> {
     Measured(&'a Record),
     Skipped(&'a Skipped),
+    /// A remark that is not a point (e.g. why `--profile` times nothing).
+    Note(&'a str),
 }
 
 /// Measures the grid of `cfg`; `progress` sees every point as soon as it is done.
@@ -355,6 +445,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
     let mut records: Vec<Record> = Vec::new();
     let mut skipped = Vec::new();
     let mut adapter = String::from("none (the GPU backend was not asked for)");
+    let mut profile_unavailable: Option<String> = None;
     let mut skip = |s: Skipped, progress: &mut dyn FnMut(Row)| {
         progress(Row::Skipped(&s));
         skipped.push(s);
@@ -385,6 +476,14 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
             };
             if backend == Backend::Gpu {
                 adapter = solver.device();
+                if cfg.profile
+                    && let Err(why) = solver.enable_profiling()
+                    && profile_unavailable.is_none()
+                {
+                    // Said once; the points are measured as without --profile.
+                    progress(Row::Note(&format!("--profile: {why}; benching without it")));
+                    profile_unavailable = Some(why);
+                }
             }
             let mut rate = guess(backend);
             for &nodes in &cfg.nodes {
@@ -446,6 +545,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
         skipped,
         machine: machine(),
         adapter,
+        profile_unavailable,
         threads: rayon::current_num_threads(),
         quick: false,
     }
@@ -468,24 +568,23 @@ pub fn table_header() -> String {
     )
 }
 
-/// One line of the table.
+/// One line of the table (a profiled GPU point adds one indented line per kernel).
 pub fn table_row(row: &Row) -> String {
     match row {
-        Row::Measured(r) => format!(
-            "{:<10} {:<4} {:>6} {:>5} {:>12.2} {:>9} {:>10} {:>7} {:>9.4}  {}",
-            r.backend.name(),
-            r.precision.name(),
-            r.curves,
-            r.nodes,
-            r.node_steps_per_s / 1e6,
-            r.ratio_vs_reference
-                .map_or("-".to_string(), |x| format!("{x:.2}x")),
-            r.node_steps_per_cpu_s
-                .map_or("-".to_string(), |x| format!("{:.2}", x / 1e6)),
-            r.steps_per_repeat,
-            r.median_s,
-            r.device
-        ),
+        Row::Measured(r) => {
+            let mut line = measured_row(r);
+            for k in r.profile.iter().flatten() {
+                line.push_str(&format!(
+                    "\n{:<10} {:>7.2} ns/node-step on the device, {:5.1}% of wall  ({} dispatches timed)",
+                    format!("  {}", k.kernel),
+                    k.ns_per_node_step,
+                    100.0 * k.fraction_of_wall,
+                    k.dispatches
+                ));
+            }
+            line
+        }
+        Row::Note(n) => n.to_string(),
         Row::Skipped(s) => format!(
             "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  skipped: {}",
             s.backend.name(),
@@ -500,4 +599,22 @@ pub fn table_row(row: &Row) -> String {
             s.reason
         ),
     }
+}
+
+fn measured_row(r: &Record) -> String {
+    format!(
+        "{:<10} {:<4} {:>6} {:>5} {:>12.2} {:>9} {:>10} {:>7} {:>9.4}  {}",
+        r.backend.name(),
+        r.precision.name(),
+        r.curves,
+        r.nodes,
+        r.node_steps_per_s / 1e6,
+        r.ratio_vs_reference
+            .map_or("-".to_string(), |x| format!("{x:.2}x")),
+        r.node_steps_per_cpu_s
+            .map_or("-".to_string(), |x| format!("{:.2}", x / 1e6)),
+        r.steps_per_repeat,
+        r.median_s,
+        r.device
+    )
 }

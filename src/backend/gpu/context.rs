@@ -7,7 +7,9 @@
 //! - `WGPU_POWER_PREF`: `low` or `high`, when no name is given.
 //!
 //! The device is created with `SHADER_F64` and `SHADER_INT64` when the adapter has both
-//! (the f64 kernels test finiteness on the 64-bit pattern). Kernel execution lives in
+//! (the f64 kernels test finiteness on the 64-bit pattern), and with `TIMESTAMP_QUERY` when
+//! the adapter has it (used only by profiling, `engine::GpuEngine` with a profiler; a
+//! feature that is enabled but unused costs nothing). Kernel execution lives in
 //! `engine.rs`; this module never runs a kernel.
 
 use std::sync::{Arc, Mutex, Once, OnceLock};
@@ -41,6 +43,8 @@ pub struct GpuContext {
     pub info: wgpu::AdapterInfo,
     /// The device was created with `SHADER_F64` (and `SHADER_INT64`).
     pub has_f64: bool,
+    /// The device was created with `TIMESTAMP_QUERY` (per-kernel times can be measured).
+    pub has_timestamps: bool,
     pub limits: wgpu::Limits,
     /// Compiled on first use, one set per variant (indexed like [`Variant::ALL`]).
     pipelines: [Mutex<Option<Arc<Pipelines>>>; 3],
@@ -177,24 +181,32 @@ impl GpuContext {
         let info = adapter.get_info();
         let f64_features = wgpu::Features::SHADER_F64 | wgpu::Features::SHADER_INT64;
         let has_f64 = adapter.features().contains(f64_features);
+        let has_timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
+        let yes = |b: bool| if b { "yes" } else { "no" };
         log::info!(
-            "GPU adapter: {} ({:?}, {:?}, driver {} {}), f64: {}",
+            "GPU adapter: {} ({:?}, {:?}, driver {} {}), f64: {}, timestamps: {}",
             info.name,
             info.backend,
             info.device_type,
             info.driver,
             info.driver_info,
-            if has_f64 { "yes" } else { "no" }
+            yes(has_f64),
+            yes(has_timestamps)
         );
+        let mut required_features = wgpu::Features::empty();
+        if has_f64 {
+            required_features |= f64_features;
+        }
+        // Asked for only where offered: requesting a feature the adapter lacks fails
+        // device creation.
+        if has_timestamps {
+            required_features |= wgpu::Features::TIMESTAMP_QUERY;
+        }
         let limits = adapter.limits();
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("bgn"),
-                required_features: if has_f64 {
-                    f64_features
-                } else {
-                    wgpu::Features::empty()
-                },
+                required_features,
                 required_limits: limits.clone(),
                 experimental_features: wgpu::ExperimentalFeatures::disabled(),
                 memory_hints: wgpu::MemoryHints::Performance,
@@ -212,6 +224,7 @@ impl GpuContext {
             queue,
             info,
             has_f64,
+            has_timestamps,
             limits,
             pipelines: [Mutex::new(None), Mutex::new(None), Mutex::new(None)],
         })

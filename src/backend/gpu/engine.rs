@@ -17,8 +17,9 @@
 use std::marker::PhantomData;
 use std::sync::Arc;
 
-use crate::backend::Engine;
 use crate::backend::gpu::context::{ErrorScope, GpuContext, Pipelines};
+use crate::backend::gpu::profile::Profiler;
+use crate::backend::{Engine, KernelTimes};
 use crate::kernels::sequence::{Dispatch, Sequence};
 use crate::kernels::wgsl::{GpuCurve, GpuState, Kernel, Variant, WORKGROUP_SIZE, curve_real, diag};
 use crate::model::curve::Batch;
@@ -141,6 +142,8 @@ pub struct GpuEngine<T, P = T> {
     pub sequence: Sequence,
     /// Largest node count of one chunk (defaults to what the storage binding limit allows).
     pub max_chunk_nodes: usize,
+    /// Per-kernel timestamps (`None`, the default: one untimed pass per submission).
+    profiler: Option<Profiler>,
     _real: PhantomData<(T, P)>,
 }
 
@@ -191,6 +194,7 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
             steps_per_submit: 128,
             sequence: Sequence::Fused,
             max_chunk_nodes,
+            profiler: None,
             _real: PhantomData,
         })
     }
@@ -441,7 +445,25 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
     /// device and reads the per-curve states back: once no curve takes a step nothing more
     /// is submitted, and chunks whose curves are all done are no longer dispatched (the
     /// kernels would skip those curves anyway, so the results are the same).
+    ///
+    /// With a profiler ([`Engine::enable_profiling`]) every dispatch gets a compute pass of
+    /// its own with timestamps at its start and end, and the submissions are capped so
+    /// that their timestamps fit one query set; the profiler's sums for this advance are
+    /// complete when this returns. Without one, all the steps of a submission share one
+    /// untimed pass, as they must for speed (a pass boundary costs on some drivers).
     fn submit_steps(&mut self) -> Result<()> {
+        // Taken out for the loop (the passes borrow it while `self.dispatch` borrows
+        // `self`), and put back whatever the outcome.
+        let mut profiler = self.profiler.take();
+        let r = self.submit_steps_with(profiler.as_mut());
+        if let Some(p) = profiler.as_mut() {
+            p.finish_advance();
+        }
+        self.profiler = profiler;
+        r
+    }
+
+    fn submit_steps_with(&mut self, mut profiler: Option<&mut Profiler>) -> Result<()> {
         let dispatches = self.sequence.dispatches();
         for d in dispatches {
             self.check_kernel(d.kernel)?;
@@ -449,15 +471,32 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
         }
         let (mut left, mut active) = self.steps_left();
         let mut submissions = 0u64;
+        let mut per_submit = self.steps_per_submit.max(1) as u64;
+        if profiler.is_some() {
+            per_submit = per_submit.min((Profiler::MAX_PASSES as usize / dispatches.len()) as u64);
+        }
         while left > 0 {
-            let m = left.min(self.steps_per_submit.max(1) as u64);
+            let m = left.min(per_submit);
             let mut enc = self
                 .ctx
                 .device
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("steps"),
                 });
-            {
+            if let Some(prof) = profiler.as_deref_mut() {
+                let slot =
+                    prof.begin_submission(&self.ctx.device, (m as usize * dispatches.len()) as u32);
+                for _ in 0..m {
+                    for &d in dispatches {
+                        let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                            label: Some(d.kernel.name()),
+                            timestamp_writes: Some(prof.pass(slot, d.kernel)),
+                        });
+                        self.dispatch(&mut pass, d, &active);
+                    }
+                }
+                prof.end_submission(&mut enc, slot);
+            } else {
                 let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                     label: Some("bgn steps"),
                     timestamp_writes: None,
@@ -476,10 +515,18 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
             if submissions.is_multiple_of(CHECK_EVERY) && left > 0 {
                 let states = self.read_gpu_states()?;
                 self.states = states;
+                if let Some(prof) = profiler.as_deref_mut() {
+                    // The device is idle now: reading the timestamps costs no wait, and
+                    // the slots can be reused.
+                    prof.drain(&self.ctx.device)?;
+                }
                 let (still, now_active) = self.steps_left();
                 left = left.min(still);
                 active = now_active;
             }
+        }
+        if let Some(prof) = profiler {
+            prof.drain(&self.ctx.device)?;
         }
         Ok(())
     }
@@ -760,5 +807,16 @@ impl<T: Real, P: Real> Engine for GpuEngine<T, P> {
 
     fn device(&self) -> String {
         self.ctx.adapter_name()
+    }
+
+    fn enable_profiling(&mut self) -> std::result::Result<(), String> {
+        if self.profiler.is_none() {
+            self.profiler = Some(Profiler::new(&self.ctx)?);
+        }
+        Ok(())
+    }
+
+    fn take_profile(&mut self) -> Vec<KernelTimes> {
+        self.profiler.as_mut().map_or_else(Vec::new, Profiler::take)
     }
 }

@@ -4,7 +4,8 @@
 //!
 //! - [`context`]: adapter and device from the environment, compiled pipelines;
 //! - [`engine`]: [`GpuEngine`], the [`Engine`](crate::backend::Engine) that plays the
-//!   sequence.
+//!   sequence;
+//! - [`profile`]: per-kernel device time from timestamp queries (`bgn bench --profile`).
 //!
 //! Kernel sources, the include step, the f32/f64 preamble, bind group lists and shared
 //! structs are in `kernels::wgsl`; every kernel has a CPU port of the same name in
@@ -16,6 +17,7 @@
 
 pub mod context;
 pub mod engine;
+pub mod profile;
 
 pub use crate::kernels::wgsl::{Kernel, Variant};
 pub use context::GpuContext;
