@@ -33,6 +33,14 @@ pub struct BenchArgs {
     /// dispatch then runs in a pass of its own, so compare rates with an unprofiled run.
     #[arg(long)]
     profile: bool,
+    /// Store positions in f64 while computing in f32 (`--precision f32 --positions f64`;
+    /// GPU backend only, other backends skip those points with the reason).
+    #[arg(long, value_enum)]
+    positions: Option<Precision>,
+    /// Skip points with more nodes than this in all (default: 2^24 with --quick, 2^26
+    /// otherwise).
+    #[arg(long, value_name = "NODES")]
+    max_nodes: Option<usize>,
 }
 
 pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
@@ -54,6 +62,10 @@ pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
         cfg.nodes = args.nodes;
     }
     cfg.profile = args.profile;
+    cfg.positions = args.positions;
+    if let Some(n) = args.max_nodes {
+        cfg.max_total_nodes = n;
+    }
     if let Some(&j) = cfg.nodes.iter().find(|&&j| j < 3) {
         anyhow::bail!("--nodes {j}: a closed polygon needs at least 3 nodes");
     }

@@ -52,6 +52,10 @@ pub struct BenchConfig {
     pub max_total_nodes: usize,
     /// Time each GPU kernel with timestamp queries (`bgn bench --profile`).
     pub profile: bool,
+    /// Store positions in this precision (`None`: the arithmetic precision). f32
+    /// arithmetic on f64 positions exists on the GPU backend only; other backends skip
+    /// such points with the reason.
+    pub positions: Option<Precision>,
 }
 
 impl BenchConfig {
@@ -68,6 +72,7 @@ impl BenchConfig {
             max_repeat_s: 10.0,
             max_total_nodes: 1 << 26,
             profile: false,
+            positions: None,
         }
     }
 
@@ -88,6 +93,8 @@ impl BenchConfig {
 pub struct Record {
     pub backend: Backend,
     pub precision: Precision,
+    /// The precision positions are stored in (`Solver::positions`).
+    pub positions: Precision,
     pub curves: usize,
     pub nodes: usize,
     pub node_steps_per_s: f64,
@@ -129,6 +136,7 @@ pub struct KernelProfile {
 pub struct Skipped {
     pub backend: Backend,
     pub precision: Precision,
+    pub positions: Precision,
     pub curves: usize,
     pub nodes: usize,
     pub reason: String,
@@ -418,6 +426,7 @@ fn measure(
     Ok(Record {
         backend: solver.backend(),
         precision: solver.precision(),
+        positions: solver.positions(),
         curves,
         nodes,
         node_steps_per_s: node_steps as f64 / med.max(1e-12),
@@ -452,14 +461,16 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
     };
     for &precision in &cfg.precisions {
         for &backend in &cfg.backends {
+            let positions = cfg.positions.unwrap_or(precision);
             let at = |curves, nodes, reason| Skipped {
                 backend,
                 precision,
+                positions,
                 curves,
                 nodes,
                 reason,
             };
-            let mut solver = match Solver::new(backend, precision) {
+            let mut solver = match Solver::with_positions(backend, precision, positions) {
                 Ok(s) => s,
                 Err(e) => {
                     if backend == Backend::Gpu {
@@ -516,6 +527,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
                             } else if let Some(r) = records.iter().find(|r| {
                                 r.backend == Backend::Reference
                                     && r.precision == precision
+                                    && r.positions == positions
                                     && r.curves == curves
                                     && r.nodes == nodes
                             }) {
@@ -529,6 +541,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
                             Skipped {
                                 backend,
                                 precision,
+                                positions,
                                 curves,
                                 nodes,
                                 reason: format!("failed: {e}"),
@@ -554,7 +567,7 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
 /// The header of the table.
 pub fn table_header() -> String {
     format!(
-        "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  {}",
+        "{:<10} {:<7} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  {}",
         "backend",
         "prec",
         "B",
@@ -586,9 +599,9 @@ pub fn table_row(row: &Row) -> String {
         }
         Row::Note(n) => n.to_string(),
         Row::Skipped(s) => format!(
-            "{:<10} {:<4} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  skipped: {}",
+            "{:<10} {:<7} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  skipped: {}",
             s.backend.name(),
-            s.precision.name(),
+            precision_label(s.precision, s.positions),
             s.curves,
             s.nodes,
             "-",
@@ -603,9 +616,9 @@ pub fn table_row(row: &Row) -> String {
 
 fn measured_row(r: &Record) -> String {
     format!(
-        "{:<10} {:<4} {:>6} {:>5} {:>12.2} {:>9} {:>10} {:>7} {:>9.4}  {}",
+        "{:<10} {:<7} {:>6} {:>5} {:>12.2} {:>9} {:>10} {:>7} {:>9.4}  {}",
         r.backend.name(),
-        r.precision.name(),
+        precision_label(r.precision, r.positions),
         r.curves,
         r.nodes,
         r.node_steps_per_s / 1e6,
@@ -617,4 +630,13 @@ fn measured_row(r: &Record) -> String {
         r.median_s,
         r.device
     )
+}
+
+/// `f32`, `f64`, or `f32/f64` for f32 arithmetic on f64 positions.
+fn precision_label(precision: Precision, positions: Precision) -> String {
+    if positions == precision {
+        precision.name().to_string()
+    } else {
+        format!("{}/{}", precision.name(), positions.name())
+    }
 }

@@ -450,7 +450,8 @@ impl<T: Real, P: Real> GpuEngine<T, P> {
     /// its own with timestamps at its start and end, and the submissions are capped so
     /// that their timestamps fit one query set; the profiler's sums for this advance are
     /// complete when this returns. Without one, all the steps of a submission share one
-    /// untimed pass, as they must for speed (a pass boundary costs on some drivers).
+    /// untimed pass, as before: the default path gets no extra pass boundaries and no
+    /// query writes.
     fn submit_steps(&mut self) -> Result<()> {
         // Taken out for the loop (the passes borrow it while `self.dispatch` borrows
         // `self`), and put back whatever the outcome.
