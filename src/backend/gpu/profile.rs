@@ -176,8 +176,10 @@ impl Profiler {
         Ok(())
     }
 
-    /// Ends an advance: its sums become one [`KernelTimes`].
+    /// Ends an advance: its sums become one [`KernelTimes`]. Slots not drained (an
+    /// advance that failed half-way) are dropped, so they are not counted in the next.
     pub fn finish_advance(&mut self) {
+        self.used = 0;
         let kernels = std::mem::take(&mut self.current)
             .into_iter()
             .map(|(k, seconds, dispatches)| KernelTime {
