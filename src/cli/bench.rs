@@ -4,6 +4,7 @@
 use std::process::ExitCode;
 
 use anyhow::Context;
+use bgn_ensemble::model::real::Positions;
 use bgn_ensemble::run::bench::{self, BenchConfig};
 use bgn_ensemble::{Backend, Precision};
 
@@ -28,6 +29,20 @@ pub struct BenchArgs {
     /// Node counts J instead of the default grid (comma-separated).
     #[arg(long, value_delimiter = ',')]
     nodes: Vec<usize>,
+    /// Also time every GPU kernel with timestamp queries: device ns per node-step and the
+    /// fraction of the wall time, per kernel (JSON: `profile` in each GPU record). Each
+    /// dispatch then runs in a pass of its own, so compare rates with an unprofiled run.
+    #[arg(long)]
+    profile: bool,
+    /// How positions are stored with f32 arithmetic: f32 (plain), f64 or fixed [default:
+    /// each backend's own: f64 where the GPU has f64, else fixed, on the GPU; plain on
+    /// the CPU]. A backend without it skips those points with the reason.
+    #[arg(long, value_enum)]
+    positions: Option<Positions>,
+    /// Skip points with more nodes than this in all (default: 2^24 with --quick, 2^26
+    /// otherwise).
+    #[arg(long, value_name = "NODES")]
+    max_nodes: Option<usize>,
 }
 
 pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
@@ -47,6 +62,11 @@ pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
     }
     if !args.nodes.is_empty() {
         cfg.nodes = args.nodes;
+    }
+    cfg.profile = args.profile;
+    cfg.positions = args.positions;
+    if let Some(n) = args.max_nodes {
+        cfg.max_total_nodes = n;
     }
     if let Some(&j) = cfg.nodes.iter().find(|&&j| j < 3) {
         anyhow::bail!("--nodes {j}: a closed polygon needs at least 3 nodes");
