@@ -23,11 +23,12 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
         return;
     }
     let n = cu.nodes;
-    let j = node - cu.offset;
+    // Node j of the curve is at offset + j * stride (the batch layout, kernels::layout).
+    let j = (node - cu.offset) / cu.stride;
     let here = x[node];
     // Edges h_j = X_j - X_{j-1} and h_{j+1} = X_{j+1} - X_j.
-    let h0 = pos_diff(x[cu.offset + prev_node(j, n)], here);
-    let h1 = pos_diff(here, x[cu.offset + next_node(j, n)]);
+    let h0 = pos_diff(x[cu.offset + prev_node(j, n) * cu.stride], here);
+    let h1 = pos_diff(here, x[cu.offset + next_node(j, n) * cu.stride]);
     let nd = assemble_edges(h0, h1, curve_real[c].tau);
     diag[node] = nd.diag;
     rhs[node] = nd.rhs;

@@ -20,13 +20,15 @@
 // One curve c that takes a step (the entry point is shared/per_curve.wgsl).
 fn run(c: u32, cu: Curve) {
     let n = cu.nodes;
+    // Node j of the curve is at o + j * s (the batch layout, kernels::layout).
     let o = cu.offset;
+    let s = cu.stride;
     let a0 = diag[o].w;
 
     // Forward sweep over nodes 1 .. n-1: g in d, c in z, the Schur sums in `sw`.
     var sw = sweep_start();
     for (var j = 1u; j < n; j++) {
-        if !store_pivot(c, o + j, eliminate(&sw, j, n, diag[o + j], rhs[o + j], a0)) {
+        if !store_pivot(c, o + j * s, eliminate(&sw, j, n, diag[o + j * s], rhs[o + j * s], a0)) {
             return;
         }
     }
@@ -45,9 +47,9 @@ fn run(c: u32, cu: Curve) {
     var a_next = real(0.0);
     for (var k = 1u; k < n; k++) {
         let j = n - k;
-        let p = sinv[o + j];
-        d_next = back_substitute(p, d[o + j], z[o + j], d0, j < n - 1u, a_next, d_next);
+        let p = sinv[o + j * s];
+        d_next = back_substitute(p, d[o + j * s], z[o + j * s], d0, j < n - 1u, a_next, d_next);
         a_next = p.w;
-        d[o + j] = d_next;
+        d[o + j * s] = d_next;
     }
 }

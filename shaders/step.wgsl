@@ -25,24 +25,26 @@
 // One curve c that takes a step (the entry point is shared/per_curve.wgsl).
 fn run(c: u32, cu: Curve) {
     let n = cu.nodes;
+    // Node j of the curve is at o + j * s (the batch layout, kernels::layout).
     let o = cu.offset;
+    let s = cu.stride;
     let cr = curve_real[c];
     let tau = cr.tau;
 
     let x0_old = x[o];
-    let x_last_old = x[o + n - 1u];
-    let node0 = assemble_edges(pos_diff(x_last_old, x0_old), pos_diff(x0_old, x[o + 1u]), tau);
+    let x_last_old = x[o + (n - 1u) * s];
+    let node0 = assemble_edges(pos_diff(x_last_old, x0_old), pos_diff(x0_old, x[o + s]), tau);
 
     // Forward sweep: assemble and eliminate node j; g in d, c in z.
     var sw = sweep_start();
     var prev = x0_old;
-    var here = x[o + 1u];
+    var here = x[o + s];
     for (var j = 1u; j < n; j++) {
-        let next = x[o + next_node(j, n)];
+        let next = x[o + next_node(j, n) * s];
         let nd = assemble_edges(pos_diff(prev, here), pos_diff(here, next), tau);
         prev = here;
         here = next;
-        if !store_pivot(c, o + j, eliminate(&sw, j, n, nd.diag, nd.rhs, node0.diag.w)) {
+        if !store_pivot(c, o + j * s, eliminate(&sw, j, n, nd.diag, nd.rhs, node0.diag.w)) {
             return;
         }
     }
@@ -68,16 +70,16 @@ fn run(c: u32, cu: Curve) {
     var here_carry = x_last_old;
     for (var k = 1u; k < n; k++) {
         let j = n - k;
-        let p = sinv[o + j];
-        let dj = back_substitute(p, d[o + j], z[o + j], d0, j < n - 1u, a_next, d_next);
+        let p = sinv[o + j * s];
+        let dj = back_substitute(p, d[o + j * s], z[o + j * s], d0, j < n - 1u, a_next, d_next);
         let here_old = here_carry;
-        let prev_old = x[o + j - 1u];
+        let prev_old = x[o + (j - 1u) * s];
         here_carry = prev_old;
         let len_here = edge_length(prev_old, here_old);
         let new_here = pos_add(here_old, dj);
         add_curvature(&acc, prev_old, old_next, len_here, len_next, dj, tau);
         add_edge(&acc, x0_new, new_here, new_next);
-        x[o + j] = new_here;
+        x[o + j * s] = new_here;
         old_next = here_old;
         len_next = len_here;
         new_next = new_here;

@@ -16,24 +16,26 @@
 // One curve c that takes a step (the entry point is shared/per_curve.wgsl).
 fn run(c: u32, cu: Curve) {
     let n = cu.nodes;
+    // Node j of the curve is at o + j * s (the batch layout, kernels::layout).
     let o = cu.offset;
+    let s = cu.stride;
     let cr = curve_real[c];
 
     var acc = measure_start(diagnostics[c].length);
     for (var j = 0u; j < n; j++) {
-        let prev = x[o + prev_node(j, n)];
-        let next = x[o + next_node(j, n)];
-        let here = x[o + j];
+        let prev = x[o + prev_node(j, n) * s];
+        let next = x[o + next_node(j, n) * s];
+        let here = x[o + j * s];
         let len_here = edge_length(prev, here);
         let len_next = edge_length(here, next);
-        add_curvature(&acc, prev, next, len_here, len_next, d[o + j], cr.tau);
+        add_curvature(&acc, prev, next, len_here, len_next, d[o + j * s], cr.tau);
     }
     for (var j = 0u; j < n; j++) {
-        x[o + j] = pos_add(x[o + j], d[o + j]);
+        x[o + j * s] = pos_add(x[o + j * s], d[o + j * s]);
     }
     let x0 = x[o];
     for (var j = 0u; j < n; j++) {
-        add_edge(&acc, x0, x[o + prev_node(j, n)], x[o + j]);
+        add_edge(&acc, x0, x[o + prev_node(j, n) * s], x[o + j * s]);
     }
     finish(c, cu, cr, acc);
 }

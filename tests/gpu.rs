@@ -678,6 +678,48 @@ fn fixed_positions_variant_matches_cpu_ports_in_both_sequences() {
     }
 }
 
+/// The grouped layout (curves sorted by (J, steps) into groups of W, node-major) changes
+/// where nodes are, not what is computed: every curve's arithmetic is the same sequence of
+/// operations in every layout, so 40 steps of a ragged batch (repeated and odd J, curves
+/// with different end times) give bit-identical states and polygons, in curve order, for
+/// W = 1 (curve after curve), 3 (odd strides, partial groups), 8 (lavapipe's subgroup)
+/// and 32, in both sequences.
+#[test]
+fn every_layout_gives_bit_identical_results() {
+    let Some(ctx) = context(false) else { return };
+    let mut nodes = mixed_nodes(61, 6);
+    nodes.extend([64, 64, 64, 5, 64, 5, 127, 64, 64, 64, 64, 64, 64, 64]);
+    let batch = random_batch(67, &nodes);
+    let mut params = params_h2(&batch, 1e-3, 40);
+    for (i, p) in params.iter_mut().enumerate() {
+        p.steps = 25 + (i as u64 * 7) % 16;
+    }
+    let ens = ensemble(batch.clone(), params);
+    for seq in Sequence::ALL {
+        let mut results = Vec::new();
+        for width in [1usize, 3, 8, 32] {
+            let mut gpu = GpuEngine::<f32, [f64; 2]>::with_context(ctx.clone()).unwrap();
+            gpu.group_width = width;
+            gpu.sequence = seq;
+            let out = scoped(&ctx, &format!("{seq} layout W = {width}"), || {
+                run_engine(&mut gpu, ens.clone())
+            });
+            let groups = gpu.layout().groups.len() - 1;
+            results.push((width, groups, out));
+        }
+        let (_, _, first) = &results[0];
+        for (width, groups, r) in &results[1..] {
+            assert!(*groups < batch.len(), "W = {width}: no curves were grouped");
+            assert_eq!(r.states, first.states, "{seq}, W = {width}: states");
+            assert_eq!(
+                r.batch.points(),
+                first.batch.points(),
+                "{seq}, W = {width}: positions"
+            );
+        }
+    }
+}
+
 /// Both sequences played dispatch by dispatch on the GPU and on the CPU player
 /// (`HostBatch`, the kernels' ports over buffers named like the GPU's), f64, one step;
 /// after every dispatch each buffer it writes is compared.

@@ -7,12 +7,14 @@
 //! f32/f64 preprocessing with the include step for `shaders/shared/`; [`sequence`]
 //! describes a time step once, as the ordered dispatches that every engine plays (and
 //! plays it on the CPU ports); [`position`] is how positions are stored and the area and
-//! length summed (`shaders/shared/position_*.wgsl`); [`scheme`] is the unfused step of one curve, a thin API
+//! length summed (`shaders/shared/position_*.wgsl`); [`layout`] is where each node lives
+//! in the flat node arrays (curves grouped by J, node-major); [`scheme`] is the unfused step of one curve, a thin API
 //! over that player.
 //!
 //! This layer depends only on `model`.
 
 pub mod assemble;
+pub mod layout;
 pub mod position;
 pub mod scheme;
 pub mod sequence;

@@ -25,7 +25,9 @@ use bytemuck::{Pod, Zeroable};
 use crate::model::real::{Positions, Real};
 
 /// A stored node position with the arithmetic precision `T` of the step.
-pub trait Position<T: Real>: Copy + PartialEq + std::fmt::Debug + Pod + Send + Sync {
+pub trait Position<T: Real>:
+    Copy + Default + PartialEq + std::fmt::Debug + Pod + Send + Sync
+{
     /// Which representation this is.
     const KIND: Positions;
     /// The running area and length of one polygon.

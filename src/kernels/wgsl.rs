@@ -34,6 +34,9 @@ pub const WORKGROUP_SIZE: u32 = 64;
 pub struct GpuCurve {
     /// Index of node 0 of the curve in the flat node arrays.
     pub offset: u32,
+    /// Node `j` is at `offset + j * stride` (`kernels::layout`: 1 for a curve on its own,
+    /// the group's curve count for curves interleaved node-major).
+    pub stride: u32,
     /// Node count `J`.
     pub nodes: u32,
     /// Steps to the curve's end time.
@@ -76,7 +79,7 @@ pub mod diag {
 
 /// WGSL text of the shared structs; the field order is the one of the Rust mirrors above.
 const STRUCTS: &str = "
-struct Curve { offset: u32, nodes: u32, steps: u32, stop: u32 }
+struct Curve { offset: u32, stride: u32, nodes: u32, steps: u32, stop: u32 }
 struct State { step: u32, status: u32, status_step: u32, pad: u32 }
 struct CurveReal { tau: real, extinct_below: real, min_edge_fraction: real, pad: real }
 struct Diagnostics {

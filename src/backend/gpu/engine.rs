@@ -21,6 +21,7 @@ use crate::backend::gpu::context::{ErrorScope, GpuContext, Pipelines};
 use crate::backend::gpu::profile::Profiler;
 use crate::backend::reference::positions_as;
 use crate::backend::{Engine, KernelTimes};
+use crate::kernels::layout::Layout;
 use crate::kernels::position::Position;
 use crate::kernels::sequence::{Dispatch, Sequence};
 use crate::kernels::wgsl::{GpuCurve, GpuState, Kernel, Variant, WORKGROUP_SIZE, curve_real, diag};
@@ -31,13 +32,12 @@ use crate::model::record::Limits;
 use crate::model::state::{CurveParams, CurveState, Ensemble};
 use crate::model::status::Status;
 
-/// Device buffers of one chunk of whole curves (node indices local to the chunk).
+/// Device buffers of one chunk of whole groups of curves (`kernels::layout`; node indices
+/// local to the chunk).
 struct Chunk {
-    /// First curve of the chunk in the batch.
+    /// First curve of the chunk in device order (`Layout::order`).
     first_curve: usize,
     curves_host: Vec<GpuCurve>,
-    /// First node of the chunk in the batch.
-    first_node: usize,
     nodes: usize,
     curves: wgpu::Buffer,
     curve_real: wgpu::Buffer,
@@ -134,9 +134,15 @@ pub struct GpuEngine<T, X = [T; 2]> {
     ctx: Arc<GpuContext>,
     pipes: Arc<Pipelines>,
     chunks: Vec<Chunk>,
-    /// Host copy of the device states after the last read-back.
+    /// Host copy of the device states after the last read-back, in device order.
     states: Vec<GpuState>,
     offsets: Vec<u32>,
+    /// Where the loaded batch's curves and nodes are on the device.
+    layout: Layout,
+    /// Curves per group of the layout (`Layout::grouped`): by default the adapter's
+    /// subgroup size (8 on lavapipe, 32 on NVIDIA), 1 for the curve-contiguous layout.
+    /// Takes effect at the next `load`.
+    pub group_width: usize,
     /// Time steps recorded per command buffer.
     pub steps_per_submit: u32,
     /// The dispatches of one time step: [`Sequence::Fused`] (default) or
@@ -155,6 +161,18 @@ fn nodes_of<X: bytemuck::Pod>(bytes: &[u8], n: usize) -> Vec<X> {
         return Vec::new();
     }
     bytemuck::pod_collect_to_vec::<u8, X>(bytes)[..n].to_vec()
+}
+
+/// Curves per layout group on `info`: its subgroup size (lanes that run in lockstep),
+/// between 1 and 64, or `BGN_GPU_GROUP_WIDTH` where set (to measure other widths; 1 is
+/// the curve-contiguous layout).
+pub fn default_group_width(info: &wgpu::AdapterInfo) -> usize {
+    let asked = std::env::var("BGN_GPU_GROUP_WIDTH")
+        .ok()
+        .and_then(|v| v.trim().parse::<usize>().ok());
+    asked
+        .unwrap_or(info.subgroup_max_size as usize)
+        .clamp(1, WORKGROUP_SIZE as usize)
 }
 
 fn real_size<T>() -> u64 {
@@ -187,12 +205,15 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             .min(ctx.limits.max_buffer_size);
         let per_node = (4 * real_size::<T>()).max(real_size::<X>());
         let max_chunk_nodes = (binding / per_node).min(u32::MAX as u64) as usize;
+        let group_width = default_group_width(&ctx.info);
         Ok(GpuEngine {
             ctx,
             pipes,
             chunks: Vec::new(),
             states: Vec::new(),
             offsets: vec![0],
+            layout: Layout::contiguous(&[]),
+            group_width,
             steps_per_submit: 128,
             sequence: Sequence::Fused,
             max_chunk_nodes,
@@ -234,6 +255,8 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         })
     }
 
+    /// The chunk of device curves `first_curve..end_curve` (whole groups); `positions`
+    /// is the whole batch in the device layout.
     fn build_chunk(
         &self,
         ens: &Ensemble,
@@ -242,16 +265,16 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         first_curve: usize,
         end_curve: usize,
     ) -> Result<Chunk> {
-        let offsets = ens.batch.offsets();
-        let first_node = offsets[first_curve] as usize;
-        let nodes = offsets[end_curve] as usize - first_node;
+        let layout = &self.layout;
+        let first_node = layout.first_node(first_curve);
+        let nodes = layout.first_node(end_curve) - first_node;
         let mut curves_host = Vec::with_capacity(end_curve - first_curve);
         let mut reals: Vec<T> = Vec::with_capacity((end_curve - first_curve) * curve_real::LEN);
         let mut states = Vec::with_capacity(end_curve - first_curve);
         let mut diags: Vec<T> = Vec::with_capacity((end_curve - first_curve) * diag::LEN);
-        let mut node_curve = Vec::with_capacity(nodes);
-        #[allow(clippy::needless_range_loop, reason = "i names the curve in errors")]
-        for i in first_curve..end_curve {
+        let mut node_curve = vec![0u32; nodes];
+        for dev in first_curve..end_curve {
+            let i = layout.order[dev];
             let p: &CurveParams = &ens.params[i];
             let s: &CurveState = &ens.states[i];
             let too_big = |what: &'static str, value: u64| Error::Parameter {
@@ -264,17 +287,16 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             let step = u32::try_from(s.step).map_err(|_| too_big("step", s.step))?;
             let status_step =
                 u32::try_from(s.status_step).map_err(|_| too_big("status_step", s.status_step))?;
-            let local = (offsets[i] as usize - first_node) as u32;
             curves_host.push(GpuCurve {
-                offset: local,
-                nodes: ens.batch.nodes(i) as u32,
+                offset: (layout.offset[dev] - first_node) as u32,
+                stride: layout.stride[dev] as u32,
+                nodes: layout.nodes[dev] as u32,
                 steps,
                 stop: 0,
             });
-            node_curve.extend(std::iter::repeat_n(
-                (i - first_curve) as u32,
-                ens.batch.nodes(i),
-            ));
+            for j in 0..layout.nodes[dev] {
+                node_curve[layout.index(dev, j) - first_node] = (dev - first_curve) as u32;
+            }
             // As in model::record::classify, in the run's precision.
             let tau = T::of(p.tau);
             let extinct_below = (T::of(limits.extinction_area_fraction) * T::of(s.area0))
@@ -303,7 +325,6 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         let none = wgpu::BufferUsages::empty();
         let mut chunk = Chunk {
             first_curve,
-            first_node,
             nodes,
             curves: self.storage("curves", bytemuck::cast_slice(&curves_host), none),
             curve_real: self.storage("curve_real", bytemuck::cast_slice(&reals), none),
@@ -380,7 +401,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         }
         for chunk in &mut self.chunks {
             for (k, c) in chunk.curves_host.iter_mut().enumerate() {
-                let s = stop[chunk.first_curve + k].min(c.steps as u64);
+                let s = stop[self.layout.order[chunk.first_curve + k]].min(c.steps as u64);
                 c.stop = s as u32;
             }
             self.ctx
@@ -645,7 +666,8 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             let st: &[GpuState] = bytemuck::cast_slice(&bufs[0]);
             let dg: &[T] = bytemuck::cast_slice(&bufs[1]);
             for k in 0..n {
-                let i = chunk.first_curve + k;
+                let dev = chunk.first_curve + k;
+                let i = self.layout.order[dev];
                 let g = st[k];
                 let status = Status::from_code(g.status).ok_or_else(|| {
                     Error::Gpu(format!("curve {i}: the GPU wrote status code {}", g.status))
@@ -661,34 +683,49 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                 s.max_edge = d[diag::MAX_EDGE].f64();
                 s.max_curvature = d[diag::MAX_CURVATURE].f64();
                 s.max_mesh_ratio = d[diag::MAX_MESH_RATIO].f64();
-                self.states[i] = g;
+                self.states[dev] = g;
             }
         }
         Ok(())
     }
 
-    /// The per-node scratch and positions of the whole batch (a scratch buffer that no
-    /// kernel played so far binds is not allocated and comes back empty).
+    /// The per-node scratch and positions of the whole batch, in batch order (curve
+    /// after curve, whatever the device layout; a scratch buffer that no kernel played so
+    /// far binds is not allocated and comes back empty).
     pub fn scratch(&mut self) -> Result<Scratch<T, X>> {
         let data = self.read(&["x", "diag", "rhs", "sinv", "z", "d"])?;
-        let mut s = Scratch {
-            x: Vec::new(),
-            diag: Vec::new(),
-            rhs: Vec::new(),
-            sinv: Vec::new(),
-            z: Vec::new(),
-            d: Vec::new(),
-        };
-        for (chunk, bufs) in self.chunks.iter().zip(&data) {
-            let n = chunk.nodes;
-            s.x.extend_from_slice(&nodes_of::<X>(&bufs[0], n));
-            s.diag.extend_from_slice(&nodes_of::<[T; 4]>(&bufs[1], n));
-            s.rhs.extend_from_slice(&nodes_of::<[T; 2]>(&bufs[2], n));
-            s.sinv.extend_from_slice(&nodes_of::<[T; 4]>(&bufs[3], n));
-            s.z.extend_from_slice(&nodes_of::<[T; 4]>(&bufs[4], n));
-            s.d.extend_from_slice(&nodes_of::<[T; 2]>(&bufs[5], n));
+        fn field<V: bytemuck::Pod + Default>(
+            engine_chunks: &[Chunk],
+            data: &[Vec<Vec<u8>>],
+            k: usize,
+            layout: &Layout,
+            offsets: &[u32],
+        ) -> Vec<V> {
+            let mut flat = Vec::new();
+            for (chunk, bufs) in engine_chunks.iter().zip(data) {
+                flat.extend_from_slice(&nodes_of::<V>(&bufs[k], chunk.nodes));
+            }
+            if flat.is_empty() {
+                return flat;
+            }
+            let mut out = vec![V::default(); flat.len()];
+            layout.gather(offsets, &flat, &mut out);
+            out
         }
-        Ok(s)
+        let (c, l, o) = (&self.chunks, &self.layout, &self.offsets);
+        Ok(Scratch {
+            x: field(c, &data, 0, l, o),
+            diag: field(c, &data, 1, l, o),
+            rhs: field(c, &data, 2, l, o),
+            sinv: field(c, &data, 3, l, o),
+            z: field(c, &data, 4, l, o),
+            d: field(c, &data, 5, l, o),
+        })
+    }
+
+    /// The layout of the loaded batch on the device.
+    pub fn layout(&self) -> &Layout {
+        &self.layout
     }
 
     /// Bytes of device memory allocated for the batch (storage buffers, including the
@@ -737,26 +774,32 @@ impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
                 )));
             }
         }
-        let positions: Vec<X> = positions_as(ens)?;
+        let nodes: Vec<usize> = (0..ens.len()).map(|i| ens.batch.nodes(i)).collect();
+        let steps: Vec<u64> = ens.params.iter().map(|p| p.steps).collect();
+        self.layout = Layout::grouped(&nodes, &steps, self.group_width, self.max_chunk_nodes);
+        self.offsets = ens.batch.offsets().to_vec();
+        let positions: Vec<X> = self.layout.scatter(&self.offsets, &positions_as(ens)?);
         let scope = ErrorScope::push(&self.ctx.device);
+        // Chunks of whole groups, each within one storage binding.
         let mut chunks = Vec::new();
-        let mut start = 0;
-        while start < ens.len() {
-            let base = ens.batch.offsets()[start] as usize;
-            let mut end = start;
-            while end < ens.len()
-                && ens.batch.offsets()[end + 1] as usize - base <= self.max_chunk_nodes
+        let groups = self.layout.groups.clone();
+        let mut g = 0;
+        while g + 1 < groups.len() {
+            let base = self.layout.first_node(groups[g]);
+            let mut end = g + 1;
+            while end + 1 < groups.len()
+                && self.layout.first_node(groups[end + 1]) - base <= self.max_chunk_nodes
             {
                 end += 1;
             }
-            chunks.push(self.build_chunk(ens, &positions, limits, start, end)?);
-            start = end;
+            chunks.push(self.build_chunk(ens, &positions, limits, groups[g], groups[end])?);
+            g = end;
         }
         self.chunks = chunks;
-        self.offsets = ens.batch.offsets().to_vec();
-        self.states = ens
-            .states
+        let order = self.layout.order.clone();
+        self.states = order
             .iter()
+            .map(|&i| &ens.states[i])
             .map(|s| GpuState {
                 step: s.step as u32,
                 status: s.status.code(),
@@ -778,9 +821,9 @@ impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
         // steps; the update kernel decides all others): the same rule, told to the device.
         for chunk in &self.chunks {
             for (j, c) in chunk.curves_host.iter().enumerate() {
-                let i = chunk.first_curve + j;
-                if states[i].finish_at_end(c.steps as u64) {
-                    let g = &mut self.states[i];
+                let dev = chunk.first_curve + j;
+                if states[self.layout.order[dev]].finish_at_end(c.steps as u64) {
+                    let g = &mut self.states[dev];
                     g.status = Status::Done.code();
                     g.status_step = g.step;
                     self.ctx.queue.write_buffer(
@@ -801,16 +844,12 @@ impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
             ));
         }
         let data = self.read(&["x"])?;
-        let points = batch.points_mut();
+        let mut flat: Vec<[f64; 2]> = Vec::with_capacity(batch.points().len());
         for (chunk, bufs) in self.chunks.iter().zip(&data) {
             let x: Vec<X> = nodes_of(&bufs[0], chunk.nodes);
-            for (dst, src) in points[chunk.first_node..chunk.first_node + chunk.nodes]
-                .iter_mut()
-                .zip(x)
-            {
-                *dst = src.to_f64();
-            }
+            flat.extend(x.into_iter().map(|p| p.to_f64()));
         }
+        self.layout.gather(&self.offsets, &flat, batch.points_mut());
         Ok(())
     }
 
