@@ -824,6 +824,10 @@ mod tests {
                                     "offset".into(),
                                     std::mem::offset_of!(GpuCurve, offset) as u32
                                 ),
+                                (
+                                    "stride".into(),
+                                    std::mem::offset_of!(GpuCurve, stride) as u32
+                                ),
                                 ("nodes".into(), std::mem::offset_of!(GpuCurve, nodes) as u32),
                                 ("steps".into(), std::mem::offset_of!(GpuCurve, steps) as u32),
                                 ("stop".into(), std::mem::offset_of!(GpuCurve, stop) as u32),

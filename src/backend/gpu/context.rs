@@ -17,22 +17,22 @@ use std::sync::{Arc, Mutex, Once, OnceLock};
 use crate::kernels::wgsl::{self, Kernel, Variant};
 use crate::model::error::{Error, Result};
 
-/// One bind group layout and compute pipeline per kernel, for one variant (`None` for a
-/// kernel that the variant does not have, see [`Kernel::supports`]).
+/// One bind group layout and compute pipeline per kernel, for one variant (every variant
+/// has every kernel: they are written against `real` and the position functions).
 pub struct Pipelines {
     pub variant: Variant,
     /// Indexed like [`Kernel::ALL`].
-    pub layouts: Vec<Option<wgpu::BindGroupLayout>>,
-    pub pipelines: Vec<Option<wgpu::ComputePipeline>>,
+    pub layouts: Vec<wgpu::BindGroupLayout>,
+    pub pipelines: Vec<wgpu::ComputePipeline>,
 }
 
 impl Pipelines {
-    pub fn layout(&self, k: Kernel) -> Option<&wgpu::BindGroupLayout> {
-        self.layouts[k as usize].as_ref()
+    pub fn layout(&self, k: Kernel) -> &wgpu::BindGroupLayout {
+        &self.layouts[k as usize]
     }
 
-    pub fn pipeline(&self, k: Kernel) -> Option<&wgpu::ComputePipeline> {
-        self.pipelines[k as usize].as_ref()
+    pub fn pipeline(&self, k: Kernel) -> &wgpu::ComputePipeline {
+        &self.pipelines[k as usize]
     }
 }
 
@@ -331,8 +331,8 @@ impl GpuContext {
                     compilation_options: wgpu::PipelineCompilationOptions::default(),
                     cache: None,
                 });
-            layouts.push(Some(layout));
-            pipelines.push(Some(pipeline));
+            layouts.push(layout);
+            pipelines.push(pipeline);
         }
         scope.pop(&format!("building the {variant} pipelines"))?;
         Ok(Pipelines {

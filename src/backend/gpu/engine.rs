@@ -48,8 +48,7 @@ struct Chunk {
     /// The scratch buffers `diag`, `rhs`, `sinv`, `z`, `d` (indexed like [`SCRATCH`]),
     /// allocated only once a kernel that binds them is played.
     scratch: [Option<wgpu::Buffer>; 5],
-    /// Indexed like [`Kernel::ALL`]; `None` until the kernel is first played (or for
-    /// kernels the variant does not have).
+    /// Indexed like [`Kernel::ALL`]; `None` until the kernel is first played.
     bind_groups: Vec<Option<wgpu::BindGroup>>,
     /// Read-back buffers by source buffer name, made on the first read and reused.
     staging: Vec<(&'static str, wgpu::Buffer)>,
@@ -343,12 +342,9 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         Ok(chunk)
     }
 
-    /// Allocates the scratch buffers kernel `k` binds and its bind group, if not yet made
-    /// (a kernel the variant does not have is left alone).
+    /// Allocates the scratch buffers kernel `k` binds and its bind group, if not yet made.
     fn prepare_kernel(&self, chunk: &mut Chunk, k: Kernel) {
-        let Some(layout) = self.pipes.layout(k) else {
-            return;
-        };
+        let layout = self.pipes.layout(k);
         if chunk.bind_groups[k as usize].is_some() {
             return;
         }
@@ -411,27 +407,11 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         Ok(())
     }
 
-    /// Fails unless this engine's variant has kernel `k`.
-    fn check_kernel(&self, k: Kernel) -> Result<()> {
-        if self.pipes.pipeline(k).is_none() {
-            return Err(Error::Unsupported(format!(
-                "the {} variant has no `{}` kernel (only the fused `step`)",
-                self.pipes.variant,
-                k.name()
-            )));
-        }
-        Ok(())
-    }
-
-    /// Records one dispatch over every chunk (its kernel checked by
-    /// [`Self::check_kernel`]).
-    /// Chunks with `active[c]` false are left out (none of their curves takes a step).
+    /// Records one dispatch over every chunk. Chunks with `active[c]` false are left out
+    /// (none of their curves takes a step).
     fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>, dispatch: Dispatch, active: &[bool]) {
         let k = dispatch.kernel;
-        let Some(pipeline) = self.pipes.pipeline(k) else {
-            return;
-        };
-        pass.set_pipeline(pipeline);
+        pass.set_pipeline(self.pipes.pipeline(k));
         for (chunk, _) in self.chunks.iter().zip(active).filter(|(_, a)| **a) {
             let n = chunk.invocations(k) as u32;
             if n == 0 {
@@ -488,7 +468,6 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
     fn submit_steps_with(&mut self, mut profiler: Option<&mut Profiler>) -> Result<()> {
         let dispatches = self.sequence.dispatches();
         for d in dispatches {
-            self.check_kernel(d.kernel)?;
             self.prepare(d.kernel);
         }
         let (mut left, mut active) = self.steps_left();
@@ -557,7 +536,6 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
     /// per-kernel cross-checks). The stop steps of [`Self::set_stops`] decide which
     /// curves are active.
     pub fn run_kernel(&mut self, k: Kernel) -> Result<()> {
-        self.check_kernel(k)?;
         self.prepare(k);
         let all = vec![true; self.chunks.len()];
         let scope = ErrorScope::push(&self.ctx.device);
