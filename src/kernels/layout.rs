@@ -7,7 +7,8 @@
 //! - [`Layout::contiguous`]: curves one after another in batch order (`stride = 1`), the
 //!   layout of the CPU ports and of small batches.
 //! - [`Layout::grouped`]: curves sorted by `(J, steps)` into **groups** of up to `W`
-//!   curves with equal `J`, interleaved node-major inside the group: node `j` of lane `l`
+//!   curves with equal `J` (the groups then dealt out across workgroups, see there),
+//!   interleaved node-major inside the group: node `j` of lane `l`
 //!   of a group of `k` curves at `base + j k + l` (`stride = k`). With one invocation per
 //!   curve in device order, the `W` lanes of a subgroup then read and write `W`
 //!   consecutive elements at every node (coalesced on a GPU; no 4 KiB cache-set aliasing on
@@ -54,32 +55,63 @@ impl Layout {
     /// Curves sorted by `(nodes, steps, batch index)` into groups of at most `width` curves
     /// with equal node counts, interleaved node-major inside each group, and of at most
     /// `max_group_nodes` nodes (one curve at least). `width = 1` is the contiguous layout.
-    pub fn grouped(nodes: &[usize], steps: &[u64], width: usize, max_group_nodes: usize) -> Layout {
+    ///
+    /// The groups are then dealt out so that every block of `groups_per_block` consecutive
+    /// groups (one workgroup of invocations) takes groups from across the sorted list:
+    /// a device that splits a dispatch into contiguous ranges of workgroups per thread
+    /// (lavapipe) gets the same mix of J on every thread, while each group (one subgroup of
+    /// lanes) stays uniform. Full groups come first, so that every group of `width` starts
+    /// at a multiple of `width`; the few partial groups (one per J at most) come last.
+    pub fn grouped(
+        nodes: &[usize],
+        steps: &[u64],
+        width: usize,
+        max_group_nodes: usize,
+        groups_per_block: usize,
+    ) -> Layout {
         if width <= 1 {
             return Layout::contiguous(nodes);
         }
-        let mut order: Vec<usize> = (0..nodes.len()).collect();
-        order.sort_by_key(|&i| (nodes[i], steps.get(i).copied().unwrap_or(0), i));
-        let mut offset = vec![0; nodes.len()];
-        let mut stride = vec![1; nodes.len()];
-        let mut groups = vec![0];
-        let mut base = 0;
+        let mut sorted: Vec<usize> = (0..nodes.len()).collect();
+        sorted.sort_by_key(|&i| (nodes[i], steps.get(i).copied().unwrap_or(0), i));
+        // Groups as ranges of `sorted`.
+        let mut full = Vec::new();
+        let mut partial = Vec::new();
         let mut d = 0;
-        while d < order.len() {
-            let n = nodes[order[d]];
-            let width = width.min(max_group_nodes / n.max(1)).max(1);
+        while d < sorted.len() {
+            let n = nodes[sorted[d]];
+            let cap = width.min(max_group_nodes / n.max(1)).max(1);
             let mut end = d + 1;
-            while end < order.len() && end - d < width && nodes[order[end]] == n {
+            while end < sorted.len() && end - d < cap && nodes[sorted[end]] == n {
                 end += 1;
             }
-            let k = end - d;
-            for lane in 0..k {
-                offset[d + lane] = base + lane;
-                stride[d + lane] = k;
+            if end - d == width {
+                full.push(d..end);
+            } else {
+                partial.push(d..end);
+            }
+            d = end;
+        }
+        // Deal: sorted group g goes to position by (g mod K, g div K), K = blocks.
+        let blocks = full.len().div_ceil(groups_per_block.max(1)).max(1);
+        let mut dealt: Vec<usize> = (0..full.len()).collect();
+        dealt.sort_by_key(|&g| (g % blocks, g / blocks));
+        let ranges = dealt.into_iter().map(|g| full[g].clone()).chain(partial);
+        let mut order = Vec::with_capacity(nodes.len());
+        let mut offset = Vec::with_capacity(nodes.len());
+        let mut stride = Vec::with_capacity(nodes.len());
+        let mut groups = vec![0];
+        let mut base = 0;
+        for r in ranges {
+            let k = r.len();
+            let n = nodes[sorted[r.start]];
+            for (lane, &i) in sorted[r].iter().enumerate() {
+                order.push(i);
+                offset.push(base + lane);
+                stride.push(k);
             }
             base += k * n;
-            groups.push(end);
-            d = end;
+            groups.push(order.len());
         }
         let sorted_nodes = order.iter().map(|&i| nodes[i]).collect();
         Layout {
@@ -147,7 +179,7 @@ mod tests {
         let nodes = [5, 3, 5, 5, 7, 3, 5, 5, 5, 5, 5, 4];
         let steps = [9, 1, 2, 9, 1, 1, 2, 3, 4, 5, 6, 1];
         for width in [1, 2, 4, 8, 64] {
-            let l = Layout::grouped(&nodes, &steps, width, usize::MAX);
+            let l = Layout::grouped(&nodes, &steps, width, usize::MAX, 2);
             let total: usize = nodes.iter().sum();
             let mut seen = vec![false; total];
             for d in 0..l.len() {
@@ -169,10 +201,17 @@ mod tests {
                     assert_eq!((l.offset[d], l.stride[d]), (base + d - a, b - a));
                 }
             }
-            // Sorted by (J, steps) (width 1 is the contiguous layout, in batch order).
-            for d in (1..l.len()).filter(|_| width > 1) {
+            // Inside a group sorted by (J, steps); full groups W-aligned and before the
+            // partial ones (width 1 is the contiguous layout, in batch order).
+            let mut seen_partial = false;
+            for g in l.groups.windows(2) {
                 let key = |d: usize| (nodes[l.order[d]], steps[l.order[d]]);
-                assert!(key(d - 1) <= key(d));
+                assert!((g[0] + 1..g[1]).all(|d| key(d - 1) <= key(d)));
+                if g[1] - g[0] == width {
+                    assert!(!seen_partial && g[0] % width == 0, "width {width}: {g:?}");
+                } else {
+                    seen_partial = true;
+                }
             }
             // scatter then gather is the identity.
             let mut offsets = vec![0u32];
@@ -186,11 +225,11 @@ mod tests {
             assert_eq!(back, values);
         }
         assert_eq!(
-            Layout::grouped(&nodes, &steps, 1, usize::MAX),
+            Layout::grouped(&nodes, &steps, 1, usize::MAX, 8),
             Layout::contiguous(&nodes)
         );
         // A node limit shrinks the groups, never below one curve.
-        let l = Layout::grouped(&nodes, &steps, 8, 11);
+        let l = Layout::grouped(&nodes, &steps, 8, 11, 8);
         assert!(
             l.groups
                 .windows(2)

@@ -754,7 +754,14 @@ impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
         }
         let nodes: Vec<usize> = (0..ens.len()).map(|i| ens.batch.nodes(i)).collect();
         let steps: Vec<u64> = ens.params.iter().map(|p| p.steps).collect();
-        self.layout = Layout::grouped(&nodes, &steps, self.group_width, self.max_chunk_nodes);
+        let per_block = (WORKGROUP_SIZE as usize / self.group_width.max(1)).max(1);
+        self.layout = Layout::grouped(
+            &nodes,
+            &steps,
+            self.group_width,
+            self.max_chunk_nodes,
+            per_block,
+        );
         self.offsets = ens.batch.offsets().to_vec();
         let positions: Vec<X> = self.layout.scatter(&self.offsets, &positions_as(ens)?);
         let scope = ErrorScope::push(&self.ctx.device);
