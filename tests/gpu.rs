@@ -991,7 +991,7 @@ fn f32_gpu_error_on_the_paper_flower_at_h_2_pow_minus_8() {
     const MEASURED: f64 = 3.95e-5;
     assert!(em <= 2.0 * MEASURED, "6656 steps: {em:e}");
 
-    // The same with f64 positions and f32 arithmetic (GpuEngine<f32, f64>).
+    // The same with f64 positions and f32 arithmetic (GpuEngine<f32, [f64; 2]>).
     if !ctx.has_f64 {
         return;
     }
