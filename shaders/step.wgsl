@@ -1,16 +1,21 @@
-// step: one whole BGN step of one curve in two sweeps, the fusion of assemble, solve and
-// update. CPU port: src/kernels/step.rs (read it for the structure). One invocation per
-// curve.
+// step: one whole BGN step of one curve, the fusion of assemble, solve and update. CPU
+// port: src/kernels/step.rs (read it for the structure). One invocation per curve.
 //
-// Forward sweep: assemble node j (shared/assembly.wgsl) and eliminate it
-// (shared/algebra.wgsl, with the Schur sums of node 0). Node 0: d_0. Backward sweep:
-// back substitution, then the curvature on the old polygon, X_j += d_j and the new edge
-// j+1 in the diagnostics (shared/record.wgsl); node 0 and edge 1 last; then the status
-// rules. Only the forward scratch goes through memory: sinv = (S_j^{-1}, a_j), z = c_j,
-// g_j in d.
+// Pass 1 (forward): assemble node j (shared/assembly.wgsl) and eliminate it
+// (shared/algebra.wgsl `eliminate`), keeping only the Schur sums of node 0: d_0.
+// Pass 2 (forward again, d_0 known): the same elimination with the coupling to node 0
+// on the right-hand side (`chain_eliminate`); it stores sinv = (S_j^{-1}, a_j) and
+// g'_j = g_j + c_j d_0 (in d), 6 reals per node instead of the 10 (with c_j) that one
+// pass would keep for the back substitution.
+// Backward sweep: d_j = S_j^{-1} (g'_j + a_{j+1} d_{j+1}), then the curvature on the old
+// polygon, X_j += d_j and the new edge j+1 in the diagnostics (shared/record.wgsl);
+// node 0 and edge 1 last; then the status rules.
+// Per node that is 2 + 2 position loads in the forward passes, 6 stores, 6 + 2 loads and
+// 2 stores in the backward sweep: 20 storage accesses (the one-pass form made 26), for a
+// second assembly and elimination, which a memory-bound device has the time for.
 // Bindings (declared by src/kernels/wgsl.rs from `Kernel::bindings`): the batch
 // (curves, curve_real, state, diagnostics), then the arguments of `kernels::step::step`
-// in order (x, sinv, z, d).
+// in order (x, sinv, d).
 // Positions are `pos2` as the variant stores them (shared/position.wgsl: floats in `real`
 // or f64, or fixed point): differences are formed exactly or in `pos` and then rounded to
 // `real`; area and length are summed as the positions are stored.
@@ -19,7 +24,7 @@
 //!include shared/per_curve.wgsl
 //!include shared/assembly.wgsl
 //!include shared/algebra.wgsl
-//!include shared/pivot.wgsl
+//!include shared/fail.wgsl
 //!include shared/record.wgsl
 
 // One curve c that takes a step (the entry point is shared/per_curve.wgsl).
@@ -33,29 +38,48 @@ fn run(c: u32, cu: Curve) {
 
     let x0_old = x[o];
     let x_last_old = x[o + (n - 1u) * s];
-    let node0 = assemble_edges(pos_diff(x_last_old, x0_old), pos_diff(x0_old, x[o + s]), tau);
+    let x1_old = x[o + s];
+    let node0 = assemble_edges(pos_diff(x_last_old, x0_old), pos_diff(x0_old, x1_old), tau);
+    let a0 = node0.diag.w;
 
-    // Forward sweep: assemble and eliminate node j; g in d, c in z.
+    // Pass 1: the Schur sums of node 0, nothing stored.
     var sw = sweep_start();
     var prev = x0_old;
-    var here = x[o + s];
+    var here = x1_old;
     for (var j = 1u; j < n; j++) {
         let next = x[o + next_node(j, n) * s];
         let nd = assemble_edges(pos_diff(prev, here), pos_diff(here, next), tau);
         prev = here;
         here = next;
-        if !store_pivot(c, o + j * s, eliminate(&sw, j, n, nd.diag, nd.rhs, node0.diag.w)) {
+        if !eliminate(&sw, j, n, nd.diag, nd.rhs, a0).ok {
+            fail(c);
             return;
         }
     }
-
-    // Node 0: the 2x2 Schur complement.
     let sc = schur(sw, node0.diag, node0.rhs);
     if !sc.ok {
         fail(c);
         return;
     }
     let d0 = sc.d0;
+
+    // Pass 2: the elimination again with d_0 on the right-hand side; sinv and g' stored.
+    var ch = chain_start();
+    prev = x0_old;
+    here = x1_old;
+    for (var j = 1u; j < n; j++) {
+        let next = x[o + next_node(j, n) * s];
+        let nd = assemble_edges(pos_diff(prev, here), pos_diff(here, next), tau);
+        prev = here;
+        here = next;
+        let lk = chain_eliminate(&ch, j, n, nd.diag, nd.rhs, a0, d0);
+        if !lk.ok {
+            fail(c);
+            return;
+        }
+        sinv[o + j * s] = lk.sinv;
+        d[o + j * s] = lk.g;
+    }
 
     // Backward sweep; carried from node j+1: old position, old length of edge j+1, new
     // position, increment and a_{j+1}.
@@ -71,7 +95,7 @@ fn run(c: u32, cu: Curve) {
     for (var k = 1u; k < n; k++) {
         let j = n - k;
         let p = sinv[o + j * s];
-        let dj = back_substitute(p, d[o + j * s], z[o + j * s], d0, j < n - 1u, a_next, d_next);
+        let dj = chain_back_substitute(p, d[o + j * s], j < n - 1u, a_next, d_next);
         let here_old = here_carry;
         let prev_old = x[o + (j - 1u) * s];
         here_carry = prev_old;

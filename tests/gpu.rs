@@ -407,17 +407,9 @@ fn fused_step_kernel_matches_cpu_port_f64() {
     for i in 0..batch.len() {
         let n = batch.nodes(i);
         let mut x = batch.curve(i).to_vec();
-        let (mut sinv, mut z, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+        let (mut sinv, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
         let prev_length = ens.states[i].length;
-        let cd = step::step(
-            &mut x,
-            params[i].tau,
-            prev_length,
-            &mut sinv,
-            &mut z,
-            &mut d,
-        )
-        .unwrap();
+        let cd = step::step(&mut x, params[i].tau, prev_length, &mut sinv, &mut d).unwrap();
         // The two increments agree to `two_solves_bound`; both are recovered from the
         // positions here, which adds the rounding of x + d (eps |x| per node, twice).
         let inc = sub(&x, batch.curve(i));
@@ -459,20 +451,8 @@ fn fused_step_kernel_matches_cpu_port_f64() {
 fn port_step<X: Position<f32>>(x0: &[X], tau: f64, prev_length: f64) -> Vec<X> {
     let n = x0.len();
     let mut x = x0.to_vec();
-    let (mut sinv, mut z, mut d) = (
-        vec![[0.0f32; 4]; n],
-        vec![[0.0f32; 4]; n],
-        vec![[0.0f32; 2]; n],
-    );
-    step::step::<f32, X>(
-        &mut x,
-        tau as f32,
-        prev_length as f32,
-        &mut sinv,
-        &mut z,
-        &mut d,
-    )
-    .unwrap();
+    let (mut sinv, mut d) = (vec![[0.0f32; 4]; n], vec![[0.0f32; 2]; n]);
+    step::step::<f32, X>(&mut x, tau as f32, prev_length as f32, &mut sinv, &mut d).unwrap();
     x
 }
 

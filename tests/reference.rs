@@ -441,61 +441,100 @@ fn f32_step_agrees_with_f64() {
 }
 
 /// The fused `step` port played by the reference engine ([`Sequence::Fused`]) against the
-/// unfused sequence, 300 steps of a mixed batch in f64 and f32.
+/// unfused sequence, step by step over 300 steps of a mixed batch in f64 and f32.
 ///
-/// Per node the fused port does the very arithmetic of `assemble`, `solve` and `update`
-/// in the same order (it calls the same `assemble_edges`, `Sweep::eliminate`,
-/// `Sweep::schur` and `back_substitute`), so the positions are bit-identical after every
-/// step. Only the diagnostics are summed in another order (the backward sweep visits the
-/// edges J-1 .. 0): each is a sum of J terms, so the two differ by at most J eps times
-/// the sum of |terms| (twice, for two summations); the statuses follow from them and
-/// agree unless a curve sits on a threshold, which this batch does not.
+/// The fused port solves each step's system in two forward passes (`g' = g + c d_0`
+/// formed on the way) where `solve` keeps `c`: the same system, other rounding. Both are
+/// backward stable, so per step the increments differ by at most `2 cond(A) 4 J eps |d|`
+/// (relative error of each within `cond * c J eps`, c = 4), plus the rounding of x + d
+/// (eps |x| per node, twice). The step map of the flow does not amplify a perturbation
+/// of the polygon (curve-shortening is contracting), so over the steps the bounds add up:
+/// the positions are checked against that running sum, with cond estimated on the initial
+/// polygon. Statuses and step counts are equal; the diagnostics follow the positions.
 #[test]
-fn fused_sequence_on_the_cpu_equals_the_unfused_one() {
+fn fused_sequence_on_the_cpu_agrees_with_the_unfused_one() {
     fn check<T: Real>(ens: &Ensemble) {
-        let run = |seq: Sequence| {
+        let engine = |seq: Sequence| {
             let mut e = ReferenceEngine::<T>::with_sequence(false, seq);
-            let mut ens = ens.clone();
-            e.load(&ens, &Limits::default()).unwrap();
-            let stop: Vec<u64> = ens.params.iter().map(|p| p.steps).collect();
-            e.advance(&stop, &mut ens.states).unwrap();
-            e.positions(&mut ens.batch).unwrap();
-            ens
+            e.load(ens, &Limits::default()).unwrap();
+            e
         };
-        let (a, b) = (run(Sequence::Unfused), run(Sequence::Fused));
-        assert_eq!(
-            a.batch.points(),
-            b.batch.points(),
-            "{}: positions",
-            T::PRECISION
-        );
+        let (mut ea, mut eb) = (engine(Sequence::Unfused), engine(Sequence::Fused));
+        let (mut a, mut b) = (ens.clone(), ens.clone());
         let eps = T::epsilon().f64();
+        let cond: Vec<f64> = (0..ens.len())
+            .map(|i| {
+                let x = ens.batch.curve(i);
+                let n = x.len();
+                let (mut diag, mut rhs) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+                assemble::assemble(x, ens.params[i].tau, &mut diag, &mut rhs);
+                solve::condition(&diag).unwrap()
+            })
+            .collect();
+        let norm = |v: &[[f64; 2]]| {
+            v.iter()
+                .map(|p| p[0] * p[0] + p[1] * p[1])
+                .sum::<f64>()
+                .sqrt()
+        };
+        let sub = |p: &[[f64; 2]], q: &[[f64; 2]]| -> Vec<[f64; 2]> {
+            p.iter()
+                .zip(q)
+                .map(|(u, v)| [u[0] - v[0], u[1] - v[1]])
+                .collect()
+        };
+        let mut bound = vec![0.0f64; ens.len()];
+        let mut worst = 0.0f64;
+        let steps = ens.params.iter().map(|p| p.steps).max().unwrap();
+        for k in 1..=steps {
+            let before = a.batch.clone();
+            let stop = vec![k; ens.len()];
+            ea.advance(&stop, &mut a.states).unwrap();
+            eb.advance(&stop, &mut b.states).unwrap();
+            ea.positions(&mut a.batch).unwrap();
+            eb.positions(&mut b.batch).unwrap();
+            for i in 0..ens.len() {
+                let (xa, xb) = (a.batch.curve(i), b.batch.curve(i));
+                let n = xa.len() as f64;
+                let inc = norm(&sub(xa, before.curve(i)));
+                bound[i] += 2.0 * cond[i] * 4.0 * n * eps * inc + 4.0 * eps * norm(xa);
+                let e = norm(&sub(xa, xb));
+                worst = worst.max(e / bound[i]);
+                assert!(
+                    e <= bound[i],
+                    "{} curve {i} step {k}: {e:e} > {:e}",
+                    T::PRECISION,
+                    bound[i]
+                );
+            }
+        }
         for (i, (s, t)) in a.states.iter().zip(&b.states).enumerate() {
             assert_eq!(
                 (s.status, s.step, s.status_step),
                 (t.status, t.step, t.status_step)
             );
+            // The area moves by at most length x the largest node displacement (<= the
+            // 2-norm bound) between the polygons, plus the two summations' rounding (J
+            // eps times the sum of |terms|, each term <= |X|^2).
             let n = a.batch.nodes(i) as f64;
-            // Sum of |terms|: the length for length; for the area the terms
-            // |x_{j-1} y_j - y_{j-1} x_j| / 2 are bounded by |X|^2 per node.
             let r2 = a
                 .batch
                 .curve(i)
                 .iter()
                 .map(|p| p[0] * p[0] + p[1] * p[1])
                 .fold(0.0, f64::max);
-            let tol = |scale: f64| 2.0 * n * eps * scale;
-            assert!((s.area - t.area).abs() <= tol(n * r2), "curve {i}: area");
+            let tol = s.length * bound[i] + 2.0 * n * eps * n * r2;
             assert!(
-                (s.length - t.length).abs() <= tol(s.length),
-                "curve {i}: length"
-            );
-            // Maxima and minima of the same numbers: exact.
-            assert_eq!(
-                (s.min_edge, s.max_edge, s.max_curvature),
-                (t.min_edge, t.max_edge, t.max_curvature)
+                (s.area - t.area).abs() <= tol,
+                "curve {i}: area {} vs {}",
+                s.area,
+                t.area
             );
         }
+        eprintln!(
+            "{}: fused vs unfused, worst deviation / bound {worst:.2e}",
+            T::PRECISION
+        );
     }
     let mut batch = Batch::new();
     for (k, n) in [3usize, 5, 16, 64, 257].into_iter().enumerate() {

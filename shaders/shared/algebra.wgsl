@@ -112,3 +112,61 @@ fn back_substitute(p: real4, g: real2, cz: real4, d0: real2, coupled: bool, a_ne
     }
     return sym_mul(p, u);
 }
+
+// The forward sweep again with d_0 known (the second pass of the fused `step`): the
+// coupling to node 0 is then a known right-hand side (a_1 d_0 at node 1, a_0 d_0 at node
+// n-1), so only S_j^{-1} and the right-hand side g'_j = g_j + c_j d_0 are kept. Port
+// `kernels::solve::Chain`.
+struct Chain {
+    p_prev: real4,
+    pg: real2,
+}
+
+fn chain_start() -> Chain {
+    let zero = real(0.0);
+    return Chain(real4(zero), real2(zero));
+}
+
+// What the second pass keeps of node j: sinv = (S_j^{-1}, a_j) and g'_j; ok is false
+// where the pivot is not SPD and finite.
+struct Link {
+    ok: bool,
+    sinv: real4,
+    g: real2,
+}
+
+fn chain_eliminate(ch: ptr<function, Chain>, j: u32, n: u32, dj: real4, bj: real2, a0: real, d0: real2) -> Link {
+    let zero = real(0.0);
+    let aj = dj.w;
+    var s = dj.xyz;
+    var g = bj;
+    if j == 1u {
+        g = real2(g.x + aj * d0.x, g.y + aj * d0.y);
+    }
+    if j == n - 1u {
+        g = real2(g.x + a0 * d0.x, g.y + a0 * d0.y);
+    }
+    if j > 1u {
+        s -= aj * aj * (*ch).p_prev.xyz;
+        g = real2(g.x + aj * (*ch).pg.x, g.y + aj * (*ch).pg.y);
+    }
+    let det = s.x * s.z - s.y * s.y;
+    if !(det > zero && s.x > zero && is_finite(det)) {
+        return Link(false, real4(zero), g);
+    }
+    let r = real(1.0) / det;
+    let p = real4(s.z * r, -s.y * r, s.x * r, aj);
+    (*ch).p_prev = p;
+    (*ch).pg = sym_mul(p, g);
+    return Link(true, p, g);
+}
+
+// Back substitution of node j after the second pass: d_j = S_j^{-1} (g'_j + a_{j+1}
+// d_{j+1}), the last term only below node n-1 (`coupled`).
+fn chain_back_substitute(p: real4, g: real2, coupled: bool, a_next: real, d_next: real2) -> real2 {
+    var u = g;
+    if coupled {
+        u = real2(u.x + a_next * d_next.x, u.y + a_next * d_next.y);
+    }
+    return sym_mul(p, u);
+}

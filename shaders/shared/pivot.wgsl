@@ -4,11 +4,7 @@
 // bindings (read_write).
 
 //!include shared/algebra.wgsl
-
-fn fail(c: u32) {
-    state[c].status = STATUS_SINGULAR;
-    state[c].status_step = state[c].step + 1u;
-}
+//!include shared/fail.wgsl
 
 // Stores the forward scratch of `node` (sinv = (S^{-1}, a), g in d, c in z), or fails
 // curve c; returns whether the pivot was good.

@@ -145,9 +145,7 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
                 Ok(None)
             }
             Kernel::Update => Ok(Some(update::update(self.x, self.d, tau, prev_length))),
-            Kernel::Step => {
-                step::step(self.x, tau, prev_length, self.sinv, self.z, self.d).map(Some)
-            }
+            Kernel::Step => step::step(self.x, tau, prev_length, self.sinv, self.d).map(Some),
         }
     }
 

@@ -175,6 +175,79 @@ impl<T: Real> Sweep<T> {
     }
 }
 
+/// The forward sweep again with `d_0` known (the second pass of the fused
+/// `step::step`, as `Chain` in `shaders/shared/algebra.wgsl`): the coupling to node 0 is
+/// then a known right-hand side (`a_1 d_0` at node 1, `a_0 d_0` at node `J-1`), so only
+/// `S_j^{-1}` and `g'_j = g_j + c_j d_0` are kept. Of node `j-1`: `S^{-1}` and `S^{-1} g'`.
+#[derive(Clone, Copy, Debug)]
+pub struct Chain<T> {
+    p_prev: [T; 3],
+    pg: [T; 2],
+}
+
+impl<T: Real> Default for Chain<T> {
+    fn default() -> Self {
+        Chain {
+            p_prev: [T::zero(); 3],
+            pg: [T::zero(); 2],
+        }
+    }
+}
+
+impl<T: Real> Chain<T> {
+    /// Eliminates node `j` (`1 <= j < n`) with its entries `dj` (`a_j` in `dj[3]`) and
+    /// `bj`, `a0 = a_0` and the known `d0`: `(S_j^{-1}, a_j)` and `g'_j`, `None` where the
+    /// pivot is not SPD. `S_j` is formed exactly as in [`Sweep::eliminate`].
+    #[inline]
+    pub fn eliminate(
+        &mut self,
+        j: usize,
+        n: usize,
+        dj: [T; 4],
+        bj: [T; 2],
+        a0: T,
+        d0: [T; 2],
+    ) -> Option<([T; 4], [T; 2])> {
+        let aj = dj[3];
+        let mut s = [dj[0], dj[1], dj[2]];
+        let mut g = bj;
+        if j == 1 {
+            g = [g[0] + aj * d0[0], g[1] + aj * d0[1]];
+        }
+        if j == n - 1 {
+            g = [g[0] + a0 * d0[0], g[1] + a0 * d0[1]];
+        }
+        if j > 1 {
+            let p = self.p_prev;
+            s[0] -= aj * aj * p[0];
+            s[1] -= aj * aj * p[1];
+            s[2] -= aj * aj * p[2];
+            g = [g[0] + aj * self.pg[0], g[1] + aj * self.pg[1]];
+        }
+        let inv = inverse_spd(s)?;
+        self.p_prev = inv;
+        self.pg = sym_mul(inv, g);
+        Some(([inv[0], inv[1], inv[2], aj], g))
+    }
+}
+
+/// Back substitution of node `j` after [`Chain`]: `d_j = S_j^{-1} (g'_j + a_{j+1}
+/// d_{j+1})`, the last term only where `coupled` (below node `J-1`). `p = sinv[j]`.
+#[inline]
+pub fn chain_back_substitute<T: Real>(
+    p: [T; 4],
+    g: [T; 2],
+    coupled: bool,
+    a_next: T,
+    d_next: [T; 2],
+) -> [T; 2] {
+    let mut u = g;
+    if coupled {
+        u = [u[0] + a_next * d_next[0], u[1] + a_next * d_next[1]];
+    }
+    sym_mul([p[0], p[1], p[2]], u)
+}
+
 /// Back substitution of node `j`: `d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1})`, the
 /// last term only where `coupled` (below node `J-1`). `p = sinv[j]`.
 #[inline]
@@ -228,4 +301,53 @@ pub fn solve<T: Real>(
         d[j] = back_substitute(sinv[j], d[j], z[j], d0, j < n - 1, an, dn);
     }
     Ok(())
+}
+
+/// `A v` for the periodic block-tridiagonal BGN matrix of `diag` (what `assemble`
+/// writes): `D_j v_j - a_j v_{j-1} - a_{j+1} v_{j+1}`.
+pub fn matvec(diag: &[[f64; 4]], v: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let n = diag.len();
+    (0..n)
+        .map(|j| {
+            let (p, q) = (v[(j + n - 1) % n], v[(j + 1) % n]);
+            let (aj, an) = (diag[j][3], diag[(j + 1) % n][3]);
+            let dj = diag[j];
+            [
+                dj[0] * v[j][0] + dj[1] * v[j][1] - aj * p[0] - an * q[0],
+                dj[1] * v[j][0] + dj[2] * v[j][1] - aj * p[1] - an * q[1],
+            ]
+        })
+        .collect()
+}
+
+/// An estimate of cond(A) of the (SPD) system `diag` for error bounds: power iteration
+/// for the largest eigenvalue, inverse iteration (with [`solve`]) for the smallest; an
+/// error where the system cannot be solved.
+pub fn condition(diag: &[[f64; 4]]) -> Result<f64, SolveFailure> {
+    let n = diag.len();
+    let norm = |v: &[[f64; 2]]| {
+        v.iter()
+            .map(|p| p[0] * p[0] + p[1] * p[1])
+            .sum::<f64>()
+            .sqrt()
+    };
+    let start: Vec<[f64; 2]> = (0..n)
+        .map(|j| [1.0 + (j as f64 * 0.37) % 1.0, 0.5])
+        .collect();
+    let (mut v, mut lmax) = (start.clone(), 0.0);
+    for _ in 0..300 {
+        let w = matvec(diag, &v);
+        let s = norm(&w);
+        lmax = s / norm(&v);
+        v = w.iter().map(|p| [p[0] / s, p[1] / s]).collect();
+    }
+    let (mut v, mut inv) = (start, 0.0);
+    let (mut sinv, mut z, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+    for _ in 0..60 {
+        solve(diag, &v, &mut sinv, &mut z, &mut d)?;
+        let s = norm(&d);
+        inv = s / norm(&v);
+        v = d.iter().map(|p| [p[0] / s, p[1] / s]).collect();
+    }
+    Ok(lmax * inv)
 }

@@ -1,34 +1,37 @@
-//! CPU port of `shaders/step.wgsl`: one whole BGN step of one curve in two sweeps, the
-//! fusion of `assemble`, `solve` and `update` that the GPU runs by default
+//! CPU port of `shaders/step.wgsl`: one whole BGN step of one curve, the fusion of
+//! `assemble`, `solve` and `update` that the GPU runs by default
 //! ([`Sequence::Fused`](crate::kernels::sequence::Sequence::Fused)).
 //!
-//! - Forward sweep over nodes `1 .. J-1`: assemble node `j` (`assemble::assemble_edges`,
-//!   the very formulas of `assemble`) and eliminate it at once (`solve::Sweep::eliminate`,
-//!   the forward sweep of `solve`, with the Schur sums of node 0).
-//! - Node 0: the 2x2 Schur complement gives `d_0` (`solve::Sweep::schur`).
-//! - Backward sweep over nodes `J-1 .. 1`: the back substitution of `solve`
-//!   (`solve::back_substitute`) gives `d_j`; then, as in `update`, the curvature
+//! - Pass 1, forward over nodes `1 .. J-1`: assemble node `j` (`assemble::assemble_edges`,
+//!   the very formulas of `assemble`) and eliminate it (`solve::Sweep::eliminate`, the
+//!   forward sweep of `solve`), keeping only the Schur sums of node 0; the 2x2 Schur
+//!   complement gives `d_0` (`solve::Sweep::schur`). Nothing is stored.
+//! - Pass 2, forward again with `d_0` known (`solve::Chain`): the same elimination with the
+//!   coupling to node 0 on the right-hand side; it stores `sinv = (S_j^{-1}, a_j)` and
+//!   `g'_j = g_j + c_j d_0` (in `d`): 6 reals per node, where one pass keeps 10 (`c_j` too).
+//! - Backward sweep over nodes `J-1 .. 1`: `d_j = S_j^{-1} (g'_j + a_{j+1} d_{j+1})`
+//!   (`solve::chain_back_substitute`); then, as in `update`, the curvature
 //!   `kappa_j = -(d_j . w_j) / (tau l_j)` on the old polygon, `X_j += d_j`, and the new
 //!   edge `j+1` enters area, length and the extreme edges. Node 0 and edge 1 come last.
 //!
-//! Nothing but the scratch of the forward sweep goes through memory: `sinv = (S_j^{-1},
-//! a_j)`, `z = c_j`, and `g_j` (in `d`). The old neighbours and the new `X_{j+1}` are carried
-//! from one node to the next, which is why the sums run in a different order than in
-//! `model::record::measure` (the values agree to rounding; the positions are
-//! bit-identical; `tests/reference.rs` and `tests/gpu.rs` check this port against the
-//! unfused sequence).
+//! The second pass trades an assembly and elimination per node for 8 of the 28 storage
+//! accesses per node (GPU kernels are limited by memory traffic, lavapipe by accesses).
+//! `g'_j` is `g_j + c_j d_0` in exact arithmetic, so the increment equals the unfused
+//! `solve`'s to rounding (`tests/reference.rs` and `tests/gpu.rs` check this port against
+//! the unfused sequence); the old neighbours and the new `X_{j+1}` are carried from one
+//! node to the next, which is why the sums run in a different order than in `update`.
 
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
 
 use crate::kernels::assemble::assemble_edges;
 use crate::kernels::position::Position;
-use crate::kernels::solve::{SolveFailure, Sweep, back_substitute};
+use crate::kernels::solve::{Chain, SolveFailure, Sweep, chain_back_substitute};
 use crate::kernels::update::add_curvature;
 use crate::model::real::Real;
 use crate::model::record::StepDiagnostics;
 
 /// One step of one curve: `x <- x + d`; returns the diagnostics of the new polygon. On
-/// failure `x` is unchanged. `sinv`, `z`, `d` are scratch of one entry per node;
+/// failure `x` is unchanged. `sinv` and `d` are scratch of one entry per node;
 /// `prev_length` is the polygon's length after the previous step (the diagnostics the
 /// curve carries), from which fixed-point positions scale their sums.
 ///
@@ -44,7 +47,6 @@ pub fn step<T: Real, X: Position<T>>(
     tau: T,
     prev_length: T,
     sinv: &mut [[T; 4]],
-    z: &mut [[T; 4]],
     d: &mut [[T; 2]],
 ) -> Result<StepDiagnostics<T>, SolveFailure> {
     let n = x.len();
@@ -52,21 +54,28 @@ pub fn step<T: Real, X: Position<T>>(
     let diff = X::diff;
     let edge_length = X::edge_length;
     let (diag0, rhs0) = assemble_edges(diff(x[n - 1], x[0]), diff(x[0], x[1 % n]), tau);
+    let node = |j: usize| assemble_edges(diff(x[j - 1], x[j]), diff(x[j], x[(j + 1) % n]), tau);
 
-    // Forward sweep: assemble and eliminate node j (the sweep of `solve`); g in d, c in z.
+    // Pass 1: the Schur sums of node 0 (the sweep of `solve`), nothing stored.
     let mut sweep = Sweep::default();
     for j in 1..n {
-        let (dj, bj) = assemble_edges(diff(x[j - 1], x[j]), diff(x[j], x[(j + 1) % n]), tau);
-        let Some((p, g, c)) = sweep.eliminate(j, n, dj, bj, diag0[3]) else {
+        let (dj, bj) = node(j);
+        if sweep.eliminate(j, n, dj, bj, diag0[3]).is_none() {
+            return Err(SolveFailure::Pivot { node: j });
+        }
+    }
+    let d0 = sweep.schur(diag0, rhs0)?;
+
+    // Pass 2: the elimination again, d_0 on the right-hand side; g' in d.
+    let mut chain = Chain::default();
+    for j in 1..n {
+        let (dj, bj) = node(j);
+        let Some((p, g)) = chain.eliminate(j, n, dj, bj, diag0[3], d0) else {
             return Err(SolveFailure::Pivot { node: j });
         };
         sinv[j] = p;
         d[j] = g;
-        z[j] = c;
     }
-
-    // Node 0: the 2x2 Schur complement.
-    let d0 = sweep.schur(diag0, rhs0)?;
 
     // Backward sweep. Carried from node j+1: its old position, the old length of edge
     // j+1, its new position, its increment and a_{j+1}.
@@ -83,7 +92,7 @@ pub fn step<T: Real, X: Position<T>>(
     let mut min_edge = T::infinity();
     let mut max_edge = zero;
     // kappa of one node and the new edge ending at the next: shared by nodes j and 0.
-    let mut node =
+    let mut record =
         |prev: X, next: X, len_here: T, len_next: T, dj: [T; 2], new_here: X, new_next: X| {
             let wn = diff(prev, next);
             add_curvature(&mut max_curvature, wn, len_here, len_next, dj, tau);
@@ -98,12 +107,12 @@ pub fn step<T: Real, X: Position<T>>(
         };
     for j in (1..n).rev() {
         let p = sinv[j];
-        let dj = back_substitute(p, d[j], z[j], d0, j < n - 1, a_next, d_next);
+        let dj = chain_back_substitute(p, d[j], j < n - 1, a_next, d_next);
         let here = x[j];
         let prev = x[j - 1];
         let len_here: T = edge_length(prev, here);
         let new_here = here.moved(dj);
-        node(prev, old_next, len_here, len_next, dj, new_here, new_next);
+        record(prev, old_next, len_here, len_next, dj, new_here, new_next);
         x[j] = new_here;
         old_next = here;
         len_next = len_here;
@@ -112,7 +121,7 @@ pub fn step<T: Real, X: Position<T>>(
         a_next = p[3];
     }
     let len0: T = edge_length(x_last_old, x0_old);
-    node(x_last_old, old_next, len0, len_next, d0, x0_new, new_next);
+    record(x_last_old, old_next, len0, len_next, d0, x0_new, new_next);
     x[0] = x0_new;
     d[0] = d0;
     Ok(StepDiagnostics {
@@ -130,9 +139,27 @@ mod tests {
     use crate::kernels::scheme;
     use crate::model::shapes::Shape;
 
-    /// The fused step does the three kernels' arithmetic in the same order per node, so
-    /// the new polygon is bit-identical to `scheme::step`; only the diagnostics are summed
-    /// in another order (error <= n eps times the sum of |terms|, for each of the two).
+    fn norm(v: &[[f64; 2]]) -> f64 {
+        v.iter()
+            .map(|p| p[0] * p[0] + p[1] * p[1])
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    fn condition(x: &[[f64; 2]], tau: f64) -> f64 {
+        let n = x.len();
+        let (mut diag, mut rhs) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+        crate::kernels::assemble::assemble(x, tau, &mut diag, &mut rhs);
+        crate::kernels::solve::condition(&diag).unwrap()
+    }
+
+    /// The fused step (two forward passes, `g' = g + c d_0` formed on the way) and the
+    /// three kernels (`solve`'s one pass with `c` kept) solve the same system with
+    /// different rounding. Both are backward stable, so each increment is within
+    /// cond(A) * c J eps of the exact one (c = 4 for the few flops per node and entry)
+    /// and they differ by at most twice that, relative; each new position adds one
+    /// rounding of x + d (eps |x| per node, on each side). The diagnostics are sums of J
+    /// terms on polygons that differ by that much (n eps of the sum of |terms|, twice).
     fn check<T: Real>(n: usize, seed: u64) {
         let shape = Shape::Star {
             seed,
@@ -148,15 +175,26 @@ mod tests {
         let mut a = x0.clone();
         let da = scheme::step(&mut a, tau).unwrap();
         let mut b = x0.clone();
-        let (mut sinv, mut z, mut d) = (
-            vec![[T::zero(); 4]; n],
-            vec![[T::zero(); 4]; n],
-            vec![[T::zero(); 2]; n],
-        );
+        let (mut sinv, mut d) = (vec![[T::zero(); 4]; n], vec![[T::zero(); 2]; n]);
         let prev_length = crate::model::record::measure(&x0, T::zero()).length;
-        let db = step(&mut b, tau, prev_length, &mut sinv, &mut z, &mut d).unwrap();
-        assert_eq!(a, b, "J={n}: positions");
-        let tol = 2.0 * n as f64 * T::epsilon().f64();
+        let db = step(&mut b, tau, prev_length, &mut sinv, &mut d).unwrap();
+        let eps = T::epsilon().f64();
+        let f = |v: &[[T; 2]]| -> Vec<[f64; 2]> {
+            v.iter().map(|p| [p[0].f64(), p[1].f64()]).collect()
+        };
+        let (x0f, af, bf) = (f(&x0), f(&a), f(&b));
+        let sub = |p: &[[f64; 2]], q: &[[f64; 2]]| -> Vec<[f64; 2]> {
+            p.iter()
+                .zip(q)
+                .map(|(u, v)| [u[0] - v[0], u[1] - v[1]])
+                .collect()
+        };
+        let inc = norm(&sub(&af, &x0f));
+        let e = norm(&sub(&bf, &af));
+        let bound =
+            2.0 * condition(&x0f, tau.f64()) * 4.0 * n as f64 * eps * inc + 4.0 * eps * norm(&x0f);
+        assert!(e <= bound, "J={n}: positions differ by {e:e} > {bound:e}");
+        let tol = 2.0 * n as f64 * eps + e / inc;
         let rel = |p: T, q: T, scale: f64| (p.f64() - q.f64()).abs() / scale;
         let area_scale: f64 = b
             .iter()
@@ -164,20 +202,23 @@ mod tests {
             .map(|s| s * s)
             .sum();
         assert!(rel(da.area, db.area, area_scale) <= tol, "J={n}: area");
+        for (what, p, q) in [
+            ("length", da.length, db.length),
+            ("min_edge", da.min_edge, db.min_edge),
+            ("max_edge", da.max_edge, db.max_edge),
+        ] {
+            assert!(rel(p, q, p.f64()) <= tol, "J={n}: {what} {p} vs {q}");
+        }
+        // max |kappa| = |d . w| / (tau l): relative to it, the increments' difference.
+        let k = da.max_curvature.f64();
         assert!(
-            rel(da.length, db.length, da.length.f64()) <= tol,
-            "J={n}: length"
+            (k - db.max_curvature.f64()).abs() <= (tol + e / inc) * k,
+            "J={n}: max_curvature"
         );
-        assert_eq!(
-            (da.min_edge, da.max_edge),
-            (db.min_edge, db.max_edge),
-            "J={n}"
-        );
-        assert_eq!(da.max_curvature, db.max_curvature, "J={n}");
     }
 
     #[test]
-    fn fused_step_equals_the_three_kernels() {
+    fn fused_step_agrees_with_the_three_kernels() {
         for (k, n) in [3usize, 4, 5, 17, 64, 255, 1000].into_iter().enumerate() {
             check::<f64>(n, k as u64);
             check::<f32>(n, k as u64 + 100);
@@ -189,8 +230,8 @@ mod tests {
         let mut x = vec![[0.0f64, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
         let before = x.clone();
         let n = x.len();
-        let (mut sinv, mut z, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
-        assert!(step(&mut x, 1e-3, 4.0, &mut sinv, &mut z, &mut d).is_err());
+        let (mut sinv, mut d) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+        assert!(step(&mut x, 1e-3, 4.0, &mut sinv, &mut d).is_err());
         assert_eq!(x, before);
     }
 }

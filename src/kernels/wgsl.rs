@@ -195,7 +195,6 @@ impl Kernel {
             rw("diagnostics"),
             rw("x"),
             rw("sinv"),
-            rw("z"),
             rw("d"),
         ];
         match self {
@@ -411,6 +410,10 @@ pub const SHARED: &[(&str, &str)] = &[
     (
         "shared/pivot.wgsl",
         include_str!("../../shaders/shared/pivot.wgsl"),
+    ),
+    (
+        "shared/fail.wgsl",
+        include_str!("../../shaders/shared/fail.wgsl"),
     ),
     (
         "shared/record.wgsl",
