@@ -229,6 +229,13 @@ fn sweep_errors_name_key_line_and_column() {
             "unknown key `petals` for shape `ellipse`",
         ),
         (
+            format!("t_end = 0.1\npositions = \"f16\"\n{flower}"),
+            "positions",
+            2,
+            "\"f16\"",
+            "unknown positions `f16` (expected f32, f64 or fixed)",
+        ),
+        (
             t("nodes = \"many\"\n"),
             "curves[0].nodes",
             4,

@@ -550,3 +550,65 @@ fn fused_sequence_on_the_cpu_agrees_with_the_unfused_one() {
     check::<f64>(&ens);
     check::<f32>(&ens);
 }
+
+/// Fixed-point positions hold coordinates up to 2^22 (`kernels::position`): a curve beyond
+/// that is an error naming the curve, the node and the limit, and says what to do; the
+/// representation round-trips a curve inside it to its 2^-40 grid.
+#[test]
+fn fixed_positions_refuse_a_curve_beyond_their_range() {
+    use bgn_ensemble::model::real::Positions;
+    let mut batch = Batch::new();
+    batch
+        .push(
+            &Shape::Circle {
+                radius: 1.0,
+                centre: [0.0, 0.0],
+            }
+            .sample(16),
+        )
+        .unwrap();
+    batch
+        .push(
+            &Shape::Circle {
+                radius: 1.0,
+                centre: [5.0e6, 0.0],
+            }
+            .sample(16),
+        )
+        .unwrap();
+    let ens = Ensemble::uniform(batch, 1e-3, 0.01).unwrap();
+    let mut solver =
+        Solver::with_positions(Backend::Reference, Precision::F32, Positions::Fixed).unwrap();
+    let mut e = ens.clone();
+    let err = solver.run(&mut e, &RunConfig::default()).unwrap_err();
+    let msg = err.to_string();
+    assert!(
+        matches!(
+            err,
+            Error::Curve {
+                curve: 1,
+                problem: CurveProblem::OutOfRange { .. }
+            }
+        ),
+        "{msg}"
+    );
+    assert!(
+        msg.contains("curve 1") && msg.contains("--positions f64"),
+        "{msg}"
+    );
+    // The curve near the origin alone runs, and stays on the grid.
+    let mut near = Batch::new();
+    near.push(ens.batch.curve(0)).unwrap();
+    let mut e = Ensemble::uniform(near, 1e-3, 0.01).unwrap();
+    solver.run(&mut e, &RunConfig::default()).unwrap();
+    assert_eq!(e.states[0].status, Status::Done);
+    for p in e.batch.curve(0) {
+        for v in p {
+            assert_eq!(
+                v * 2f64.powi(40),
+                (v * 2f64.powi(40)).round(),
+                "{v} off the grid"
+            );
+        }
+    }
+}
