@@ -17,6 +17,30 @@ fn sym_mul_mat(s: real4, m: real4) -> real4 {
     );
 }
 
+// The pivot of node j, S_j = D_j - a_j^2 S_{j-1}^{-1} (D_j at node 1), inverted as
+// (S_j^{-1}, a_j): shared by `eliminate` and `chain_eliminate`, so the two passes of the
+// fused step form the very same S_j (port `kernels::solve::pivot_inverse`); ok is false
+// where S_j is not SPD and finite.
+struct Inverse {
+    ok: bool,
+    p: real4,
+}
+
+fn pivot_inverse(dj: real4, j: u32, p_prev: real4) -> Inverse {
+    let zero = real(0.0);
+    let aj = dj.w;
+    var s = dj.xyz;
+    if j > 1u {
+        s -= aj * aj * p_prev.xyz;
+    }
+    let det = s.x * s.z - s.y * s.y;
+    if !(det > zero && s.x > zero && is_finite(det)) {
+        return Inverse(false, real4(zero));
+    }
+    let r = real(1.0) / det;
+    return Inverse(true, real4(s.z * r, -s.y * r, s.x * r, aj));
+}
+
 // The running state of the forward sweep over nodes 1 .. n-1: the Schur sums
 // m = sum c^T S^{-1} c (xx, xy, yy) and q = sum c^T S^{-1} g, and of node j-1 its
 // (S^{-1}, a), S^{-1} g and S^{-1} c.
@@ -47,7 +71,6 @@ struct Pivot {
 fn eliminate(sw: ptr<function, Sweep>, j: u32, n: u32, dj: real4, bj: real2, a0: real) -> Pivot {
     let zero = real(0.0);
     let aj = dj.w;
-    var s = dj.xyz;
     var g = bj;
     // Right-hand side columns of the coupling to node 0.
     var cz = real4(zero);
@@ -60,17 +83,14 @@ fn eliminate(sw: ptr<function, Sweep>, j: u32, n: u32, dj: real4, bj: real2, a0:
         cz.w += a0;
     }
     if j > 1u {
-        s -= aj * aj * (*sw).p_prev.xyz;
         g = real2(g.x + aj * (*sw).pg.x, g.y + aj * (*sw).pg.y);
         cz += aj * (*sw).pc;
     }
-    // inverse_spd: the pivot must be SPD and finite.
-    let det = s.x * s.z - s.y * s.y;
-    if !(det > zero && s.x > zero && is_finite(det)) {
+    let inv = pivot_inverse(dj, j, (*sw).p_prev);
+    if !inv.ok {
         return Pivot(false, real4(zero), g, cz);
     }
-    let r = real(1.0) / det;
-    let p = real4(s.z * r, -s.y * r, s.x * r, aj);
+    let p = inv.p;
     (*sw).p_prev = p;
     let pg = sym_mul(p, g);
     let pc = sym_mul_mat(p, cz);
@@ -138,7 +158,6 @@ struct Link {
 fn chain_eliminate(ch: ptr<function, Chain>, j: u32, n: u32, dj: real4, bj: real2, a0: real, d0: real2) -> Link {
     let zero = real(0.0);
     let aj = dj.w;
-    var s = dj.xyz;
     var g = bj;
     if j == 1u {
         g = real2(g.x + aj * d0.x, g.y + aj * d0.y);
@@ -147,15 +166,13 @@ fn chain_eliminate(ch: ptr<function, Chain>, j: u32, n: u32, dj: real4, bj: real
         g = real2(g.x + a0 * d0.x, g.y + a0 * d0.y);
     }
     if j > 1u {
-        s -= aj * aj * (*ch).p_prev.xyz;
         g = real2(g.x + aj * (*ch).pg.x, g.y + aj * (*ch).pg.y);
     }
-    let det = s.x * s.z - s.y * s.y;
-    if !(det > zero && s.x > zero && is_finite(det)) {
+    let inv = pivot_inverse(dj, j, (*ch).p_prev);
+    if !inv.ok {
         return Link(false, real4(zero), g);
     }
-    let r = real(1.0) / det;
-    let p = real4(s.z * r, -s.y * r, s.x * r, aj);
+    let p = inv.p;
     (*ch).p_prev = p;
     (*ch).pg = sym_mul(p, g);
     return Link(true, p, g);

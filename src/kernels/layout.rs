@@ -138,10 +138,14 @@ impl Layout {
         self.offset[d] + j * self.stride[d]
     }
 
-    /// First node index of the device curves `from..` (a group boundary), i.e. the node
-    /// count of the curves before.
+    /// First node index of the device curves `from..`, where `from` is a group boundary
+    /// (`groups`): lane 0 of a group sits at the group's base, so this is its offset, or
+    /// the node count of the batch at the end. O(1): the engine asks it for every group.
     pub fn first_node(&self, from: usize) -> usize {
-        (0..from).map(|d| self.nodes[d]).sum()
+        match self.offset.get(from) {
+            Some(&o) => o,
+            None => self.nodes.iter().sum(),
+        }
     }
 
     /// The flat array of `values` (in batch order, curve after curve, `offsets` as in a

@@ -60,6 +60,21 @@ pub fn inverse_spd<T: Real>(s: [T; 3]) -> Option<[T; 3]> {
     Some([s[2] * r, -s[1] * r, s[0] * r])
 }
 
+/// The pivot of node `j` of the forward sweep, `S_j = D_j - a_j^2 S_{j-1}^{-1}` (just `D_j`
+/// at node 1), inverted: shared by [`Sweep::eliminate`] and [`Chain::eliminate`], so the
+/// two passes of the fused step form the very same `S_j`. `None` where not SPD.
+#[inline]
+pub fn pivot_inverse<T: Real>(dj: [T; 4], j: usize, p_prev: [T; 3]) -> Option<[T; 3]> {
+    let aj = dj[3];
+    let mut s = [dj[0], dj[1], dj[2]];
+    if j > 1 {
+        s[0] -= aj * aj * p_prev[0];
+        s[1] -= aj * aj * p_prev[1];
+        s[2] -= aj * aj * p_prev[2];
+    }
+    inverse_spd(s)
+}
+
 /// `S v` for symmetric `S = (xx, xy, yy)`.
 #[inline]
 pub fn sym_mul<T: Real>(s: [T; 3], v: [T; 2]) -> [T; 2] {
@@ -120,7 +135,6 @@ impl<T: Real> Sweep<T> {
         a0: T,
     ) -> Option<Pivot<T>> {
         let aj = dj[3];
-        let mut s = [dj[0], dj[1], dj[2]];
         let mut g = bj;
         // Right-hand side columns of the coupling to node 0.
         let mut c = [T::zero(); 4];
@@ -133,16 +147,12 @@ impl<T: Real> Sweep<T> {
             c[3] += a0;
         }
         if j > 1 {
-            let p = self.p_prev;
-            s[0] -= aj * aj * p[0];
-            s[1] -= aj * aj * p[1];
-            s[2] -= aj * aj * p[2];
             g = [g[0] + aj * self.pg[0], g[1] + aj * self.pg[1]];
             for k in 0..4 {
                 c[k] += aj * self.pc[k];
             }
         }
-        let inv = inverse_spd(s)?;
+        let inv = pivot_inverse(dj, j, self.p_prev)?;
         self.p_prev = inv;
         let pc = sym_mul_mat(inv, c);
         self.pg = sym_mul(inv, g);
@@ -197,7 +207,7 @@ impl<T: Real> Default for Chain<T> {
 impl<T: Real> Chain<T> {
     /// Eliminates node `j` (`1 <= j < n`) with its entries `dj` (`a_j` in `dj[3]`) and
     /// `bj`, `a0 = a_0` and the known `d0`: `(S_j^{-1}, a_j)` and `g'_j`, `None` where the
-    /// pivot is not SPD. `S_j` is formed exactly as in [`Sweep::eliminate`].
+    /// pivot is not SPD (`S_j` from [`pivot_inverse`], as in [`Sweep::eliminate`]).
     #[inline]
     pub fn eliminate(
         &mut self,
@@ -209,7 +219,6 @@ impl<T: Real> Chain<T> {
         d0: [T; 2],
     ) -> Option<([T; 4], [T; 2])> {
         let aj = dj[3];
-        let mut s = [dj[0], dj[1], dj[2]];
         let mut g = bj;
         if j == 1 {
             g = [g[0] + aj * d0[0], g[1] + aj * d0[1]];
@@ -218,13 +227,9 @@ impl<T: Real> Chain<T> {
             g = [g[0] + a0 * d0[0], g[1] + a0 * d0[1]];
         }
         if j > 1 {
-            let p = self.p_prev;
-            s[0] -= aj * aj * p[0];
-            s[1] -= aj * aj * p[1];
-            s[2] -= aj * aj * p[2];
             g = [g[0] + aj * self.pg[0], g[1] + aj * self.pg[1]];
         }
-        let inv = inverse_spd(s)?;
+        let inv = pivot_inverse(dj, j, self.p_prev)?;
         self.p_prev = inv;
         self.pg = sym_mul(inv, g);
         Some(([inv[0], inv[1], inv[2], aj], g))
