@@ -1590,6 +1590,9 @@ fn accurate_positions_through_the_solver_beat_plain_f32() {
     }
     // Fixed point and f64 positions both leave only the f32 increment's error: the two
     // runs' deviations are of the same size (they round differently, so not equal).
+    // REGRESSION PIN, not a derived bound: measured 1.25e-6 (f64) and 9.1e-7 (fixed) on
+    // lavapipe with the two-pass step (this test's `println!`, commit 507f1e7); the
+    // factor 4 allows another compiler's rounding sequence.
     assert!(
         df <= 4.0 * dm && dm <= 4.0 * df,
         "fixed {df:e} vs f64 positions {dm:e}"
