@@ -56,8 +56,59 @@ pub struct RunArgs {
 /// Set by Ctrl-C: the run stops at the next output time.
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
-/// Exit status of an interrupted run (128 + SIGINT, as shells report it).
+/// Set by SIGTERM (scancel, preemption, a time limit): the same clean stop, but the exit
+/// status says which signal it was. An `Arc` because signal-hook's handler holds one.
+static TERMINATED: std::sync::LazyLock<std::sync::Arc<AtomicBool>> =
+    std::sync::LazyLock::new(|| std::sync::Arc::new(AtomicBool::new(false)));
+
+/// Exit status of a run stopped by Ctrl-C (128 + SIGINT, as shells report it).
 const EXIT_INTERRUPTED: u8 = 130;
+
+/// Exit status of a run stopped by SIGTERM (128 + SIGTERM).
+const EXIT_TERMINATED: u8 = 143;
+
+/// Whether Ctrl-C or SIGTERM asked the run to stop.
+fn stop_requested() -> bool {
+    INTERRUPTED.load(Ordering::SeqCst) || TERMINATED.load(Ordering::SeqCst)
+}
+
+/// The exit status of an interrupted run: 143 after SIGTERM, else 130.
+fn exit_interrupted() -> u8 {
+    if TERMINATED.load(Ordering::SeqCst) {
+        EXIT_TERMINATED
+    } else {
+        EXIT_INTERRUPTED
+    }
+}
+
+/// Ctrl-C and SIGTERM stop the run at the next output time, with every output written and
+/// the run resumable; a second signal of the same kind exits at once (completed files are
+/// kept).
+fn install_stop_handlers() -> anyhow::Result<()> {
+    ctrlc::set_handler(|| {
+        if INTERRUPTED.swap(true, Ordering::SeqCst) {
+            eprintln!("\nsecond interrupt: exiting now (completed output files are kept)");
+            std::process::exit(exit_interrupted().into());
+        }
+        eprintln!("\ninterrupt: stopping at the next output time (Ctrl-C again to quit at once)");
+    })
+    .context("installing the Ctrl-C handler")?;
+    #[cfg(unix)]
+    {
+        use signal_hook::consts::SIGTERM;
+        // A signal handler may only touch atomics: the first SIGTERM sets the flag (the
+        // run loop says why it stops); a second one, the flag set, exits with 143.
+        let flag = std::sync::Arc::clone(&TERMINATED);
+        signal_hook::flag::register_conditional_shutdown(
+            SIGTERM,
+            EXIT_TERMINATED.into(),
+            std::sync::Arc::clone(&flag),
+        )
+        .context("installing the SIGTERM handler")?;
+        signal_hook::flag::register(SIGTERM, flag).context("installing the SIGTERM handler")?;
+    }
+    Ok(())
+}
 
 pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
@@ -202,19 +253,15 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         );
     }
 
-    ctrlc::set_handler(|| {
-        if INTERRUPTED.swap(true, Ordering::SeqCst) {
-            eprintln!("\nsecond interrupt: exiting now (completed output files are kept)");
-            std::process::exit(EXIT_INTERRUPTED.into());
-        }
-        eprintln!("\ninterrupt: stopping at the next output time (Ctrl-C again to quit at once)");
-    })
-    .context("installing the Ctrl-C handler")?;
+    install_stop_handlers()?;
 
     let mut progress = Reporter::new(args.quiet);
     let outcome = ensemble::run(&mut solver, &plan, shard, saved, &mut |p| {
         progress.update(p);
-        if INTERRUPTED.load(Ordering::SeqCst) {
+        if stop_requested() {
+            if TERMINATED.load(Ordering::SeqCst) {
+                eprintln!("\nSIGTERM: stopping at this output time");
+            }
             Flow::Stop
         } else {
             Flow::Continue
@@ -261,7 +308,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
              with `bgn run --resume {}`",
             out.display()
         );
-        return Ok(ExitCode::from(EXIT_INTERRUPTED));
+        return Ok(ExitCode::from(exit_interrupted()));
     }
     let failed: usize = counts
         .iter()
