@@ -3,6 +3,8 @@
 //!
 //! - [`sweep`]: the sweep file (TOML) and its expansion into curves;
 //! - [`ensemble`]: the runner: builds the curves, drives a `Solver`, resumes;
+//! - [`columns`]: the tables' schemas and blocks of rows stored column by column;
+//! - [`csv`](mod@csv): CSV tables written and read in blocks;
 //! - [`tables`]: the output tables' names, columns and CSV reading and writing;
 //! - [`output`]: a run's output directory (tables, manifest, state) and the merge;
 //! - [`manifest`]: `manifest.json`, one serde type written and read back;
@@ -10,6 +12,8 @@
 //! - [`bench`](mod@bench): node-steps/s of every backend (SPEC §6).
 
 pub mod bench;
+pub mod columns;
+pub mod csv;
 pub mod ensemble;
 pub mod manifest;
 pub mod output;
