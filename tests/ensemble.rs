@@ -8,8 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use bgn_ensemble::backend::solver::Flow;
-use bgn_ensemble::run::ensemble::{self, Outcome, Plan, Shard};
-use bgn_ensemble::run::output::{self, RunInfo};
+use bgn_ensemble::run::ensemble::{ChunkSize, Outcome, Plan, Shard};
+use bgn_ensemble::run::output::{self, OutDir, RunInfo};
 use bgn_ensemble::run::sweep::{DEFAULT_SWEEP, ShapeSpec, StepRule, Sweep};
 use bgn_ensemble::{Backend, Precision, Shape, Solver};
 
@@ -50,28 +50,63 @@ fn run_into(
     stop_after: Option<usize>,
     resume: bool,
 ) -> Outcome {
-    let saved = resume.then(|| output::read_saved(dir).unwrap());
+    run_chunked(
+        solver,
+        plan,
+        dir,
+        shard,
+        stop_after,
+        resume,
+        ChunkSize::default(),
+    )
+}
+
+/// [`run_into`] with chunks of at most `chunk.nodes` nodes.
+fn run_chunked(
+    solver: &mut Solver,
+    plan: &Plan,
+    dir: &Path,
+    shard: Shard,
+    stop_after: Option<usize>,
+    resume: bool,
+    chunk: ChunkSize,
+) -> Outcome {
+    let mut out = OutDir::lock(dir, "test").unwrap();
+    let resume = resume.then(|| {
+        let m = output::read_manifest(dir).unwrap();
+        let saved = output::read_saved(dir, &m).unwrap();
+        (m, saved)
+    });
     let mut seen = 0usize;
-    let outcome = ensemble::run(solver, plan, shard, saved, &mut |_| {
-        seen += 1;
-        if stop_after.is_some_and(|k| seen >= k) {
-            Flow::Stop
-        } else {
-            Flow::Continue
-        }
-    })
-    .unwrap();
     let info = RunInfo {
         backend: solver.backend(),
         adapter: solver.device(),
         precision: solver.precision(),
         positions: solver.positions(),
         sweep_file: "test".into(),
-        wall_s: 0.0,
-        earlier_runs: Vec::new(),
+        format: plan.sweep.settings.format.unwrap_or_default(),
+        outputs: plan.sweep.settings.outputs,
+        chunk,
     };
-    output::write_run(dir, plan, &outcome, &info).unwrap();
-    outcome
+    let finished = output::run(
+        &mut out,
+        solver,
+        plan,
+        shard,
+        resume,
+        &info,
+        std::time::Instant::now(),
+        &mut |_| {
+            seen += 1;
+            if stop_after.is_some_and(|k| seen >= k) {
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        },
+    )
+    .unwrap();
+    finished.outcome
 }
 
 /// `manifest.json` of `dir` as JSON (the keys other tools read), after checking that it
@@ -483,7 +518,10 @@ fn reduced_default_sweep_end_to_end_on_the_cpu() {
 
     // Files and their columns.
     let header = |name: &str| read(d, name).lines().next().unwrap().to_string();
-    assert_eq!(header("summary.csv"), output::SUMMARY_COLUMNS.join(","));
+    assert_eq!(
+        header("summary.csv"),
+        bgn_ensemble::run::columns::SUMMARY.names().join(",")
+    );
     // The documented core columns, in their order.
     assert!(header("summary.csv").starts_with(
         "curve_id,family,shape,radius,centre_x,centre_y,a,b,petals,amplitude,seed,modes,path,\
@@ -604,15 +642,23 @@ fn reduced_default_sweep_end_to_end_on_the_cpu() {
     assert!(extinct >= 4, "{extinct}");
     assert_eq!(counts["extinct"], extinct);
 
-    // The final polygons round-trip exactly.
-    for r in &out.results {
-        let first = polygons
-            .iter()
-            .find(|p| p["curve_id"] == r.id.to_string())
-            .unwrap();
-        assert_eq!(f(first, "x").to_bits(), r.polygon[0][0].to_bits());
-        assert_eq!(f(first, "y").to_bits(), r.polygon[0][1].to_bits());
+    // Every curve that ran has its J nodes in final_polygons, in order.
+    for row in &summary {
+        if row["t"].is_empty() {
+            continue;
+        }
+        let id = &row["curve_id"];
+        let nodes: Vec<&BTreeMap<String, String>> =
+            polygons.iter().filter(|p| &p["curve_id"] == id).collect();
+        assert_eq!(nodes.len().to_string(), row["nodes"], "curve {id}");
+        assert!(
+            nodes
+                .iter()
+                .enumerate()
+                .all(|(j, p)| p["node"] == j.to_string())
+        );
     }
+    let _ = out;
 }
 
 /// A circle's summary against the exact flow: `R(t) = sqrt(R_0^2 - 2t)`.
@@ -660,7 +706,7 @@ fn interrupt_and_resume_equal_an_uninterrupted_run() {
     let m = manifest(parts.path());
     assert_eq!(m["complete"], false);
     assert_eq!(m["interrupted_at"], t_stop);
-    assert!(parts.path().join("state.csv").exists());
+    assert!(parts.path().join("resume/state.csv").exists());
     let s = table(parts.path(), "summary.csv");
     let interrupted = s.iter().filter(|r| r["status"] == "interrupted").count();
     assert!(interrupted > 60, "{interrupted}");
@@ -674,7 +720,7 @@ fn interrupt_and_resume_equal_an_uninterrupted_run() {
     assert!(again.interrupted_at.unwrap() > t_stop);
     let done = run_into(&mut cpu(), &plan, parts.path(), Shard::WHOLE, None, true);
     assert!(done.interrupted_at.is_none());
-    assert!(!parts.path().join("state.csv").exists());
+    assert!(!parts.path().join("resume").exists());
     for name in CSVS {
         assert!(
             read(whole.path(), name) == read(parts.path(), name),
@@ -682,7 +728,8 @@ fn interrupt_and_resume_equal_an_uninterrupted_run() {
         );
     }
     // A complete run cannot be resumed.
-    assert!(output::read_saved(parts.path()).is_err());
+    let m = output::read_manifest(parts.path()).unwrap();
+    assert!(output::read_saved(parts.path(), &m).is_err());
 
     // In f32 too: the f32 positions and states pass through f64 files exactly.
     let f32 = || Solver::new(Backend::Cpu, Precision::F32).unwrap();
@@ -747,7 +794,7 @@ fn shards_merged_equal_the_whole_run() {
     let merged = tempfile::tempdir().unwrap();
     // Shards may come in any order.
     let paths: Vec<PathBuf> = dirs.iter().rev().map(|d| d.path().to_path_buf()).collect();
-    output::merge(&paths, merged.path()).unwrap();
+    output::merge(&paths, &mut OutDir::lock(merged.path(), "test").unwrap()).unwrap();
     for name in CSVS {
         assert!(
             read(whole.path(), name) == read(merged.path(), name),
@@ -768,7 +815,11 @@ fn shards_merged_equal_the_whole_run() {
     assert_eq!(m["node_steps"], w["node_steps"]);
     assert_eq!(m["merged_from"].as_array().unwrap().len(), n);
     // A missing shard is an error that says what is missing.
-    let e = output::merge(&paths[..2], &merged.path().join("x")).unwrap_err();
+    let e = output::merge(
+        &paths[..2],
+        &mut OutDir::lock(&merged.path().join("x"), "test").unwrap(),
+    )
+    .unwrap_err();
     assert!(
         e.to_string().contains("do not make up a whole sweep"),
         "{e}"

@@ -26,7 +26,13 @@ pub fn main(args: MergeArgs) -> anyhow::Result<ExitCode> {
             args.out.display()
         );
     }
-    bgn_ensemble::run::output::merge(&args.dirs, &args.out)
+    let what = format!(
+        "bgn merge ({} shards) --out {}",
+        args.dirs.len(),
+        args.out.display()
+    );
+    let mut out = bgn_ensemble::run::output::OutDir::lock(&args.out, &what)?;
+    bgn_ensemble::run::output::merge(&args.dirs, &mut out)
         .with_context(|| format!("merging {} shard directories", args.dirs.len()))?;
     if !args.quiet {
         let m = bgn_ensemble::run::output::read_manifest(&args.out)?;

@@ -11,9 +11,9 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use bgn_ensemble::backend::solver::Flow;
 use bgn_ensemble::model::real::Positions;
-use bgn_ensemble::run::ensemble::{self, Plan, Progress, Shard};
-use bgn_ensemble::run::output::{self, RunInfo};
-use bgn_ensemble::run::sweep::{DEFAULT_SWEEP, Sweep};
+use bgn_ensemble::run::ensemble::{ChunkSize, Plan, Progress, Shard};
+use bgn_ensemble::run::output::{self, OutDir, RunInfo};
+use bgn_ensemble::run::sweep::{DEFAULT_SWEEP, Format, Sweep};
 use bgn_ensemble::{Backend, Precision, Solver};
 
 #[derive(clap::Args)]
@@ -51,6 +51,10 @@ pub struct RunArgs {
     /// Run only the K-th of N balanced slices of the sweep (combine with `bgn merge`).
     #[arg(long, value_name = "K/N")]
     shard: Option<Shard>,
+    /// Table format [default: the sweep's `format`, else csv]: `parquet` writes the same
+    /// tables with typed columns (for pandas, polars, pyarrow), for large runs.
+    #[arg(long, value_enum)]
+    format: Option<Format>,
 }
 
 /// Set by Ctrl-C: the run stops at the next output time.
@@ -114,9 +118,17 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     let started = Instant::now();
     let resumed = args.resume.is_some();
 
-    // The sweep, where its outputs go, and (for a resume) what the interrupted run saved.
-    let (sweep, sweep_file, base_dir, out, saved, stored) = match &args.resume {
+    // This invocation as the lock of its output directory records it (for a second one).
+    let what = std::iter::once("bgn".to_string())
+        .chain(std::env::args().skip(1))
+        .collect::<Vec<_>>()
+        .join(" ");
+
+    // The sweep, where its outputs go (locked, so no other process writes there), and (for
+    // a resume) what the interrupted run saved.
+    let (sweep, sweep_file, base_dir, mut dir, saved, stored) = match &args.resume {
         Some(dir) => {
+            let locked = OutDir::lock(dir, &what)?;
             let m = output::read_manifest(dir)
                 .with_context(|| format!("reading the run to resume in {}", dir.display()))?;
             if m.complete {
@@ -146,11 +158,11 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
                     );
                 }
             }
-            let saved = output::read_saved(dir)
+            let saved = output::read_saved(dir, &m)
                 .with_context(|| format!("reading the saved state in {}", dir.display()))?;
             let base = PathBuf::from(&m.sweep_dir);
             let file = m.sweep_file.clone();
-            (sweep, file, base, dir.clone(), Some(saved), Some(m))
+            (sweep, file, base, locked, Some(saved), Some(m))
         }
         None => {
             let (sweep, file, base) = match &args.sweep {
@@ -178,6 +190,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
                 ),
             };
             let out = args.out.clone().unwrap_or_else(|| PathBuf::from("bgn-out"));
+            let locked = OutDir::lock(&out, &what)?;
             if let Ok(m) = output::read_manifest(&out)
                 && !m.complete
             {
@@ -187,7 +200,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
                     out.display()
                 );
             }
-            (sweep, file, base, out, None, None)
+            (sweep, file, base, locked, None, None)
         }
     };
 
@@ -233,11 +246,29 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         )?,
     };
 
+    // Format and outputs: a resumed run keeps its own (its tables are appended to).
+    let format = match &stored {
+        Some(m) => {
+            if args.format.is_some_and(|f| f != m.format()) {
+                bail!(
+                    "the interrupted run writes --format {0}; drop --format or give --format {0}",
+                    m.format()
+                );
+            }
+            m.format()
+        }
+        None => args.format.or(sweep.settings.format).unwrap_or_default(),
+    };
+    let outputs = sweep.settings.outputs;
+    let chunk = ChunkSize::from_env().map_err(|e| anyhow::anyhow!(e))?;
+
+    let loading = Instant::now();
     let plan = Plan::new(sweep, &base_dir);
     let ids = plan.shard_ids(shard);
     if !args.quiet {
         eprintln!(
-            "bgn run: {} curves{} of {}, {} node-steps planned; backend {} ({}), {} -> {}",
+            "bgn run: {} curves{} of {}, {} node-steps planned; backend {} ({}), {} -> {} \
+             ({format}; planned in {:.1} s)",
             ids.len(),
             if shard.count > 1 {
                 format!(" (shard {shard})")
@@ -249,56 +280,67 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             solver.backend(),
             solver.device(),
             precision_name(&solver),
-            out.display()
+            dir.path().display(),
+            loading.elapsed().as_secs_f64()
         );
     }
 
     install_stop_handlers()?;
 
-    let mut progress = Reporter::new(args.quiet);
-    let outcome = ensemble::run(&mut solver, &plan, shard, saved, &mut |p| {
-        progress.update(p);
-        if stop_requested() {
-            if TERMINATED.load(Ordering::SeqCst) {
-                eprintln!("\nSIGTERM: stopping at this output time");
-            }
-            Flow::Stop
-        } else {
-            Flow::Continue
-        }
-    })
-    .context("running the sweep")?;
-    progress.finish();
-
-    let earlier_runs = stored.and_then(|m| m.runs).unwrap_or_default();
     let info = RunInfo {
         backend: solver.backend(),
         adapter: solver.device(),
         precision: solver.precision(),
         positions: solver.positions(),
         sweep_file,
-        wall_s: started.elapsed().as_secs_f64(),
-        earlier_runs,
+        format,
+        outputs,
+        chunk,
     };
-    output::write_run(&out, &plan, &outcome, &info)
-        .with_context(|| format!("writing the outputs to {}", out.display()))?;
+    let out = dir.path().to_path_buf();
+    let resume = stored.zip(saved);
+    let mut progress = Reporter::new(args.quiet);
+    let finished = output::run(
+        &mut dir,
+        &mut solver,
+        &plan,
+        shard,
+        resume,
+        &info,
+        started,
+        &mut |p| {
+            progress.update(p);
+            if stop_requested() {
+                if TERMINATED.load(Ordering::SeqCst) {
+                    eprintln!("\nSIGTERM: stopping at this output time");
+                }
+                Flow::Stop
+            } else {
+                Flow::Continue
+            }
+        },
+    )
+    .with_context(|| format!("running the sweep into {}", out.display()))?;
+    progress.finish();
 
-    let counts = output::status_counts(&plan, &outcome);
+    let counts = &finished.counts;
+    let outcome = &finished.outcome;
     if !args.quiet {
         println!("{:<28} {:>8}", "status", "curves");
-        for (k, v) in &counts {
+        for (k, v) in counts {
             println!("{k:<28} {v:>8}");
         }
         let r = &outcome.report;
         println!(
-            "{} node-steps in {:.2} s: {:.1} M node-steps/s ({}, {}, {}){}",
+            "{} node-steps in {:.2} s: {:.1} M node-steps/s ({}, {}, {}){}; {:.2} s in all",
             r.node_steps,
             r.wall.as_secs_f64(),
             r.node_steps_per_s() / 1e6,
             r.backend,
             r.device,
             precision_name(&solver),
-            if resumed { ", this resumed part" } else { "" }
+            if resumed { ", this resumed part" } else { "" },
+            started.elapsed().as_secs_f64()
         );
         println!("outputs in {}", out.display());
     }
@@ -310,7 +352,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         );
         return Ok(ExitCode::from(exit_interrupted()));
     }
-    let failed: usize = counts
+    let failed: u64 = counts
         .iter()
         .filter(|(k, _)| k.starts_with("failed"))
         .map(|(_, v)| v)
@@ -427,8 +469,13 @@ impl Reporter {
     }
 
     fn update(&mut self, p: &Progress) {
+        let chunk = if p.chunks > 1 {
+            format!(", chunk {}/{}", p.chunk, p.chunks)
+        } else {
+            String::new()
+        };
         let msg = format!(
-            "curves {}/{} finished, t = {:.4}/{:.4}",
+            "curves {}/{} finished, t = {:.4}/{:.4}{chunk}",
             p.finished, p.curves, p.t, p.t_end
         );
         if let Some(bar) = &self.bar {

@@ -398,6 +398,15 @@ pub fn num(x: f64) -> String {
     format!("{x:?}")
 }
 
+/// A CSV field, quoted (RFC 4180) when it holds a comma, a quote or a line break.
+pub fn field(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
 /// A cell as CSV text: shortest round-trip floats, text quoted (RFC 4180) when it holds a
 /// comma, a quote or a line break, an empty field for a null.
 pub fn write_cell(out: &mut String, cell: Cell<'_>) {
@@ -410,11 +419,7 @@ pub fn write_cell(out: &mut String, cell: Cell<'_>) {
         Cell::F64(x) => {
             let _ = write!(out, "{x:?}");
         }
-        Cell::Text(s) if s.contains([',', '"', '\n', '\r']) => {
-            out.push('"');
-            out.push_str(&s.replace('"', "\"\""));
-            out.push('"');
-        }
+        Cell::Text(s) if s.contains([',', '"', '\n', '\r']) => out.push_str(&field(s)),
         Cell::Text(s) => out.push_str(s),
         Cell::Bool(b) => out.push_str(if b { "true" } else { "false" }),
     }

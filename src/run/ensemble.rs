@@ -1,24 +1,30 @@
 //! The ensemble runner: an expanded sweep becomes a [`Plan`] (one initial polygon, time
-//! step and step count per curve), a [`Shard`] of it becomes an [`Ensemble`], and
-//! [`run`] advances it through the [`Solver`] API while recording what the outputs need:
-//! a time series per curve at every output time, snapshots of a few curves for the plots,
-//! the final polygons and states.
+//! step and step count per curve), a [`Shard`] of it is cut into chunks of consecutive
+//! curves, and [`run`] advances chunk after chunk through the [`Solver`] API, handing each
+//! finished chunk (its final states and polygons, a time series per curve at every output
+//! time, snapshots of a few curves for the plots) to the caller, which writes it and lets
+//! it go. Memory is bounded by one chunk, whatever the number of curves or output times.
 //!
 //! The runner never writes files (that is `output`) and never decides how progress is
 //! shown or when to stop (the caller's observer does). Results depend only on the sweep,
-//! the backend and the precision: not on sharding, nor on interruption and resumption
-//! (the engines keep no state besides positions and `CurveState`, both saved exactly).
+//! the backend and the precision: not on sharding or chunking, nor on interruption and
+//! resumption (the engines keep no state besides positions and `CurveState`, both saved
+//! exactly, and every curve is computed on its own).
 
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, BinaryHeap, HashMap};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 use std::time::Duration;
+
+use rayon::prelude::*;
 
 use crate::backend::solver::{Checkpoint, Flow, Report, RunConfig, Solver};
 use crate::model::curve::{Batch, reverse_orientation, validate_polygon};
 use crate::model::state::{CurveParams, CurveState, Ensemble};
 use crate::model::status::Status;
 use crate::run::sweep::{CurveSpec, ShapeSpec, Sweep};
+use crate::run::tables::OutputError;
 
 /// Errors of the runner.
 #[derive(Debug, thiserror::Error)]
@@ -29,6 +35,8 @@ pub enum RunError {
     Resume(String),
     #[error(transparent)]
     Solver(#[from] crate::model::error::Error),
+    #[error(transparent)]
+    Output(#[from] OutputError),
 }
 
 /// One curve of a plan.
@@ -39,21 +47,21 @@ pub struct Planned {
     pub nodes: usize,
     /// Time step and step count (`None` when `J` is too small to give a time step).
     pub params: Option<CurveParams>,
-    /// The validated initial polygon, or why there is none (`invalid input: ...`).
-    pub initial: Result<Vec<[f64; 2]>, String>,
+    /// Why the curve cannot run (`invalid input: ...`), or `None` for a valid polygon.
+    pub invalid: Option<String>,
 }
 
 impl Planned {
     /// Estimated cost in node-steps (SPEC §6): `J * steps`; 0 for an invalid curve.
     pub fn cost(&self) -> u64 {
-        match (&self.initial, self.params) {
-            (Ok(_), Some(p)) => self.nodes as u64 * p.steps,
+        match (&self.invalid, self.params) {
+            (None, Some(p)) => self.nodes as u64 * p.steps,
             _ => 0,
         }
     }
 
     pub fn is_valid(&self) -> bool {
-        self.initial.is_ok() && self.params.is_some()
+        self.invalid.is_none() && self.params.is_some()
     }
 }
 
@@ -65,44 +73,40 @@ pub struct Plan {
     pub base_dir: PathBuf,
     /// Indexed by `curve_id`.
     pub curves: Vec<Planned>,
+    /// The polygons of the file curves, each file read once (smooth shapes are sampled
+    /// again when their chunk is built, so a plan holds no positions).
+    files: FilePolygons,
 }
+
+/// The polygon of every file a sweep names, or why it cannot be read, by path.
+type FilePolygons = HashMap<String, Result<Arc<Vec<[f64; 2]>>, String>>;
 
 impl Plan {
     /// Samples every smooth curve, reads every file curve (each file once) and checks each
-    /// initial polygon. A curve that fails its checks is kept, with its reason: it is
-    /// reported as `failed: invalid input: ...` and never run, and the other curves go on.
+    /// initial polygon, in parallel. A curve that fails its checks is kept, with its
+    /// reason: it is reported as `failed: invalid input: ...` and never run, and the other
+    /// curves go on.
     pub fn new(sweep: Sweep, base_dir: &Path) -> Plan {
-        let mut files: HashMap<String, Result<Vec<[f64; 2]>, String>> = HashMap::new();
-        let curves = sweep
-            .expand()
-            .into_iter()
+        let specs = sweep.expand();
+        let mut files = FilePolygons::new();
+        for spec in &specs {
+            if let ShapeSpec::File { path, .. } = &spec.shape {
+                files.entry(path.clone()).or_insert_with(|| {
+                    crate::model::shapes::read_polygon_csv(&base_dir.join(path))
+                        .map(Arc::new)
+                        .map_err(|e| e.to_string())
+                });
+            }
+        }
+        let curves = specs
+            .into_par_iter()
             .map(|spec| {
-                let polygon = match &spec.shape {
-                    ShapeSpec::Smooth { shape, nodes } => Ok(shape.sample(*nodes)),
-                    ShapeSpec::File { path, reverse } => {
-                        let read = files
-                            .entry(path.clone())
-                            .or_insert_with(|| {
-                                crate::model::shapes::read_polygon_csv(&base_dir.join(path))
-                                    .map_err(|e| e.to_string())
-                            })
-                            .clone();
-                        read.map(|mut p| {
-                            if *reverse {
-                                reverse_orientation(&mut p);
-                            }
-                            p
-                        })
-                    }
-                };
+                let polygon = initial_polygon(&spec.shape, &files);
                 let nodes = polygon.as_ref().map_or(0, Vec::len);
-                let initial = polygon
-                    .and_then(|p| {
-                        validate_polygon(&p)
-                            .map(|()| p)
-                            .map_err(|e| format!("polygon {e}"))
-                    })
-                    .map_err(|e| format!("invalid input: {e}"));
+                let invalid = polygon
+                    .and_then(|p| validate_polygon(&p).map_err(|e| format!("polygon {e}")))
+                    .err()
+                    .map(|e| format!("invalid input: {e}"));
                 let params = if nodes == 0 {
                     None
                 } else {
@@ -112,7 +116,7 @@ impl Plan {
                     spec,
                     nodes,
                     params,
-                    initial,
+                    invalid,
                 }
             })
             .collect();
@@ -120,7 +124,13 @@ impl Plan {
             sweep,
             base_dir: base_dir.to_path_buf(),
             curves,
+            files,
         }
+    }
+
+    /// The initial polygon of curve `id` (as checked by [`Plan::new`]).
+    pub fn polygon(&self, id: usize) -> Result<Vec<[f64; 2]>, String> {
+        initial_polygon(&self.curves[id].spec.shape, &self.files)
     }
 
     pub fn len(&self) -> usize {
@@ -186,6 +196,25 @@ impl Plan {
     /// Planned node-steps of some curves.
     pub fn work(&self, ids: &[usize]) -> u64 {
         ids.iter().map(|&i| self.curves[i].cost()).sum()
+    }
+}
+
+/// A curve's initial polygon: a smooth shape sampled, or a file's polygon (reversed if
+/// asked).
+fn initial_polygon(shape: &ShapeSpec, files: &FilePolygons) -> Result<Vec<[f64; 2]>, String> {
+    match shape {
+        ShapeSpec::Smooth { shape, nodes } => Ok(shape.sample(*nodes)),
+        ShapeSpec::File { path, reverse } => {
+            let read = files
+                .get(path)
+                .cloned()
+                .unwrap_or_else(|| Err(format!("{path}: not read")))?;
+            let mut p = read.as_ref().clone();
+            if *reverse {
+                reverse_orientation(&mut p);
+            }
+            Ok(p)
+        }
     }
 }
 
@@ -265,46 +294,76 @@ pub struct Snapshot {
     pub points: Vec<[f64; 2]>,
 }
 
-/// What one curve's run produced.
+/// What an interrupted run saved of one curve of its interrupted chunk.
 #[derive(Clone, Debug, PartialEq)]
-pub struct CurveResult {
-    pub id: usize,
-    /// `None` for an invalid curve (never run).
-    pub state: Option<CurveState>,
-    /// Current polygon (empty for an invalid curve).
+pub struct SavedCurve {
+    pub state: CurveState,
+    /// Current polygon.
     pub polygon: Vec<[f64; 2]>,
     pub series: Vec<SeriesRow>,
     pub snapshots: Vec<Snapshot>,
 }
 
-/// The state an interrupted run leaves behind, enough to continue it exactly.
+/// The state an interrupted run leaves behind, enough to continue it exactly: the valid
+/// curves of the chunk it stopped in. The shard's curves before them are finished (their
+/// rows are in the tables), those after them have not started.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Saved {
-    /// Number of output times (checkpoints) the interrupted run had recorded.
+    /// Number of output times (checkpoints) the interrupted chunk had recorded.
     pub checkpoints: usize,
-    pub curves: BTreeMap<usize, CurveResult>,
+    /// The first `curve_id` of the interrupted chunk: every curve of the shard before it
+    /// is finished.
+    pub first: usize,
+    pub curves: BTreeMap<usize, SavedCurve>,
+}
+
+/// One chunk of consecutive curves of a shard, finished or stopped: what the writer needs.
+pub struct Chunk<'a> {
+    /// The chunk's curves, ascending ids, invalid ones included.
+    pub ids: &'a [usize],
+    /// The valid curves of the chunk, in id order (`valid[k]` is curve `k` of `ensemble`).
+    pub valid: &'a [usize],
+    pub ensemble: &'a Ensemble,
+    /// Per valid curve: its diagnostics at `t = 0` and every output time it ran to.
+    pub series: &'a [Vec<SeriesRow>],
+    /// Per valid curve: its snapshots, for the plotted curves only.
+    pub snapshots: &'a [Option<Vec<Snapshot>>],
+    /// Output times the chunk recorded (for a later resume).
+    pub checkpoints: usize,
+    /// `Some(t)` when the run stopped at output time `t` before the chunk finished.
+    pub interrupted_at: Option<f64>,
 }
 
 /// The outcome of [`run`].
 #[derive(Clone, Debug)]
 pub struct Outcome {
     pub shard: Shard,
-    /// The shard's curves, ascending ids, invalid ones included.
-    pub results: Vec<CurveResult>,
+    /// The shard's curves that this invocation ran or left pending, ascending (on a
+    /// resume, those after the finished ones).
+    pub ids: Vec<usize>,
     /// `Some(t)` when the run was stopped at output time `t` before every curve finished.
     pub interrupted_at: Option<f64>,
-    /// Checkpoints recorded so far (for a later resume).
+    /// The curves never started because the run stopped first (ascending).
+    pub pending: Vec<usize>,
+    /// Of an interrupted run: the first curve not finished (of the interrupted chunk, or
+    /// the first pending one).
+    pub resume_from: Option<usize>,
+    /// Output times the interrupted chunk recorded (0 when none was interrupted).
     pub checkpoints: usize,
-    /// This run's report (its node-steps and wall time exclude earlier, resumed parts).
+    /// Chunks run (by this invocation).
+    pub chunks: usize,
+    /// This run's report (its node-steps and wall time exclude earlier, resumed parts;
+    /// the wall time is the solver's, summed over chunks).
     pub report: Report,
-    /// Node-steps of all curves from `t = 0` (the resumed parts included).
-    pub node_steps_total: u64,
+    /// Node-steps of the shard's curves from `t = 0` that this invocation ran or resumed
+    /// (curves finished before a resume are counted by the earlier run).
+    pub node_steps: u64,
 }
 
 /// What the observer sees at every output time.
 #[derive(Clone, Copy, Debug)]
 pub struct Progress {
-    /// The output time just reached.
+    /// The output time just reached (in the current chunk).
     pub t: f64,
     pub t_end: f64,
     /// Curves finished (any final status, invalid ones included) out of `curves`.
@@ -313,6 +372,69 @@ pub struct Progress {
     /// Planned node-steps done and in all (curves that stop early never reach theirs).
     pub work_done: u64,
     pub work_total: u64,
+    /// The current chunk (1-based) and the number of chunks.
+    pub chunk: usize,
+    pub chunks: usize,
+}
+
+/// How a shard is cut into chunks of consecutive curves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ChunkSize {
+    /// At most this many nodes per chunk (a chunk holds at least one curve).
+    pub nodes: usize,
+    /// At most this many time-series rows per chunk (curves times output times).
+    pub rows: usize,
+}
+
+impl Default for ChunkSize {
+    /// 2^23 nodes: 128 MiB of f64 positions, enough to keep every core (or a GPU of
+    /// 100k threads) busy, little beside the 1 GB positions of a million curves at J = 64.
+    fn default() -> ChunkSize {
+        ChunkSize {
+            nodes: 1 << 23,
+            rows: 1 << 23,
+        }
+    }
+}
+
+impl ChunkSize {
+    /// The default, with `BGN_CHUNK_NODES` (a positive integer) as the node budget if set.
+    pub fn from_env() -> Result<ChunkSize, String> {
+        let mut c = ChunkSize::default();
+        if let Ok(v) = std::env::var("BGN_CHUNK_NODES") {
+            c.nodes = v
+                .trim()
+                .parse()
+                .ok()
+                .filter(|&n: &usize| n > 0)
+                .ok_or_else(|| format!("BGN_CHUNK_NODES=`{v}`: expected a positive integer"))?;
+        }
+        Ok(c)
+    }
+
+    /// Cuts `ids` (ascending) into chunks of consecutive curves within the budgets.
+    fn cut(&self, plan: &Plan, ids: &[usize], outputs: usize) -> Vec<std::ops::Range<usize>> {
+        let mut chunks = Vec::new();
+        let (mut start, mut nodes, mut rows) = (0usize, 0usize, 0usize);
+        for (k, &i) in ids.iter().enumerate() {
+            let c = &plan.curves[i];
+            let (n, r) = if c.is_valid() {
+                (c.nodes, outputs + 1)
+            } else {
+                (0, 0)
+            };
+            if k > start && (nodes + n > self.nodes || rows + r > self.rows) {
+                chunks.push(start..k);
+                (start, nodes, rows) = (k, 0, 0);
+            }
+            nodes += n;
+            rows += r;
+        }
+        if start < ids.len() {
+            chunks.push(start..ids.len());
+        }
+        chunks
+    }
 }
 
 /// Maximum `|kappa_j|` of a polygon's discrete curvature (for the `t = 0` rows; later rows
@@ -329,192 +451,273 @@ fn initial_curvature(p: &[[f64; 2]]) -> f64 {
         })
 }
 
-/// Runs one shard of a plan. With `saved`, continues an interrupted run from the state it
-/// saved; the result equals that of an uninterrupted run. `observe` is called at every
-/// output time and may stop the run there.
+/// Runs one shard of a plan, chunk after chunk; `write` gets every chunk when it has
+/// finished (or stopped) and may drop it afterwards. With `saved`, continues an
+/// interrupted run from the state it saved: its first chunk is the interrupted one, and
+/// the result equals that of an uninterrupted run. `observe` is called at every output
+/// time and may stop the run there; a stop also keeps the later chunks from starting.
 pub fn run(
     solver: &mut Solver,
     plan: &Plan,
     shard: Shard,
+    size: ChunkSize,
     saved: Option<Saved>,
     observe: &mut dyn FnMut(&Progress) -> Flow,
+    write: &mut dyn FnMut(&Chunk<'_>) -> Result<(), RunError>,
 ) -> Result<Outcome, RunError> {
-    let ids = plan.shard_ids(shard);
-    let valid: Vec<usize> = ids
-        .iter()
-        .copied()
-        .filter(|&i| plan.curves[i].is_valid())
-        .collect();
+    let all = plan.shard_ids(shard);
+    let start = saved
+        .as_ref()
+        .map_or(0, |s| all.partition_point(|&i| i < s.first));
+    let ids = &all[start..];
+    let outputs = plan.sweep.output_times();
     let snap_ids = plan.snapshot_ids();
-    let skip = saved.as_ref().map_or(0, |s| s.checkpoints);
-    let mut saved_curves = saved.map(|s| s.curves);
-
-    // The ensemble of the shard's valid curves: initial polygons, or the saved state.
-    let mut batch = Batch::<f64>::new();
-    let mut params = Vec::with_capacity(valid.len());
-    let mut states = Vec::with_capacity(valid.len());
-    let mut series: Vec<Vec<SeriesRow>> = Vec::with_capacity(valid.len());
-    let mut snaps: Vec<Option<Vec<Snapshot>>> = Vec::with_capacity(valid.len());
-    for &i in &valid {
-        let c = &plan.curves[i];
-        let p = c.params.expect("valid curves have parameters");
-        let want_snaps = snap_ids.binary_search(&i).is_ok();
-        match saved_curves.as_mut() {
-            Some(saved) => {
-                let r = saved
-                    .remove(&i)
-                    .ok_or_else(|| RunError::Resume(format!("the saved state has no curve {i}")))?;
-                let state = r.state.ok_or_else(|| {
-                    RunError::Resume(format!("curve {i} is valid now but was not saved as valid"))
-                })?;
-                if r.polygon.len() != c.nodes {
-                    return Err(RunError::Resume(format!(
-                        "curve {i} has {} saved nodes, the sweep gives {}",
-                        r.polygon.len(),
-                        c.nodes
-                    )));
-                }
-                batch.push_unchecked(&r.polygon);
-                states.push(state);
-                series.push(r.series);
-                snaps.push(want_snaps.then_some(r.snapshots));
-            }
-            None => {
-                let Ok(poly) = &c.initial else { unreachable!() };
-                batch.push_unchecked(poly);
-                let s = CurveState::initial(poly);
-                let mut row = SeriesRow::of(&s, &p);
-                row.max_curvature = initial_curvature(poly);
-                states.push(s);
-                series.push(vec![row]);
-                snaps.push(want_snaps.then(|| {
-                    vec![Snapshot {
-                        t: 0.0,
-                        points: poly.clone(),
-                    }]
-                }));
-            }
-        }
-        params.push(p);
+    let (skip, mut saved_curves) = match saved {
+        Some(s) => (s.checkpoints, s.curves),
+        None => (0, BTreeMap::new()),
+    };
+    // The interrupted chunk (its saved curves and the invalid ones among them) comes
+    // first, the rest is cut afresh.
+    let resumed = saved_curves
+        .keys()
+        .next_back()
+        .map_or(0, |&last| ids.partition_point(|&i| i <= last));
+    let mut ranges: Vec<std::ops::Range<usize>> = Vec::new();
+    if resumed > 0 {
+        ranges.push(0..resumed);
     }
-    let mut ens = Ensemble::new(batch, params)?;
-    ens.states = states;
-
-    let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
-    let work_total = plan.work(&ids);
-    let invalid = ids.len() - valid.len();
-    // The last time any curve of the shard runs to (`steps * tau`, just past its t_end).
-    let t_end = if ens.is_empty() {
-        plan.sweep.output_times().last().copied().unwrap_or(0.0)
-    } else {
-        ens.t_end()
+    ranges.extend(
+        size.cut(plan, &ids[resumed..], outputs.len())
+            .into_iter()
+            .map(|r| r.start + resumed..r.end + resumed),
+    );
+    let work_total = plan.work(ids);
+    let t_last = outputs.last().copied().unwrap_or(0.0);
+    let mut report = Report {
+        backend: solver.backend(),
+        precision: solver.precision(),
+        device: solver.device(),
+        wall: Duration::ZERO,
+        node_steps: 0,
+        stopped: false,
     };
-    let cfg = RunConfig {
-        output_times: plan.sweep.output_times(),
-        positions_at_outputs: snaps.iter().any(Option::is_some),
-        limits: plan.sweep.settings.limits,
-    };
-    let mut prev_running: Vec<bool> = ens
-        .states
-        .iter()
-        .map(|s| s.status == Status::Running)
-        .collect();
-    let mut checkpoints = 0usize;
-    let mut last_t = 0.0;
-    let mut record = |cp: &Checkpoint| -> Flow {
-        checkpoints += 1;
-        last_t = cp.t;
-        let e = cp.ensemble;
-        if checkpoints > skip {
-            for (i, running) in prev_running.iter_mut().enumerate() {
-                if !*running {
-                    continue;
-                }
-                let s = &e.states[i];
-                series[i].push(SeriesRow::of(s, &e.params[i]));
-                if let Some(sn) = snaps[i].as_mut() {
-                    sn.push(Snapshot {
-                        t: s.t(&e.params[i]),
-                        points: e.batch.curve(i).to_vec(),
+    let mut finished_before = 0usize;
+    let mut work_before = 0u64;
+    let mut node_steps = 0u64;
+    let mut interrupted_at = None;
+    let mut pending = Vec::new();
+    let mut chunk_stopped = false;
+    let mut resume_from = None;
+    let mut stopped_checkpoints = 0;
+    let chunks = ranges.len();
+    for (c, range) in ranges.into_iter().enumerate() {
+        let chunk_ids = &ids[range.clone()];
+        if report.stopped {
+            pending.extend_from_slice(&ids[range.start..]);
+            resume_from = pending.first().copied();
+            break;
+        }
+        let first_chunk = c == 0 && resumed > 0;
+        let valid: Vec<usize> = chunk_ids
+            .iter()
+            .copied()
+            .filter(|&i| plan.curves[i].is_valid())
+            .collect();
+        // The chunk's curves: the saved state, or the initial polygons (sampled and
+        // measured in parallel).
+        struct Start {
+            polygon: Vec<[f64; 2]>,
+            state: CurveState,
+            series: Vec<SeriesRow>,
+            snapshots: Option<Vec<Snapshot>>,
+        }
+        let starts: Vec<Start> = if first_chunk {
+            valid
+                .iter()
+                .map(|&i| {
+                    let c = &plan.curves[i];
+                    let r = saved_curves.remove(&i).ok_or_else(|| {
+                        RunError::Resume(format!("the saved state has no curve {i}"))
+                    })?;
+                    if r.polygon.len() != c.nodes {
+                        return Err(RunError::Resume(format!(
+                            "curve {i} has {} saved nodes, the sweep gives {}",
+                            r.polygon.len(),
+                            c.nodes
+                        )));
+                    }
+                    let want = snap_ids.binary_search(&i).is_ok();
+                    Ok(Start {
+                        polygon: r.polygon,
+                        state: r.state,
+                        series: r.series,
+                        snapshots: want.then_some(r.snapshots),
+                    })
+                })
+                .collect::<Result<_, RunError>>()?
+        } else {
+            valid
+                .par_iter()
+                .map(|&i| {
+                    let polygon = plan
+                        .polygon(i)
+                        .unwrap_or_else(|e| unreachable!("curve {i} was checked: {e}"));
+                    let p = plan.curves[i].params.expect("valid curves have parameters");
+                    let state = CurveState::initial(&polygon);
+                    let mut row = SeriesRow::of(&state, &p);
+                    row.max_curvature = initial_curvature(&polygon);
+                    let snapshots = snap_ids.binary_search(&i).is_ok().then(|| {
+                        vec![Snapshot {
+                            t: 0.0,
+                            points: polygon.clone(),
+                        }]
                     });
+                    Start {
+                        polygon,
+                        state,
+                        series: vec![row],
+                        snapshots,
+                    }
+                })
+                .collect()
+        };
+        if first_chunk && let Some(&i) = saved_curves.keys().next() {
+            return Err(RunError::Resume(format!(
+                "curve {i} was saved as valid but is not valid now"
+            )));
+        }
+        let mut batch = Batch::<f64>::new();
+        let mut params = Vec::with_capacity(valid.len());
+        let mut states = Vec::with_capacity(valid.len());
+        let mut series = Vec::with_capacity(valid.len());
+        let mut snaps = Vec::with_capacity(valid.len());
+        for (st, &i) in starts.into_iter().zip(&valid) {
+            batch.push_unchecked(&st.polygon);
+            params.push(plan.curves[i].params.expect("valid curves have parameters"));
+            states.push(st.state);
+            series.push(st.series);
+            snaps.push(st.snapshots);
+        }
+        let mut ens = Ensemble::new(batch, params)?;
+        ens.states = states;
+
+        let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
+        let invalid = chunk_ids.len() - valid.len();
+        let chunk_skip = if first_chunk { skip } else { 0 };
+        let cfg = RunConfig {
+            output_times: outputs.clone(),
+            positions_at_outputs: snaps.iter().any(Option::is_some),
+            limits: plan.sweep.settings.limits,
+        };
+        let mut prev_running: Vec<bool> = ens
+            .states
+            .iter()
+            .map(|s| s.status == Status::Running)
+            .collect();
+        let mut checkpoints = 0usize;
+        let mut last_t = 0.0;
+        let mut record = |cp: &Checkpoint| -> Flow {
+            checkpoints += 1;
+            last_t = cp.t;
+            let e = cp.ensemble;
+            if checkpoints > chunk_skip {
+                for (i, running) in prev_running.iter_mut().enumerate() {
+                    if !*running {
+                        continue;
+                    }
+                    let s = &e.states[i];
+                    series[i].push(SeriesRow::of(s, &e.params[i]));
+                    if let Some(sn) = snaps[i].as_mut() {
+                        sn.push(Snapshot {
+                            t: s.t(&e.params[i]),
+                            points: e.batch.curve(i).to_vec(),
+                        });
+                    }
+                    *running = s.status == Status::Running;
                 }
-                *running = s.status == Status::Running;
+            }
+            let work_done: u64 = e.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
+            observe(&Progress {
+                t: cp.t,
+                t_end: t_last,
+                finished: finished_before + invalid + e.states.len() - e.running(),
+                curves: ids.len(),
+                work_done: work_before + work_done,
+                work_total,
+                chunk: c + 1,
+                chunks,
+            })
+        };
+        let stopped = if ens.is_empty() {
+            false
+        } else {
+            let r = solver.run_observed(&mut ens, &cfg, &mut record)?;
+            report.wall += r.wall;
+            report.node_steps += r.node_steps;
+            report.device = r.device;
+            r.stopped
+        };
+        let chunk_interrupted = (stopped && ens.running() > 0).then_some(last_t);
+        let steps: u64 = ens.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
+        node_steps += steps;
+        write(&Chunk {
+            ids: chunk_ids,
+            valid: &valid,
+            ensemble: &ens,
+            series: &series,
+            snapshots: &snaps,
+            checkpoints,
+            interrupted_at: chunk_interrupted,
+        })?;
+        finished_before += chunk_ids.len();
+        work_before += plan.work(chunk_ids);
+        if stopped {
+            report.stopped = true;
+            interrupted_at = Some(last_t);
+            if chunk_interrupted.is_some() {
+                chunk_stopped = true;
+                resume_from = chunk_ids.first().copied();
+                stopped_checkpoints = checkpoints;
+                pending.extend_from_slice(&ids[range.end..]);
+                break;
             }
         }
-        let work_done = e.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
-        observe(&Progress {
-            t: cp.t,
-            t_end,
-            finished: invalid + e.states.len() - e.running(),
-            curves: ids.len(),
-            work_done,
-            work_total,
-        })
-    };
-    let report = if ens.is_empty() {
-        let _ = record(&Checkpoint {
-            t: t_end,
-            ensemble: &ens,
-            positions_current: true,
-        });
-        Report {
-            backend: solver.backend(),
-            precision: solver.precision(),
-            device: solver.device(),
-            wall: Duration::ZERO,
-            node_steps: 0,
-            stopped: false,
-        }
-    } else {
-        solver.run_observed(&mut ens, &cfg, &mut record)?
-    };
-    let interrupted_at = (report.stopped && ens.running() > 0).then_some(last_t);
-    let node_steps_total = ens.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
-
-    let mut results = Vec::with_capacity(ids.len());
-    let mut k = 0;
-    let mut series = series.into_iter();
-    let mut snaps = snaps.into_iter();
-    for &i in &ids {
-        if plan.curves[i].is_valid() {
-            results.push(CurveResult {
-                id: i,
-                state: Some(ens.states[k]),
-                polygon: ens.batch.curve(k).to_vec(),
-                series: series.next().unwrap_or_default(),
-                snapshots: snaps.next().flatten().unwrap_or_default(),
-            });
-            k += 1;
-        } else {
-            results.push(CurveResult {
-                id: i,
-                state: None,
-                polygon: Vec::new(),
-                series: Vec::new(),
-                snapshots: Vec::new(),
-            });
-        }
+    }
+    // A stop after the last curve of the shard finished leaves nothing to resume.
+    if pending.is_empty() && !chunk_stopped {
+        interrupted_at = None;
+        resume_from = None;
     }
     Ok(Outcome {
         shard,
-        results,
+        ids: ids.to_vec(),
         interrupted_at,
-        checkpoints,
+        pending,
+        resume_from,
+        checkpoints: stopped_checkpoints,
+        chunks,
         report,
-        node_steps_total,
+        node_steps,
     })
 }
 
-/// The status text of a result in the outputs: `done`, `extinct`, `failed: <reason>`,
-/// `interrupted` (a curve still running when the run stopped), or `failed: invalid input:
-/// ...` for a curve that never ran.
-pub fn status_label(plan: &Plan, r: &CurveResult, interrupted: bool) -> String {
-    match (&r.state, &plan.curves[r.id].initial) {
+/// The status text of a curve in the outputs: `done`, `extinct`, `failed: <reason>`,
+/// `interrupted` (still running, or not started, when the run stopped; `state` is `None`
+/// for one not started), or `failed: invalid input: ...` for a curve that never ran.
+pub fn status_label(
+    plan: &Plan,
+    id: usize,
+    state: Option<&CurveState>,
+    interrupted: bool,
+) -> String {
+    let c = &plan.curves[id];
+    match (state, &c.invalid) {
         (Some(s), _) if s.status == Status::Running && interrupted => {
             Status::Interrupted.label().to_string()
         }
         (Some(s), _) => s.status.label().to_string(),
-        (None, Err(reason)) => format!("failed: {reason}"),
-        (None, Ok(_)) => "failed: invalid input: no time step".to_string(),
+        (None, Some(reason)) => format!("failed: {reason}"),
+        (None, None) if c.params.is_none() => "failed: invalid input: no time step".to_string(),
+        (None, None) => Status::Interrupted.label().to_string(),
     }
 }

@@ -14,8 +14,9 @@ use serde::{Deserialize, Serialize};
 use crate::backend::Backend;
 use crate::model::real::{Positions, Precision};
 use crate::run::ensemble::Shard;
+use crate::run::sweep::Format;
 use crate::run::sweep::SweepRecord;
-use crate::run::tables::{MANIFEST, OutputError, format_err, io_err, write_atomic};
+use crate::run::tables::{MANIFEST, OutputError, format_err, io_err};
 
 /// The program name written into every manifest.
 pub const PROGRAM: &str = "bgn-ensemble";
@@ -35,6 +36,9 @@ pub struct Manifest {
     pub counts: BTreeMap<String, u64>,
     /// Curves in this output (a shard's share).
     pub curves: u64,
+    /// The format of the tables (absent in manifests written before Parquet: CSV).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub format: Option<Format>,
     /// The time the run stopped at when interrupted (`null` when complete).
     pub interrupted_at: Option<f64>,
     /// The shards a merged output was made from (absent in a run's own manifest).
@@ -42,6 +46,9 @@ pub struct Manifest {
     pub merged_from: Option<Vec<ShardRecord>>,
     pub node_steps: u64,
     pub node_steps_per_s: f64,
+    /// The tables and plots written (absent in older manifests: all of them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outputs: Option<Vec<String>>,
     pub precision: Precision,
     /// How node positions were stored (`f32`, `f64`, `fixed`; absent in manifests written
     /// before it was recorded, which stored them plainly).
@@ -49,6 +56,10 @@ pub struct Manifest {
     pub positions: Option<Positions>,
     /// Always [`PROGRAM`].
     pub program: String,
+    /// Of an interrupted run: the first curve not finished (the shard's curves before it
+    /// are complete in the tables; `resume/` holds the state of the chunk it stopped in).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub resume_from: Option<u64>,
     /// Every invocation of the run (several when resumed; absent in a merged manifest).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub runs: Option<Vec<RunRecord>>,
@@ -63,10 +74,21 @@ pub struct Manifest {
     pub sweep_file: String,
     /// The sweep file's text (a resume parses it again).
     pub sweep_toml: String,
+    /// Rows and bytes of every table file written, by file name (what `bgn merge`
+    /// checks a shard's files against; absent in older manifests).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub tables: BTreeMap<String, TableRecord>,
     /// The crate version that wrote it.
     pub version: String,
     /// Wall time in seconds (of the last invocation; the longest shard in a merge).
     pub wall_s: f64,
+}
+
+/// One table file of an output (`tables` of the manifest).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TableRecord {
+    pub bytes: u64,
+    pub rows: u64,
 }
 
 /// One invocation of a run (`runs` of the manifest).
@@ -136,13 +158,16 @@ impl Manifest {
         serde_json::from_str(&text).map_err(|e| format_err(&path, e.to_string()))
     }
 
-    /// Writes it (pretty-printed, one trailing newline) into `dir`, atomically.
-    pub fn write(&self, dir: &Path) -> Result<std::path::PathBuf, OutputError> {
-        let path = dir.join(MANIFEST);
-        let text = serde_json::to_string_pretty(self)
-            .map_err(|e| format_err(&path, e.to_string()))?
-            + "\n";
-        write_atomic(dir, MANIFEST, text.as_bytes())
+    /// The text of `manifest.json`: pretty-printed, one trailing newline.
+    pub fn to_text(&self, dir: &Path) -> Result<String, OutputError> {
+        serde_json::to_string_pretty(self)
+            .map(|t| t + "\n")
+            .map_err(|e| format_err(&dir.join(MANIFEST), e.to_string()))
+    }
+
+    /// The table format (CSV for manifests written before Parquet).
+    pub fn format(&self) -> Format {
+        self.format.unwrap_or_default()
     }
 }
 

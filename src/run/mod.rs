@@ -6,6 +6,7 @@
 //! - [`columns`]: the tables' schemas and blocks of rows stored column by column;
 //! - [`csv`](mod@csv): CSV tables written and read in blocks;
 //! - [`tables`]: the output tables' names, columns and CSV reading and writing;
+//! - [`outdir`]: an output directory's lock, temporary files and commit;
 //! - [`output`]: a run's output directory (tables, manifest, state) and the merge;
 //! - [`manifest`]: `manifest.json`, one serde type written and read back;
 //! - [`plots`]: the SVG plots of a run;
@@ -16,6 +17,7 @@ pub mod columns;
 pub mod csv;
 pub mod ensemble;
 pub mod manifest;
+pub mod outdir;
 pub mod output;
 pub mod plots;
 pub mod sweep;

@@ -1,199 +1,46 @@
-//! Output files of an ensemble run, their reading back (for `--resume` and `bgn merge`),
-//! and the merge of shard outputs.
+//! The output directory of an ensemble run: its tables written chunk by chunk while the
+//! run goes, the plots, the manifest, the saved state of an interrupted run (for
+//! `--resume`), and the merge of shard outputs (`bgn merge`).
 //!
-//! Every file is written to a temporary name in its directory and renamed when complete,
-//! so an interrupted or failed run never leaves a truncated file that looks whole; the
-//! manifest is written last. CSVs have one header row and are curve-major (rows sorted by
-//! `curve_id`, then time), so the outputs of shards merge into exactly the bytes of a
-//! single run. Floats are written with Rust's shortest round-trip representation
-//! (`{:?}`), so reading a number back gives the very same `f64`.
+//! Tables are curve-major (rows sorted by `curve_id`, then time), so chunks of
+//! consecutive curves append in order, and the tables of shards merge into exactly the
+//! tables of a single run. Every file is written under a temporary name and committed by
+//! [`OutDir`] at the end (the old manifest removed first, the new one written last). An
+//! interrupted run writes its tables too (finished chunks in full, the interrupted chunk's
+//! rows so far, a summary row for every curve) and saves the interrupted chunk's exact
+//! state in `resume/`; `--resume` copies the finished curves' rows and goes on from there.
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::fs;
 use std::path::{Path, PathBuf};
 
 use crate::backend::Backend;
+use crate::backend::solver::{Flow, Solver};
 use crate::model::real::{Positions, Precision};
 use crate::model::shapes::Shape;
 use crate::model::state::CurveState;
 use crate::model::status::Status;
-use crate::run::ensemble::{
-    CurveResult, Outcome, Plan, Saved, SeriesRow, Shard, Snapshot, status_label,
+use crate::run::columns::{
+    Cell, Columns, FINAL_POLYGONS, SNAPSHOTS, STATE, SUMMARY, Schema, TABLES, TIMESERIES,
 };
-pub use crate::run::manifest::{Manifest, OrMixed, RunRecord, ShardRecord};
-use crate::run::sweep::{ShapeSpec, StepRule};
+use crate::run::csv;
+use crate::run::ensemble::{
+    self, Chunk, ChunkSize, Outcome, Plan, Progress, RunError, Saved, SavedCurve, SeriesRow, Shard,
+    Snapshot, status_label,
+};
+pub use crate::run::manifest::{Manifest, OrMixed, RunRecord, ShardRecord, TableRecord};
+pub use crate::run::outdir::OutDir;
+use crate::run::plots::Sample;
+use crate::run::sweep::{Format, Outputs, ShapeSpec, StepRule};
 pub use crate::run::tables::*;
-use crate::run::tables::{STATE_COLUMNS, format_err, header, io_err, parse};
+use crate::run::tables::{format_err, io_err};
 
-/// `summary.csv`: one row per curve.
-pub fn summary_csv(plan: &Plan, outcome: &Outcome) -> String {
-    let interrupted = outcome.interrupted_at.is_some();
-    let two_pi = 2.0 * std::f64::consts::PI;
-    let mut out = header(SUMMARY_COLUMNS);
-    for r in &outcome.results {
-        let c = &plan.curves[r.id];
-        let spec = &c.spec;
-        let mut v: BTreeMap<&str, String> = BTreeMap::new();
-        v.insert("curve_id", r.id.to_string());
-        v.insert("family", spec.family.to_string());
-        v.insert("name", field(&spec.name));
-        v.insert("shape", spec.shape.kind().to_string());
-        match &spec.shape {
-            ShapeSpec::Smooth { shape, .. } => match *shape {
-                Shape::Circle { radius, centre } => {
-                    v.insert("radius", num(radius));
-                    v.insert("centre_x", num(centre[0]));
-                    v.insert("centre_y", num(centre[1]));
-                }
-                Shape::Ellipse { a, b } => {
-                    v.insert("a", num(a));
-                    v.insert("b", num(b));
-                }
-                Shape::Flower {
-                    radius,
-                    amplitude,
-                    petals,
-                } => {
-                    v.insert("radius", num(radius));
-                    v.insert("petals", petals.to_string());
-                    v.insert("amplitude", num(amplitude));
-                }
-                Shape::Star {
-                    seed,
-                    modes,
-                    amplitude,
-                } => {
-                    v.insert("amplitude", num(amplitude));
-                    v.insert("seed", seed.to_string());
-                    v.insert("modes", modes.to_string());
-                }
-            },
-            ShapeSpec::File { path, reverse } => {
-                v.insert("path", field(path));
-                v.insert("reverse", reverse.to_string());
-            }
-        }
-        v.insert("nodes", c.nodes.to_string());
-        if let StepRule::Lambda(l) = spec.step {
-            v.insert("lambda", num(l));
-        }
-        v.insert("t_end", num(spec.t_end));
-        if let Some(p) = c.params {
-            v.insert("tau", num(p.tau));
-            v.insert("steps", p.steps.to_string());
-        }
-        v.insert("status", field(&status_label(plan, r, interrupted)));
-        if let (Some(s), Some(p)) = (&r.state, c.params) {
-            let t = s.t(&p);
-            v.insert("status_step", s.status_step.to_string());
-            v.insert("t", num(t));
-            v.insert("area0", num(s.area0));
-            v.insert("area", num(s.area));
-            v.insert("length", num(s.length));
-            v.insert("mesh_ratio", num(s.mesh_ratio()));
-            v.insert("max_mesh_ratio", num(s.max_mesh_ratio));
-            v.insert("max_curvature", num(s.max_curvature));
-            // SPEC §3: dA/dt = -2 pi exactly for the smooth flow.
-            v.insert("area_law_error", num(s.area - (s.area0 - two_pi * t)));
-            if s.status == Status::Extinct {
-                // The flow removes area at rate 2 pi: what is left vanishes A / 2 pi later.
-                v.insert("extinction_time_estimate", num(t + s.area / two_pi));
-                v.insert("a0_over_2pi", num(s.area0 / two_pi));
-            }
-        }
-        let row: Vec<&str> = SUMMARY_COLUMNS
-            .iter()
-            .map(|k| v.get(k).map_or("", String::as_str))
-            .collect();
-        out.push_str(&row.join(","));
-        out.push('\n');
-    }
-    out
-}
+/// Rows per block when tables are read, copied or merged.
+const BLOCK: usize = 1 << 16;
 
-/// `timeseries.csv`: every curve's diagnostics at `t = 0` and at each output time it was
-/// running before (its last row is where it stopped).
-pub fn timeseries_csv(outcome: &Outcome) -> String {
-    let mut out = header(TIMESERIES_COLUMNS);
-    for r in &outcome.results {
-        for row in &r.series {
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{},{}",
-                r.id,
-                num(row.t),
-                num(row.area),
-                num(row.length),
-                num(row.mesh_ratio),
-                num(row.max_curvature)
-            );
-        }
-    }
-    out
-}
-
-/// `final_polygons.csv`: the nodes of every curve that ran, where it stopped.
-pub fn final_polygons_csv(outcome: &Outcome) -> String {
-    let mut out = header(FINAL_POLYGONS_COLUMNS);
-    for r in &outcome.results {
-        for (j, p) in r.polygon.iter().enumerate() {
-            let _ = writeln!(out, "{},{j},{},{}", r.id, num(p[0]), num(p[1]));
-        }
-    }
-    out
-}
-
-/// `snapshots.csv`: the plotted curves' polygons at every output time.
-pub fn snapshots_csv(outcome: &Outcome) -> String {
-    let mut out = header(SNAPSHOTS_COLUMNS);
-    for r in &outcome.results {
-        for s in &r.snapshots {
-            for (j, p) in s.points.iter().enumerate() {
-                let _ = writeln!(out, "{},{},{j},{},{}", r.id, num(s.t), num(p[0]), num(p[1]));
-            }
-        }
-    }
-    out
-}
-
-fn state_csv(outcome: &Outcome) -> String {
-    let mut out = header(STATE_COLUMNS);
-    for r in &outcome.results {
-        if let Some(s) = &r.state {
-            let _ = writeln!(
-                out,
-                "{},{},{},{},{},{},{},{},{},{},{}",
-                r.id,
-                s.step,
-                s.status.label(),
-                s.status_step,
-                num(s.area0),
-                num(s.area),
-                num(s.length),
-                num(s.min_edge),
-                num(s.max_edge),
-                num(s.max_curvature),
-                num(s.max_mesh_ratio)
-            );
-        }
-    }
-    out
-}
-
-/// Counts per status (`failed: invalid input: ...` counted as one status).
-pub fn status_counts(plan: &Plan, outcome: &Outcome) -> BTreeMap<String, usize> {
-    let interrupted = outcome.interrupted_at.is_some();
-    let mut counts = BTreeMap::new();
-    for r in &outcome.results {
-        let mut label = status_label(plan, r, interrupted);
-        if label.starts_with("failed: invalid input") {
-            label = "failed: invalid input".into();
-        }
-        *counts.entry(label).or_insert(0) += 1;
-    }
-    counts
-}
+/// Rows per block of `final_polygons` when a chunk is written (bounds the memory a
+/// chunk's largest table needs beside its positions).
+const POLYGON_BLOCK: usize = 1 << 20;
 
 /// What the manifest says about how the run went (beside the sweep and the counts).
 #[derive(Clone, Debug)]
@@ -204,99 +51,412 @@ pub struct RunInfo {
     pub positions: Positions,
     /// The sweep file as given, or "built-in default".
     pub sweep_file: String,
-    /// Wall time of this invocation, in seconds.
-    pub wall_s: f64,
-    /// Earlier invocations of a resumed run (from the previous manifest).
-    pub earlier_runs: Vec<RunRecord>,
+    pub format: Format,
+    pub outputs: Outputs,
+    /// Cuts the shard into chunks.
+    pub chunk: ChunkSize,
 }
 
-/// Writes every output of a run into `dir` (the manifest last); returns the files written.
-pub fn write_run(
-    dir: &Path,
-    plan: &Plan,
-    outcome: &Outcome,
-    info: &RunInfo,
-) -> Result<Vec<PathBuf>, OutputError> {
-    fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let mut files = vec![
-        write_atomic(dir, SUMMARY, summary_csv(plan, outcome).as_bytes())?,
-        write_atomic(dir, TIMESERIES, timeseries_csv(outcome).as_bytes())?,
-        write_atomic(dir, FINAL_POLYGONS, final_polygons_csv(outcome).as_bytes())?,
-        write_atomic(dir, SNAPSHOTS, snapshots_csv(outcome).as_bytes())?,
-    ];
-    let state = dir.join(STATE);
-    if outcome.interrupted_at.is_some() {
-        files.push(write_atomic(dir, STATE, state_csv(outcome).as_bytes())?);
-    } else if state.exists() {
-        fs::remove_file(&state).map_err(io_err(&state))?;
+/// What [`run`] did.
+#[derive(Debug)]
+pub struct Finished {
+    pub outcome: Outcome,
+    /// Curves per status (`failed: invalid input: ...` counted as one status), of the
+    /// whole shard (finished curves of an earlier, resumed part included).
+    pub counts: BTreeMap<String, u64>,
+    pub manifest: Manifest,
+    pub files: Vec<PathBuf>,
+}
+
+/// The table writers of one run (the selected tables, under temporary names), what they
+/// wrote, and the plots' sample.
+struct Writers {
+    format: Format,
+    tables: Vec<(&'static Schema, TableWriter)>,
+    sample: Option<Sample>,
+    counts: BTreeMap<String, u64>,
+    curves: u64,
+}
+
+impl Writers {
+    fn create(
+        dir: &mut OutDir,
+        format: Format,
+        outputs: Outputs,
+        sweep_curves: usize,
+    ) -> Result<Writers, OutputError> {
+        let mut tables = Vec::new();
+        for schema in TABLES {
+            if selected(outputs, schema) {
+                let tmp = dir.temporary(&file_name(schema, format))?;
+                tables.push((schema, TableWriter::create(&tmp, schema, format)?));
+            }
+        }
+        Ok(Writers {
+            format,
+            tables,
+            sample: outputs.plots.then(|| Sample::new(sweep_curves)),
+            counts: BTreeMap::new(),
+            curves: 0,
+        })
     }
-    files.extend(crate::run::plots::write_plots(dir)?);
-    let r = &outcome.report;
-    let mut runs = info.earlier_runs.clone();
-    runs.push(RunRecord {
-        interrupted_at: outcome.interrupted_at,
-        node_steps: r.node_steps,
-        node_steps_per_s: r.node_steps_per_s(),
-        solver_wall_s: r.wall.as_secs_f64(),
-        wall_s: info.wall_s,
-    });
-    // The sweep as run: its own settings with the defaults, and the backend and precision
-    // that actually ran (flags and defaults included).
-    let mut sweep = plan.sweep.record();
-    sweep.backend = Some(info.backend);
-    sweep.precision = Some(info.precision);
-    sweep.positions = Some(info.positions);
-    let counts = status_counts(plan, outcome)
-        .into_iter()
-        .map(|(k, v)| (k, v as u64))
-        .collect();
-    let manifest = Manifest {
-        adapter: info.adapter.clone(),
-        backend: OrMixed::One(info.backend),
-        checkpoints: Some(outcome.checkpoints),
-        complete: outcome.interrupted_at.is_none(),
-        counts,
-        curves: outcome.results.len() as u64,
-        interrupted_at: outcome.interrupted_at,
-        merged_from: None,
-        node_steps: outcome.node_steps_total,
-        node_steps_per_s: r.node_steps_per_s(),
-        precision: info.precision,
-        positions: Some(info.positions),
-        program: crate::run::manifest::PROGRAM.to_string(),
-        runs: Some(runs),
-        shard: outcome.shard,
-        sweep,
-        sweep_curves: plan.len() as u64,
-        sweep_dir: plan.base_dir.display().to_string(),
-        sweep_file: info.sweep_file.clone(),
-        sweep_toml: plan.sweep.source.clone(),
-        version: env!("CARGO_PKG_VERSION").to_string(),
-        wall_s: info.wall_s,
+
+    fn writes(&self, schema: &Schema) -> bool {
+        self.tables.iter().any(|(s, _)| std::ptr::eq(*s, schema))
+    }
+
+    /// Writes a block to its table (if selected), counts the statuses of a summary block
+    /// and feeds the plots' sample.
+    fn write(&mut self, block: &Columns) -> Result<(), OutputError> {
+        if std::ptr::eq(block.schema, &SUMMARY) {
+            let col = SUMMARY.index("status").unwrap_or(0);
+            for r in 0..block.len() {
+                let Cell::Text(label) = block.cell(col, r) else {
+                    continue;
+                };
+                let label = if label.starts_with("failed: invalid input") {
+                    "failed: invalid input"
+                } else {
+                    label
+                };
+                *self.counts.entry(label.to_string()).or_insert(0) += 1;
+            }
+            self.curves += block.len() as u64;
+        }
+        let Some((_, w)) = self
+            .tables
+            .iter_mut()
+            .find(|(s, _)| std::ptr::eq(*s, block.schema))
+        else {
+            return Ok(());
+        };
+        w.write(block)?;
+        if let Some(s) = self.sample.as_mut() {
+            s.feed(block);
+        }
+        Ok(())
+    }
+
+    /// Completes every table file; returns their records by file name.
+    fn finish(self) -> Result<(BTreeMap<String, TableRecord>, Option<Sample>), OutputError> {
+        let mut records = BTreeMap::new();
+        for (schema, w) in self.tables {
+            let (rows, bytes) = w.finish()?;
+            records.insert(file_name(schema, self.format), TableRecord { bytes, rows });
+        }
+        Ok((records, self.sample))
+    }
+}
+
+fn selected(o: Outputs, schema: &Schema) -> bool {
+    match schema.name {
+        "summary" => o.summary,
+        "timeseries" => o.timeseries,
+        "final_polygons" => o.final_polygons,
+        "snapshots" => o.snapshots,
+        _ => false,
+    }
+}
+
+/// The summary rows of `ids`: `state(i)` gives a curve's state where it has one.
+fn summary_block<'a>(
+    plan: &Plan,
+    ids: &[usize],
+    state: impl Fn(usize) -> Option<&'a CurveState>,
+    interrupted: bool,
+) -> Columns {
+    let two_pi = 2.0 * std::f64::consts::PI;
+    let col = |k: &str| {
+        SUMMARY
+            .index(k)
+            .unwrap_or_else(|| unreachable!("column {k}"))
     };
-    files.push(manifest.write(dir)?);
-    Ok(files)
+    let mut block = Columns::new(&SUMMARY, ids.len());
+    for &i in ids {
+        let c = &plan.curves[i];
+        let spec = &c.spec;
+        let s = state(i);
+        let status = status_label(plan, i, s, interrupted);
+        let mut cells = vec![Cell::Null; SUMMARY.columns.len()];
+        cells[col("curve_id")] = Cell::U64(i as u64);
+        cells[col("family")] = Cell::U64(spec.family as u64);
+        cells[col("name")] = Cell::Text(&spec.name);
+        cells[col("shape")] = Cell::Text(spec.shape.kind());
+        match &spec.shape {
+            ShapeSpec::Smooth { shape, .. } => match *shape {
+                Shape::Circle { radius, centre } => {
+                    cells[col("radius")] = Cell::F64(radius);
+                    cells[col("centre_x")] = Cell::F64(centre[0]);
+                    cells[col("centre_y")] = Cell::F64(centre[1]);
+                }
+                Shape::Ellipse { a, b } => {
+                    cells[col("a")] = Cell::F64(a);
+                    cells[col("b")] = Cell::F64(b);
+                }
+                Shape::Flower {
+                    radius,
+                    amplitude,
+                    petals,
+                } => {
+                    cells[col("radius")] = Cell::F64(radius);
+                    cells[col("petals")] = Cell::U64(petals.into());
+                    cells[col("amplitude")] = Cell::F64(amplitude);
+                }
+                Shape::Star {
+                    seed,
+                    modes,
+                    amplitude,
+                } => {
+                    cells[col("amplitude")] = Cell::F64(amplitude);
+                    cells[col("seed")] = Cell::U64(seed);
+                    cells[col("modes")] = Cell::U64(modes.into());
+                }
+            },
+            ShapeSpec::File { path, reverse } => {
+                cells[col("path")] = Cell::Text(path);
+                cells[col("reverse")] = Cell::Bool(*reverse);
+            }
+        }
+        cells[col("nodes")] = Cell::U64(c.nodes as u64);
+        if let StepRule::Lambda(l) = spec.step {
+            cells[col("lambda")] = Cell::F64(l);
+        }
+        cells[col("t_end")] = Cell::F64(spec.t_end);
+        if let Some(p) = c.params {
+            cells[col("tau")] = Cell::F64(p.tau);
+            cells[col("steps")] = Cell::U64(p.steps);
+        }
+        cells[col("status")] = Cell::Text(&status);
+        if let (Some(s), Some(p)) = (s, c.params) {
+            let t = s.t(&p);
+            cells[col("status_step")] = Cell::U64(s.status_step);
+            cells[col("t")] = Cell::F64(t);
+            cells[col("area0")] = Cell::F64(s.area0);
+            cells[col("area")] = Cell::F64(s.area);
+            cells[col("length")] = Cell::F64(s.length);
+            cells[col("mesh_ratio")] = Cell::F64(s.mesh_ratio());
+            cells[col("max_mesh_ratio")] = Cell::F64(s.max_mesh_ratio);
+            cells[col("max_curvature")] = Cell::F64(s.max_curvature);
+            // SPEC §3: dA/dt = -2 pi exactly for the smooth flow.
+            cells[col("area_law_error")] = Cell::F64(s.area - (s.area0 - two_pi * t));
+            if s.status == Status::Extinct {
+                // The flow removes area at rate 2 pi: what is left vanishes A / 2 pi later.
+                cells[col("extinction_time_estimate")] = Cell::F64(t + s.area / two_pi);
+                cells[col("a0_over_2pi")] = Cell::F64(s.area0 / two_pi);
+            }
+        }
+        block.push(&cells);
+    }
+    block
 }
 
-/// Reads `manifest.json` of an output directory.
-pub fn read_manifest(dir: &Path) -> Result<Manifest, OutputError> {
-    Manifest::read(dir)
+/// `timeseries` rows of curves with their series.
+fn series_block<'a>(curves: impl Iterator<Item = (usize, &'a [SeriesRow])>) -> Columns {
+    let mut b = Columns::new(&TIMESERIES, 0);
+    for (id, rows) in curves {
+        for r in rows {
+            b.u64s(0).push(id as u64);
+            for (c, v) in [r.t, r.area, r.length, r.mesh_ratio, r.max_curvature]
+                .into_iter()
+                .enumerate()
+            {
+                b.f64s(c + 1).push(v);
+            }
+        }
+    }
+    b
 }
 
-/// The curve of `id` among those read back from `state.csv`.
-fn saved_curve<'a>(
-    curves: &'a mut BTreeMap<usize, CurveResult>,
-    id: usize,
-    path: &Path,
-) -> Result<&'a mut CurveResult, OutputError> {
-    curves
-        .get_mut(&id)
-        .ok_or_else(|| format_err(path, format!("curve {id} is not in {STATE}")))
+/// `final_polygons` rows of curves with their polygons, in blocks of at most
+/// [`POLYGON_BLOCK`] rows (a curve may span two blocks), each handed to `out`.
+fn polygon_blocks<'a>(
+    curves: impl Iterator<Item = (usize, &'a [[f64; 2]])>,
+    out: &mut dyn FnMut(&Columns) -> Result<(), OutputError>,
+) -> Result<(), OutputError> {
+    let mut b = Columns::new(&FINAL_POLYGONS, 0);
+    for (id, poly) in curves {
+        for (j, p) in poly.iter().enumerate() {
+            b.u64s(0).push(id as u64);
+            b.u64s(1).push(j as u64);
+            b.f64s(2).push(p[0]);
+            b.f64s(3).push(p[1]);
+            if b.len() == POLYGON_BLOCK {
+                out(&b)?;
+                b = Columns::new(&FINAL_POLYGONS, POLYGON_BLOCK);
+            }
+        }
+    }
+    if !b.is_empty() {
+        out(&b)?;
+    }
+    Ok(())
 }
 
-/// Reads what an interrupted run saved in `dir`.
-pub fn read_saved(dir: &Path) -> Result<Saved, OutputError> {
-    let manifest = read_manifest(dir)?;
+/// `snapshots` rows of curves with their snapshots.
+fn snapshot_block<'a>(curves: impl Iterator<Item = (usize, &'a [Snapshot])>) -> Columns {
+    let mut b = Columns::new(&SNAPSHOTS, 0);
+    for (id, snaps) in curves {
+        for s in snaps {
+            for (j, p) in s.points.iter().enumerate() {
+                b.u64s(0).push(id as u64);
+                b.f64s(1).push(s.t);
+                b.u64s(2).push(j as u64);
+                b.f64s(3).push(p[0]);
+                b.f64s(4).push(p[1]);
+            }
+        }
+    }
+    b
+}
+
+/// `state` rows (an interrupted chunk's exact states).
+fn state_block<'a>(curves: impl Iterator<Item = (usize, &'a CurveState)>) -> Columns {
+    let mut b = Columns::new(&STATE, 0);
+    for (id, s) in curves {
+        b.push(&[
+            Cell::U64(id as u64),
+            Cell::U64(s.step),
+            Cell::Text(s.status.label()),
+            Cell::U64(s.status_step),
+            Cell::F64(s.area0),
+            Cell::F64(s.area),
+            Cell::F64(s.length),
+            Cell::F64(s.min_edge),
+            Cell::F64(s.max_edge),
+            Cell::F64(s.max_curvature),
+            Cell::F64(s.max_mesh_ratio),
+        ]);
+    }
+    b
+}
+
+/// Writes one chunk's rows: snapshots first (the plots' sample needs to know the snapshot
+/// curves before their summary rows), then summary, timeseries and final polygons.
+fn write_chunk(w: &mut Writers, plan: &Plan, ch: &Chunk<'_>) -> Result<(), OutputError> {
+    let e = ch.ensemble;
+    let interrupted = ch.interrupted_at.is_some();
+    if w.writes(&SNAPSHOTS) {
+        let snaps = ch
+            .valid
+            .iter()
+            .zip(ch.snapshots)
+            .filter_map(|(&i, s)| s.as_ref().map(|s| (i, s.as_slice())));
+        w.write(&snapshot_block(snaps))?;
+    }
+    let index: BTreeMap<usize, usize> = ch.valid.iter().enumerate().map(|(k, &i)| (i, k)).collect();
+    w.write(&summary_block(
+        plan,
+        ch.ids,
+        |i| index.get(&i).map(|&k| &e.states[k]),
+        interrupted,
+    ))?;
+    if w.writes(&TIMESERIES) {
+        let series = ch
+            .valid
+            .iter()
+            .zip(ch.series)
+            .map(|(&i, s)| (i, s.as_slice()));
+        w.write(&series_block(series))?;
+    }
+    if w.writes(&FINAL_POLYGONS) {
+        let polys = ch
+            .valid
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| (i, e.batch.curve(k)));
+        polygon_blocks(polys, &mut |b| w.write(b))?;
+    }
+    Ok(())
+}
+
+/// Saves an interrupted chunk's exact state in `resume/` (always CSV: floats round-trip).
+fn save_chunk(dir: &mut OutDir, ch: &Chunk<'_>) -> Result<(), OutputError> {
+    let e = ch.ensemble;
+    let mut polygons = Vec::new();
+    polygon_blocks(
+        ch.valid
+            .iter()
+            .enumerate()
+            .map(|(k, &i)| (i, e.batch.curve(k))),
+        &mut |b| {
+            polygons.push(b.clone());
+            Ok(())
+        },
+    )?;
+    let tables = [
+        (
+            &STATE,
+            vec![state_block(
+                ch.valid.iter().zip(&e.states).map(|(&i, s)| (i, s)),
+            )],
+        ),
+        (
+            &TIMESERIES,
+            vec![series_block(
+                ch.valid
+                    .iter()
+                    .zip(ch.series)
+                    .map(|(&i, s)| (i, s.as_slice())),
+            )],
+        ),
+        (
+            &SNAPSHOTS,
+            vec![snapshot_block(
+                ch.valid
+                    .iter()
+                    .zip(ch.snapshots)
+                    .filter_map(|(&i, s)| s.as_ref().map(|s| (i, s.as_slice()))),
+            )],
+        ),
+        (&FINAL_POLYGONS, polygons),
+    ];
+    for (schema, blocks) in tables {
+        let tmp = dir.temporary(&format!("{RESUME}/{}.csv", schema.name))?;
+        let mut w = csv::CsvWriter::create(&tmp, schema)?;
+        for b in &blocks {
+            w.write(b)?;
+        }
+        w.finish()?;
+    }
+    Ok(())
+}
+
+/// Copies the rows of curves before `first` from the tables of the interrupted run in
+/// `dir` (the finished curves) into the new tables.
+fn copy_finished(
+    dir: &Path,
+    format: Format,
+    w: &mut Writers,
+    first: usize,
+) -> Result<(), OutputError> {
+    // Snapshots first, as a chunk is written (the plots' sample).
+    for schema in [&SNAPSHOTS, &SUMMARY, &TIMESERIES, &FINAL_POLYGONS] {
+        if !std::ptr::eq(schema, &SUMMARY) && !w.writes(schema) {
+            continue;
+        }
+        let path = dir.join(file_name(schema, format));
+        let mut r = TableReader::open(&path, schema, format)?;
+        while let Some(b) = r.next_block(BLOCK)? {
+            let keep = (0..b.len())
+                .take_while(|&k| (b.curve_id(k) as usize) < first)
+                .count();
+            if keep == b.len() {
+                w.write(&b)?;
+            } else {
+                let mut part = Columns::new(schema, keep);
+                for k in 0..keep {
+                    part.push_from(&b, k);
+                }
+                w.write(&part)?;
+                break;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Reads what an interrupted run saved in `dir` (its manifest already read).
+pub fn read_saved(dir: &Path, manifest: &Manifest) -> Result<Saved, OutputError> {
     let mpath = dir.join(MANIFEST);
     if manifest.complete {
         return Err(format_err(
@@ -304,64 +464,100 @@ pub fn read_saved(dir: &Path) -> Result<Saved, OutputError> {
             "this run is complete: there is nothing to resume",
         ));
     }
+    let first = manifest.resume_from.ok_or_else(|| {
+        format_err(
+            &mpath,
+            "no `resume_from`: this interrupted run was written by an older bgn (rerun it)",
+        )
+    })? as usize;
     let checkpoints = manifest
         .checkpoints
         .ok_or_else(|| format_err(&mpath, "no `checkpoints`"))?;
-    let mut curves: BTreeMap<usize, CurveResult> = BTreeMap::new();
-    let table = Table::read_exact(dir, STATE, STATE_COLUMNS)?;
-    for r in table.iter() {
-        let id: usize = r.get("curve_id")?;
-        let label = r.str("status")?;
+    let rdir = dir.join(RESUME);
+    let mut curves: BTreeMap<usize, SavedCurve> = BTreeMap::new();
+    if !rdir.join("state.csv").exists() {
+        // Stopped between chunks: nothing started is unfinished.
+        return Ok(Saved {
+            checkpoints,
+            first,
+            curves,
+        });
+    }
+    let text = |b: &Columns, k: &str, r: usize| match b.get(k, r) {
+        Cell::Text(s) => s.to_string(),
+        _ => String::new(),
+    };
+    let u = |b: &Columns, k: &str, r: usize| match b.get(k, r) {
+        Cell::U64(x) => x,
+        _ => 0,
+    };
+    let f = |b: &Columns, k: &str, r: usize| match b.get(k, r) {
+        Cell::F64(x) => x,
+        _ => f64::NAN,
+    };
+    let spath = rdir.join("state.csv");
+    let b = csv::read_all(&spath, &STATE)?;
+    for r in 0..b.len() {
+        let label = text(&b, "status", r);
         let state = CurveState {
-            step: r.get("step")?,
-            status: Status::from_label(label)
-                .ok_or_else(|| format_err(&table.path, format!("bad status `{label}`")))?,
-            status_step: r.get("status_step")?,
-            area0: r.get("area0")?,
-            area: r.get("area")?,
-            length: r.get("length")?,
-            min_edge: r.get("min_edge")?,
-            max_edge: r.get("max_edge")?,
-            max_curvature: r.get("max_curvature")?,
-            max_mesh_ratio: r.get("max_mesh_ratio")?,
+            step: u(&b, "step", r),
+            status: Status::from_label(&label)
+                .ok_or_else(|| format_err(&spath, format!("bad status `{label}`")))?,
+            status_step: u(&b, "status_step", r),
+            area0: f(&b, "area0", r),
+            area: f(&b, "area", r),
+            length: f(&b, "length", r),
+            min_edge: f(&b, "min_edge", r),
+            max_edge: f(&b, "max_edge", r),
+            max_curvature: f(&b, "max_curvature", r),
+            max_mesh_ratio: f(&b, "max_mesh_ratio", r),
         };
         curves.insert(
-            id,
-            CurveResult {
-                id,
-                state: Some(state),
+            b.curve_id(r) as usize,
+            SavedCurve {
+                state,
                 polygon: Vec::new(),
                 series: Vec::new(),
                 snapshots: Vec::new(),
             },
         );
     }
-    let table = Table::read_exact(dir, FINAL_POLYGONS, FINAL_POLYGONS_COLUMNS)?;
-    for r in table.iter() {
-        let p = [r.get("x")?, r.get("y")?];
-        saved_curve(&mut curves, r.get("curve_id")?, &table.path)?
+    fn curve<'c>(
+        curves: &'c mut BTreeMap<usize, SavedCurve>,
+        path: &Path,
+        id: u64,
+    ) -> Result<&'c mut SavedCurve, OutputError> {
+        curves
+            .get_mut(&(id as usize))
+            .ok_or_else(|| format_err(path, format!("curve {id} is not in the saved state")))
+    }
+    let path = rdir.join("final_polygons.csv");
+    let b = csv::read_all(&path, &FINAL_POLYGONS)?;
+    for r in 0..b.len() {
+        curve(&mut curves, &path, b.curve_id(r))?
             .polygon
-            .push(p);
+            .push([f(&b, "x", r), f(&b, "y", r)]);
     }
-    let table = Table::read_exact(dir, TIMESERIES, TIMESERIES_COLUMNS)?;
-    for r in table.iter() {
-        let row = SeriesRow {
-            t: r.get("t")?,
-            area: r.get("area")?,
-            length: r.get("length")?,
-            mesh_ratio: r.get("mesh_ratio")?,
-            max_curvature: r.get("max_curvature")?,
-        };
-        saved_curve(&mut curves, r.get("curve_id")?, &table.path)?
+    let path = rdir.join("timeseries.csv");
+    let b = csv::read_all(&path, &TIMESERIES)?;
+    for r in 0..b.len() {
+        curve(&mut curves, &path, b.curve_id(r))?
             .series
-            .push(row);
+            .push(SeriesRow {
+                t: f(&b, "t", r),
+                area: f(&b, "area", r),
+                length: f(&b, "length", r),
+                mesh_ratio: f(&b, "mesh_ratio", r),
+                max_curvature: f(&b, "max_curvature", r),
+            });
     }
-    let table = Table::read_exact(dir, SNAPSHOTS, SNAPSHOTS_COLUMNS)?;
-    for r in table.iter() {
-        let t: f64 = r.get("t")?;
-        let p = [r.get("x")?, r.get("y")?];
-        let first_node = r.str("node")? == "0";
-        let c = saved_curve(&mut curves, r.get("curve_id")?, &table.path)?;
+    let path = rdir.join("snapshots.csv");
+    let b = csv::read_all(&path, &SNAPSHOTS)?;
+    for r in 0..b.len() {
+        let t = f(&b, "t", r);
+        let p = [f(&b, "x", r), f(&b, "y", r)];
+        let first_node = u(&b, "node", r) == 0;
+        let c = curve(&mut curves, &path, b.curve_id(r))?;
         match c.snapshots.last_mut() {
             Some(s) if s.t == t && !first_node => s.points.push(p),
             _ => c.snapshots.push(Snapshot { t, points: vec![p] }),
@@ -369,7 +565,156 @@ pub fn read_saved(dir: &Path) -> Result<Saved, OutputError> {
     }
     Ok(Saved {
         checkpoints,
+        first,
         curves,
+    })
+}
+
+/// Reads `manifest.json` of an output directory.
+pub fn read_manifest(dir: &Path) -> Result<Manifest, OutputError> {
+    Manifest::read(dir)
+}
+
+/// Every table and plot name either format may leave in a directory, and `resume/`.
+fn known_outputs() -> Vec<String> {
+    let mut v: Vec<String> = [Format::Csv, Format::Parquet]
+        .into_iter()
+        .flat_map(|f| TABLES.iter().map(move |s| file_name(s, f)))
+        .collect();
+    v.extend(
+        [
+            "plots/snapshots.svg",
+            "plots/area.svg",
+            "plots/area_law_error.svg",
+            "plots/mesh_ratio.svg",
+            "state.csv",
+        ]
+        .map(String::from),
+    );
+    v
+}
+
+/// Runs one shard of a plan into the locked directory `dir`, writing its tables chunk by
+/// chunk, and commits the outputs. `earlier` is the manifest of the interrupted run that
+/// `saved` continues (its finished curves' rows are copied from its tables).
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    dir: &mut OutDir,
+    solver: &mut Solver,
+    plan: &Plan,
+    shard: Shard,
+    resume: Option<(Manifest, Saved)>,
+    info: &RunInfo,
+    started: std::time::Instant,
+    observe: &mut dyn FnMut(&Progress) -> Flow,
+) -> Result<Finished, RunError> {
+    let mut w = Writers::create(dir, info.format, info.outputs, plan.len())?;
+    let (earlier, saved) = match resume {
+        Some((m, s)) => (Some(m), Some(s)),
+        None => (None, None),
+    };
+    // Node-steps of the finished curves an earlier part ran (the earlier total less the
+    // interrupted chunk's, which this run counts again from t = 0).
+    let mut earlier_steps = 0u64;
+    if let (Some(m), Some(s)) = (&earlier, &saved) {
+        copy_finished(dir.path(), m.format(), &mut w, s.first)?;
+        let partial: u64 = s
+            .curves
+            .values()
+            .map(|c| c.state.step * c.polygon.len() as u64)
+            .sum();
+        earlier_steps = m.node_steps.saturating_sub(partial);
+    }
+    let mut saved_chunk = false;
+    let outcome = {
+        let dir_ref = &mut *dir;
+        let w_ref = &mut w;
+        let saved_ref = &mut saved_chunk;
+        let mut write = |ch: &Chunk<'_>| -> Result<(), RunError> {
+            write_chunk(w_ref, plan, ch)?;
+            if ch.interrupted_at.is_some() {
+                save_chunk(dir_ref, ch)?;
+                *saved_ref = true;
+            }
+            Ok(())
+        };
+        ensemble::run(solver, plan, shard, info.chunk, saved, observe, &mut write)?
+    };
+    if !outcome.pending.is_empty() {
+        w.write(&summary_block(plan, &outcome.pending, |_| None, true))?;
+    }
+    let counts = w.counts.clone();
+    let curves = w.curves;
+    let (tables, sample) = w.finish()?;
+    if let Some(sample) = sample {
+        for (name, svg) in sample
+            .draw()
+            .map_err(|e| format_err(&dir.path().join("plots"), e))?
+        {
+            dir.write(name, svg.as_bytes())?;
+        }
+    }
+    let interrupted = outcome.interrupted_at.is_some();
+    let resume_from = outcome.resume_from.map(|i| i as u64);
+    let r = &outcome.report;
+    let mut runs = earlier
+        .as_ref()
+        .and_then(|m| m.runs.clone())
+        .unwrap_or_default();
+    runs.push(RunRecord {
+        interrupted_at: outcome.interrupted_at,
+        node_steps: r.node_steps,
+        node_steps_per_s: r.node_steps_per_s(),
+        solver_wall_s: r.wall.as_secs_f64(),
+        wall_s: started.elapsed().as_secs_f64(),
+    });
+    // The sweep as run: its own settings with the defaults, and the backend, precision,
+    // format and outputs that actually ran (flags and defaults included).
+    let mut sweep = plan.sweep.record();
+    sweep.backend = Some(info.backend);
+    sweep.precision = Some(info.precision);
+    sweep.positions = Some(info.positions);
+    let manifest = Manifest {
+        adapter: info.adapter.clone(),
+        backend: OrMixed::One(info.backend),
+        checkpoints: Some(outcome.checkpoints),
+        complete: !interrupted,
+        counts: counts.clone(),
+        curves,
+        format: Some(info.format),
+        interrupted_at: outcome.interrupted_at,
+        merged_from: None,
+        node_steps: earlier_steps + outcome.node_steps,
+        node_steps_per_s: r.node_steps_per_s(),
+        outputs: Some(info.outputs.names().iter().map(|s| s.to_string()).collect()),
+        precision: info.precision,
+        positions: Some(info.positions),
+        program: crate::run::manifest::PROGRAM.to_string(),
+        resume_from,
+        runs: Some(runs),
+        shard: outcome.shard,
+        sweep,
+        sweep_curves: plan.len() as u64,
+        sweep_dir: plan.base_dir.display().to_string(),
+        sweep_file: info.sweep_file.clone(),
+        sweep_toml: plan.sweep.source.clone(),
+        tables,
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        wall_s: started.elapsed().as_secs_f64(),
+    };
+    let text = manifest.to_text(dir.path())?;
+    let mut stale: Vec<String> = known_outputs();
+    if !saved_chunk {
+        // Complete, or stopped between chunks: an older saved chunk must not stay.
+        stale.push(RESUME.to_string());
+    }
+    let stale: Vec<&str> = stale.iter().map(String::as_str).collect();
+    let files = dir.commit(&stale, &text)?;
+    Ok(Finished {
+        outcome,
+        counts,
+        manifest,
+        files,
     })
 }
 
@@ -390,6 +735,10 @@ fn check_shards(dirs: &[PathBuf], manifests: &[Manifest]) -> Result<(), OutputEr
             Some("precision")
         } else if m.positions != first.positions {
             Some("positions")
+        } else if m.format() != first.format() {
+            Some("format")
+        } else if m.outputs != first.outputs {
+            Some("outputs")
         } else {
             None
         };
@@ -421,10 +770,241 @@ fn check_shards(dirs: &[PathBuf], manifests: &[Manifest]) -> Result<(), OutputEr
     Ok(())
 }
 
-/// Merges the outputs of the shards of one sweep into `out`: the CSVs come out identical
-/// to those of a single run (rows by `curve_id`), the plots are drawn from them, and the
+/// What a shard's summary says of one curve, to check its other tables' rows against.
+#[derive(Clone, Copy, Debug)]
+struct Facts {
+    shard: usize,
+    nodes: u64,
+    /// The time the curve stopped at (`None` for a curve that never ran).
+    t: Option<f64>,
+}
+
+/// A shard's table being merged: its reader and the block it is in.
+struct Cursor {
+    reader: TableReader,
+    block: Option<Columns>,
+    row: usize,
+    rows: u64,
+    last_id: Option<u64>,
+}
+
+impl Cursor {
+    fn open(path: &Path, schema: &'static Schema, format: Format) -> Result<Cursor, OutputError> {
+        let mut c = Cursor {
+            reader: TableReader::open(path, schema, format)?,
+            block: None,
+            row: 0,
+            rows: 0,
+            last_id: None,
+        };
+        c.fill()?;
+        Ok(c)
+    }
+
+    /// Loads the next block once the current one is used up.
+    fn fill(&mut self) -> Result<(), OutputError> {
+        if self.block.as_ref().is_none_or(|b| self.row >= b.len()) {
+            self.block = self.reader.next_block(BLOCK)?;
+            self.row = 0;
+        }
+        Ok(())
+    }
+
+    fn id(&self) -> Option<u64> {
+        self.block.as_ref().map(|b| b.curve_id(self.row))
+    }
+}
+
+/// Checks one curve's rows of `timeseries` or `final_polygons` against its summary row.
+fn check_curve(
+    path: &Path,
+    schema: &Schema,
+    id: u64,
+    facts: Facts,
+    rows: &Columns,
+) -> Result<(), OutputError> {
+    let bad = |why: String| Err(format_err(path, format!("curve {id}: {why}")));
+    match schema.name {
+        "timeseries" => {
+            let Some(t_end) = facts.t else {
+                return bad("has time-series rows but never ran (summary)".into());
+            };
+            let t = |r: usize| match rows.get("t", r) {
+                Cell::F64(t) => t,
+                _ => f64::NAN,
+            };
+            let (first, last) = (t(0), t(rows.len() - 1));
+            if first != 0.0 || last.to_bits() != t_end.to_bits() {
+                return bad(format!(
+                    "time series runs from t = {first} to {last}; the summary says 0 to {t_end}"
+                ));
+            }
+        }
+        "final_polygons" => {
+            if facts.t.is_none() || rows.len() as u64 != facts.nodes {
+                return bad(format!(
+                    "{} polygon rows; the summary gives {} nodes{}",
+                    rows.len(),
+                    facts.nodes,
+                    if facts.t.is_none() { " and no run" } else { "" }
+                ));
+            }
+            for r in 0..rows.len() {
+                if rows.get("node", r) != Cell::U64(r as u64) {
+                    return bad(format!("polygon row {r} is not node {r}"));
+                }
+            }
+        }
+        _ => {}
+    }
+    Ok(())
+}
+
+/// Merges one table of every shard into `w` by `curve_id`, checking every shard's rows:
+/// sorted, parseable, of curves of its own summary, as many as its manifest says, and
+/// (through [`check_curve`]) consistent with its summary.
+fn merge_table(
+    dirs: &[PathBuf],
+    manifests: &[Manifest],
+    schema: &'static Schema,
+    facts: &mut BTreeMap<u64, Facts>,
+    snapshot_curves: &mut Vec<(u64, usize)>,
+    w: &mut Writers,
+) -> Result<(), OutputError> {
+    let format = manifests[0].format();
+    let name = file_name(schema, format);
+    let paths: Vec<PathBuf> = dirs.iter().map(|d| d.join(&name)).collect();
+    let mut cursors: Vec<Cursor> = paths
+        .iter()
+        .map(|p| Cursor::open(p, schema, format))
+        .collect::<Result<_, _>>()?;
+    let summary = std::ptr::eq(schema, &SUMMARY);
+    let mut curves_seen = vec![0u64; dirs.len()];
+    let mut out = Columns::new(schema, BLOCK);
+    let mut group = Columns::new(schema, 0);
+    // The shard whose next curve comes first, until every shard is read.
+    while let Some((k, id)) = cursors
+        .iter()
+        .enumerate()
+        .filter_map(|(k, c)| c.id().map(|id| (k, id)))
+        .min_by_key(|&(_, id)| id)
+    {
+        let c = &mut cursors[k];
+        if c.last_id.is_some_and(|l| l >= id) {
+            return Err(format_err(
+                &paths[k],
+                format!(
+                    "curve {id} comes after curve {:?}: rows are not sorted by curve",
+                    c.last_id.unwrap_or(0)
+                ),
+            ));
+        }
+        c.last_id = Some(id);
+        curves_seen[k] += 1;
+        // Every row of this curve (a curve may span blocks).
+        group = Columns::new(schema, group.len());
+        while c.id() == Some(id) {
+            let b = c.block.as_ref().unwrap_or_else(|| unreachable!());
+            group.push_from(b, c.row);
+            c.row += 1;
+            c.rows += 1;
+            c.fill()?;
+        }
+        if summary {
+            if group.len() != 1 {
+                return Err(format_err(
+                    &paths[k],
+                    format!("curve {id} has {} summary rows", group.len()),
+                ));
+            }
+            let nodes = match group.get("nodes", 0) {
+                Cell::U64(n) => n,
+                _ => 0,
+            };
+            let t = match group.get("t", 0) {
+                Cell::F64(t) => Some(t),
+                _ => None,
+            };
+            if let Some(f) = facts.insert(id, Facts { shard: k, nodes, t }) {
+                return Err(OutputError::Merge(format!(
+                    "curve {id} is in two shards: {} and {}",
+                    dirs[f.shard].display(),
+                    dirs[k].display()
+                )));
+            }
+        } else if std::ptr::eq(schema, &SNAPSHOTS) {
+            snapshot_curves.push((id, k));
+        } else {
+            let f = facts.get(&id).filter(|f| f.shard == k).ok_or_else(|| {
+                format_err(
+                    &paths[k],
+                    format!("curve {id} is not in the summary of this shard"),
+                )
+            })?;
+            check_curve(&paths[k], schema, id, *f, &group)?;
+        }
+        for r in 0..group.len() {
+            out.push_from(&group, r);
+        }
+        if out.len() >= BLOCK {
+            w.write(&out)?;
+            out = Columns::new(schema, BLOCK);
+        }
+    }
+    if !out.is_empty() {
+        w.write(&out)?;
+    }
+    // Row counts against the manifests (a table cut at a line end reads cleanly).
+    for ((c, m), p) in cursors.iter().zip(manifests).zip(&paths) {
+        if let Some(rec) = m.tables.get(&name)
+            && rec.rows != c.rows
+        {
+            return Err(format_err(
+                p,
+                format!(
+                    "{} rows, its manifest says {} (cut short or changed after the run)",
+                    c.rows, rec.rows
+                ),
+            ));
+        }
+    }
+    if matches!(schema.name, "timeseries" | "final_polygons") {
+        for (k, p) in paths.iter().enumerate() {
+            let ran = facts
+                .values()
+                .filter(|f| f.shard == k && f.t.is_some())
+                .count() as u64;
+            if curves_seen[k] != ran {
+                return Err(format_err(
+                    p,
+                    format!(
+                        "rows of {} curves; the summary has {ran} curves that ran",
+                        curves_seen[k]
+                    ),
+                ));
+            }
+        }
+    }
+    if summary {
+        for (k, m) in manifests.iter().enumerate() {
+            let n = facts.values().filter(|f| f.shard == k).count() as u64;
+            if n != m.curves {
+                return Err(format_err(
+                    &paths[k],
+                    format!("{n} curves, its manifest says {}", m.curves),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Merges the outputs of the shards of one sweep into the locked directory `out`, every
+/// shard's tables checked against its manifest on the way (sizes, row counts, every value
+/// parsed, every curve's rows against its summary row): the tables come out identical to
+/// those of a single run (rows by `curve_id`), the plots are drawn from them, and the
 /// manifest adds up the counts and lists the shards.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, OutputError> {
+pub fn merge(dirs: &[PathBuf], out: &mut OutDir) -> Result<Vec<PathBuf>, OutputError> {
     if dirs.is_empty() {
         return Err(OutputError::Merge(
             "give the output directories of the shards".into(),
@@ -435,55 +1015,80 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, OutputError> 
         .map(|d| read_manifest(d))
         .collect::<Result<_, _>>()?;
     check_shards(dirs, &manifests)?;
-    fs::create_dir_all(out).map_err(io_err(out))?;
-    let mut files = Vec::new();
-    for name in [SUMMARY, TIMESERIES, FINAL_POLYGONS, SNAPSHOTS] {
-        let mut head: Option<String> = None;
-        let mut rows: BTreeMap<usize, Vec<String>> = BTreeMap::new();
-        let mut owner: BTreeMap<usize, usize> = BTreeMap::new();
-        for (k, d) in dirs.iter().enumerate() {
-            let path = d.join(name);
-            let text = fs::read_to_string(&path).map_err(io_err(&path))?;
-            let mut lines = text.lines();
-            let h = lines.next().unwrap_or("").to_string();
-            match &head {
-                Some(h0) if *h0 != h => {
-                    return Err(format_err(&path, "header differs from the other shards"));
-                }
-                _ => head = Some(h),
-            }
-            // Every table this program writes starts with `curve_id` (checked here, so the
-            // lines can be copied through without being split).
-            if head.as_deref().and_then(|h| h.split(',').next()) != Some("curve_id") {
-                return Err(format_err(&path, "the first column is not `curve_id`"));
-            }
-            for line in lines {
-                let id: usize = parse(&path, line.split(',').next().unwrap_or(""), "curve_id")?;
-                if *owner.entry(id).or_insert(k) != k {
-                    return Err(format_err(&path, format!("curve {id} is in two shards")));
-                }
-                rows.entry(id).or_default().push(line.to_string());
+    let first = &manifests[0];
+    let format = first.format();
+    // Sizes first: a shard whose files changed after its manifest was written is refused
+    // before anything is read.
+    for (d, m) in dirs.iter().zip(&manifests) {
+        for (name, rec) in &m.tables {
+            let p = d.join(name);
+            let len = fs::metadata(&p).map_err(io_err(&p))?.len();
+            if len != rec.bytes {
+                return Err(format_err(
+                    &p,
+                    format!(
+                        "{len} bytes, its manifest says {} (cut short or changed after the run)",
+                        rec.bytes
+                    ),
+                ));
             }
         }
-        let mut text = head.unwrap_or_default();
-        text.push('\n');
-        for lines in rows.values() {
-            for l in lines {
-                text.push_str(l);
-                text.push('\n');
+    }
+    let outputs = match &first.outputs {
+        Some(names) => Outputs::from_names(names.iter().map(String::as_str))
+            .map_err(|e| format_err(&dirs[0].join(MANIFEST), e))?,
+        None => Outputs::default(),
+    };
+    let mut w = Writers::create(out, format, outputs, first.sweep_curves as usize)?;
+    let mut facts = BTreeMap::new();
+    // Snapshots first, as a run writes its chunks (the plots' sample learns the snapshot
+    // curves before their summary rows); their curves are checked against the summaries
+    // once those are read. Then the summary, against which the other tables are checked.
+    let mut snapshot_curves = Vec::new();
+    for schema in [&SNAPSHOTS, &SUMMARY, &TIMESERIES, &FINAL_POLYGONS] {
+        if !selected(outputs, schema) {
+            continue;
+        }
+        merge_table(
+            dirs,
+            &manifests,
+            schema,
+            &mut facts,
+            &mut snapshot_curves,
+            &mut w,
+        )?;
+        if std::ptr::eq(schema, &SUMMARY) {
+            for &(id, k) in &snapshot_curves {
+                if facts.get(&id).is_none_or(|f| f.shard != k) {
+                    let p = dirs[k].join(file_name(&SNAPSHOTS, format));
+                    return Err(format_err(
+                        &p,
+                        format!("curve {id} is not in the summary of this shard"),
+                    ));
+                }
             }
         }
-        files.push(write_atomic(out, name, text.as_bytes())?);
     }
-    let stale = out.join(STATE);
-    if stale.exists() {
-        fs::remove_file(&stale).map_err(io_err(&stale))?;
-    }
-    files.extend(crate::run::plots::write_plots(out)?);
-    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let counts = w.counts.clone();
+    let mut expected: BTreeMap<String, u64> = BTreeMap::new();
     for m in &manifests {
         for (k, v) in &m.counts {
-            *counts.entry(k.clone()).or_insert(0) += v;
+            *expected.entry(k.clone()).or_insert(0) += v;
+        }
+    }
+    if counts != expected {
+        return Err(OutputError::Merge(format!(
+            "the shards' summaries count {counts:?}, their manifests {expected:?}"
+        )));
+    }
+    let curves = w.curves;
+    let (tables, sample) = w.finish()?;
+    if let Some(sample) = sample {
+        for (name, svg) in sample
+            .draw()
+            .map_err(|e| format_err(&out.path().join("plots"), e))?
+        {
+            out.write(name, svg.as_bytes())?;
         }
     }
     let node_steps: u64 = manifests.iter().map(|m| m.node_steps).sum();
@@ -507,21 +1112,23 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, OutputError> 
             wall_s: m.wall_s,
         })
         .collect();
-    let first = &manifests[0];
     let manifest = Manifest {
         adapter,
         backend: OrMixed::common(manifests.iter().map(|m| &m.backend)),
         checkpoints: None,
         complete: true,
         counts,
-        curves: manifests.iter().map(|m| m.curves).sum(),
+        curves,
+        format: first.format,
         interrupted_at: None,
         merged_from: Some(shards),
         node_steps,
         node_steps_per_s: node_steps as f64 / wall.max(1e-12),
+        outputs: first.outputs.clone(),
         precision: first.precision,
         positions: first.positions,
         program: crate::run::manifest::PROGRAM.to_string(),
+        resume_from: None,
         runs: None,
         shard: Shard::WHOLE,
         sweep: first.sweep.clone(),
@@ -529,34 +1136,13 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<PathBuf>, OutputError> 
         sweep_dir: first.sweep_dir.clone(),
         sweep_file: first.sweep_file.clone(),
         sweep_toml: first.sweep_toml.clone(),
+        tables,
         version: env!("CARGO_PKG_VERSION").to_string(),
         wall_s: wall,
     };
-    files.push(manifest.write(out)?);
-    Ok(files)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn floats_round_trip_and_fields_quote() {
-        for x in [
-            0.1,
-            1.0 / 3.0,
-            1e-300,
-            -2.5e17,
-            f64::MIN_POSITIVE,
-            6.02214076e23,
-        ] {
-            assert_eq!(num(x).parse::<f64>().unwrap().to_bits(), x.to_bits());
-        }
-        assert_eq!(num(f64::NAN), "NaN");
-        let s = "failed: invalid input: a, \"b\"";
-        assert_eq!(
-            split_csv_line(&format!("1,{},x", field(s))),
-            vec!["1", s, "x"]
-        );
-    }
+    let text = manifest.to_text(out.path())?;
+    let mut stale = known_outputs();
+    stale.push(RESUME.to_string());
+    let stale: Vec<&str> = stale.iter().map(String::as_str).collect();
+    out.commit(&stale, &text)
 }

@@ -1,5 +1,6 @@
-//! SVG pictures of an ensemble run, drawn with plotters' SVG backend from the CSVs in an
-//! output directory (so a single run and a merge of shards draw the same pictures):
+//! SVG pictures of an ensemble run, drawn with plotters' SVG backend from a bounded
+//! [`Sample`] of the rows of its tables (fed by the writer as it writes them, and by a
+//! merge as it merges them, so a single run and a merge of shards draw the same pictures):
 //!
 //! - `plots/snapshots.svg`: a few curves chosen across the sweep, at every output time;
 //! - `plots/area.svg`: `A(t) - A(0)` of every curve against the exact law `-2 pi t`;
@@ -7,15 +8,16 @@
 //!   `J^2` (the curves collapse where the error is `O(h^2)`);
 //! - `plots/mesh_ratio.svg`: the mesh ratio `max |h_j| / min |h_j|` over time.
 //!
-//! The module only reads the CSVs and writes SVGs; it never changes a number.
+//! The module only reads table rows and draws SVGs; it never changes a number. With more
+//! than [`MAX_DRAWN`] curves in the sweep, every k-th curve by `curve_id` is kept (and the
+//! snapshot curves), so memory stays bounded whatever the number of curves.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::f64::consts::PI;
-use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 
-use crate::run::tables::{OutputError, SNAPSHOTS, SUMMARY, TIMESERIES, Table, write_atomic};
+use crate::run::columns::{Cell, Columns, cell_text};
 
 /// Colours of families (matplotlib's tab10, which reads well on white and in print).
 const PALETTE: [RGBColor; 10] = [
@@ -59,6 +61,7 @@ fn viridis(x: f64) -> RGBColor {
 }
 
 /// What the plots need of one curve.
+#[derive(Debug)]
 struct Curve {
     family: usize,
     family_name: String,
@@ -114,9 +117,9 @@ fn alpha(n: usize) -> f64 {
 type PlotResult<T> = Result<T, Box<dyn std::error::Error>>;
 
 /// Draws one plot into an SVG string.
-type Draw = fn(&BTreeMap<usize, Curve>, &mut String) -> PlotResult<()>;
+type Draw = fn(&Sample, &mut String) -> PlotResult<()>;
 
-/// Shape parameters shown in a curve's label: (short name, column of `summary.csv`); an
+/// Shape parameters shown in a curve's label: (short name, column of `summary`); an
 /// empty short name shows the bare value.
 const LABEL_PARAMS: [(&str, &str); 8] = [
     ("R", "radius"),
@@ -129,123 +132,186 @@ const LABEL_PARAMS: [(&str, &str); 8] = [
     ("", "path"),
 ];
 
-/// Reads the curves to draw from the tables of `dir`, every field by its column name.
-fn load(dir: &Path) -> Result<BTreeMap<usize, Curve>, OutputError> {
-    let summary = Table::read(dir, SUMMARY)?;
-    // Fail early, naming the column, when the summary lacks one the plots need.
-    for k in [
-        "curve_id", "family", "name", "shape", "nodes", "status", "area0",
-    ] {
-        summary.column(k)?;
+/// At most about this many curves are drawn per plot (an SVG of millions of lines helps
+/// nobody).
+pub const MAX_DRAWN: usize = 3000;
+
+/// The curves the plots draw, gathered from table rows in `curve_id` order: every k-th
+/// curve of the sweep (k = 1 up to [`MAX_DRAWN`] curves) and the snapshot curves.
+#[derive(Debug)]
+pub struct Sample {
+    stride: usize,
+    curves: BTreeMap<usize, Curve>,
+    /// Curves seen in `snapshots` (fed before `summary` for the same curves).
+    snapshot_ids: BTreeSet<usize>,
+    /// Curves with at least one finite `timeseries` row, and with at least two.
+    ran: usize,
+    ran_twice: usize,
+    /// The curve of the last `timeseries` row fed and its finite rows so far.
+    series_run: Option<(usize, usize)>,
+}
+
+impl Sample {
+    /// An empty sample for a sweep of `sweep_curves` curves.
+    pub fn new(sweep_curves: usize) -> Sample {
+        Sample {
+            stride: sweep_curves.div_ceil(MAX_DRAWN).max(1),
+            curves: BTreeMap::new(),
+            snapshot_ids: BTreeSet::new(),
+            ran: 0,
+            ran_twice: 0,
+            series_run: None,
+        }
     }
-    let params: Vec<(&str, &str)> = LABEL_PARAMS
-        .iter()
-        .copied()
-        .filter(|(_, k)| summary.has(k))
-        .collect();
-    let mut curves = BTreeMap::new();
-    for r in summary.iter() {
-        let Ok(id) = r.get::<usize>("curve_id") else {
-            continue;
+
+    fn keeps(&self, id: usize) -> bool {
+        id.is_multiple_of(self.stride) || self.snapshot_ids.contains(&id)
+    }
+
+    /// Takes what the plots need from a block of rows of `summary`, `timeseries` or
+    /// `snapshots` (other tables are ignored). Blocks of one table come in `curve_id`
+    /// order; the snapshots of a curve come before its summary row.
+    pub fn feed(&mut self, block: &Columns) {
+        match block.schema.name {
+            "summary" => self.feed_summary(block),
+            "timeseries" => self.feed_series(block),
+            "snapshots" => self.feed_snapshots(block),
+            _ => {}
+        }
+    }
+
+    fn feed_summary(&mut self, b: &Columns) {
+        let text = |k: &str, r: usize| cell_text(b.get(k, r));
+        let float = |k: &str, r: usize| match b.get(k, r) {
+            Cell::F64(x) => x,
+            _ => f64::NAN,
         };
-        let (nodes, status) = (r.str("nodes")?, r.str("status")?);
-        let mut label = format!("#{id} {}", r.str("shape")?);
-        for (short, k) in &params {
-            let v = r.str(k)?;
-            if v.is_empty() {
+        for r in 0..b.len() {
+            let id = b.curve_id(r) as usize;
+            if !self.keeps(id) {
                 continue;
             }
-            if short.is_empty() {
-                label.push_str(&format!(" {v}"));
-            } else {
-                label.push_str(&format!(" {short}={}", short_num(v)));
+            let (nodes, status) = (text("nodes", r), text("status", r));
+            let mut label = format!("#{id} {}", text("shape", r));
+            for (short, k) in LABEL_PARAMS {
+                let v = text(k, r);
+                if v.is_empty() {
+                    continue;
+                }
+                if short.is_empty() {
+                    label.push_str(&format!(" {v}"));
+                } else {
+                    label.push_str(&format!(" {short}={}", short_num(&v)));
+                }
             }
-        }
-        label.push_str(&format!(" J={nodes} · {status}"));
-        curves.insert(
-            id,
-            Curve {
-                family: r.get("family").unwrap_or(0),
-                family_name: r.str("name")?.to_string(),
-                nodes: nodes.parse().unwrap_or(0),
-                label,
-                extinct: status == "extinct",
-                area0: r.float_or_nan("area0")?,
+            label.push_str(&format!(" J={nodes} · {status}"));
+            let c = self.curves.entry(id).or_insert_with(|| Curve {
+                family: 0,
+                family_name: String::new(),
+                nodes: 0,
+                label: String::new(),
+                extinct: false,
+                area0: f64::NAN,
                 series: Vec::new(),
                 snapshots: Vec::new(),
-            },
-        );
-    }
-    let series = Table::read(dir, TIMESERIES)?;
-    for r in series.iter() {
-        let f = |k: &str| r.float_or_nan(k);
-        // A failed curve may end in NaN or infinity: such rows are not drawn.
-        let row = (f("t")?, f("area")?, f("mesh_ratio")?);
-        let finite = row.0.is_finite() && row.1.is_finite() && row.2.is_finite();
-        if let Some(c) = r
-            .get("curve_id")
-            .ok()
-            .and_then(|id: usize| curves.get_mut(&id))
-            && finite
-        {
-            c.series.push(row);
+            });
+            c.family = match b.get("family", r) {
+                Cell::U64(f) => f as usize,
+                _ => 0,
+            };
+            c.family_name = text("name", r);
+            c.nodes = nodes.parse().unwrap_or(0);
+            c.label = label;
+            c.extinct = status == "extinct";
+            c.area0 = float("area0", r);
         }
     }
-    let snapshots = Table::read(dir, SNAPSHOTS)?;
-    for r in snapshots.iter() {
-        let f = |k: &str| r.float_or_nan(k);
-        if let Some(c) = r
-            .get("curve_id")
-            .ok()
-            .and_then(|id: usize| curves.get_mut(&id))
-        {
-            let t = f("t")?;
-            let p = (f("x")?, f("y")?);
-            let first_node = r.str("node")? == "0";
+
+    fn end_series_run(&mut self) {
+        if let Some((_, n)) = self.series_run.take() {
+            self.ran += usize::from(n >= 1);
+            self.ran_twice += usize::from(n >= 2);
+        }
+    }
+
+    fn feed_series(&mut self, b: &Columns) {
+        let f = |k: &str, r: usize| match b.get(k, r) {
+            Cell::F64(x) => x,
+            _ => f64::NAN,
+        };
+        for r in 0..b.len() {
+            let id = b.curve_id(r) as usize;
+            if self.series_run.is_some_and(|(i, _)| i != id) {
+                self.end_series_run();
+            }
+            let run = self.series_run.get_or_insert((id, 0));
+            // A failed curve may end in NaN or infinity: such rows are not drawn.
+            let row = (f("t", r), f("area", r), f("mesh_ratio", r));
+            if !(row.0.is_finite() && row.1.is_finite() && row.2.is_finite()) {
+                continue;
+            }
+            run.1 += 1;
+            if let Some(c) = self.curves.get_mut(&id) {
+                c.series.push(row);
+            }
+        }
+    }
+
+    fn feed_snapshots(&mut self, b: &Columns) {
+        let f = |k: &str, r: usize| match b.get(k, r) {
+            Cell::F64(x) => x,
+            _ => f64::NAN,
+        };
+        for r in 0..b.len() {
+            let id = b.curve_id(r) as usize;
+            self.snapshot_ids.insert(id);
+            let c = self.curves.entry(id).or_insert_with(|| Curve {
+                family: 0,
+                family_name: String::new(),
+                nodes: 0,
+                label: format!("#{id}"),
+                extinct: false,
+                area0: f64::NAN,
+                series: Vec::new(),
+                snapshots: Vec::new(),
+            });
+            let (t, p) = (f("t", r), (f("x", r), f("y", r)));
+            let first_node = b.get("node", r) == Cell::U64(0);
             match c.snapshots.last_mut() {
                 Some((t0, pts)) if *t0 == t && !first_node => pts.push(p),
                 _ => c.snapshots.push((t, vec![p])),
             }
         }
     }
-    Ok(curves)
-}
 
-/// Draws every plot of the output directory `dir` into `dir/plots/`.
-pub fn write_plots(dir: &Path) -> Result<Vec<PathBuf>, OutputError> {
-    let curves = load(dir)?;
-    let plots: [(&str, Draw); 4] = [
-        ("plots/snapshots.svg", snapshots),
-        ("plots/area.svg", area),
-        ("plots/area_law_error.svg", area_law_error),
-        ("plots/mesh_ratio.svg", mesh_ratio),
-    ];
-    let mut files = Vec::new();
-    for (name, draw) in plots {
-        let mut svg = String::new();
-        draw(&curves, &mut svg).map_err(|e| OutputError::Format {
-            path: dir.join(name),
-            reason: format!("cannot draw: {e}"),
-        })?;
-        files.push(write_atomic(dir, name, svg.as_bytes())?);
+    /// The curves to draw among `all` (those kept), with a note for the title when only
+    /// every k-th of `total` curves is drawn.
+    fn thin<'a>(&self, all: Vec<&'a Curve>, total: usize) -> (Vec<&'a Curve>, String) {
+        let note = if self.stride > 1 {
+            format!(" (1 in {} of {total} drawn)", self.stride)
+        } else {
+            String::new()
+        };
+        (all, note)
     }
-    Ok(files)
-}
 
-/// At most this many curves are drawn per plot (an SVG of millions of lines helps nobody).
-const MAX_DRAWN: usize = 3000;
-
-/// Every k-th curve (by `curve_id`) when there are more than [`MAX_DRAWN`], with a note
-/// for the title saying so.
-fn thin(all: Vec<&Curve>) -> (Vec<&Curve>, String) {
-    if all.len() <= MAX_DRAWN {
-        return (all, String::new());
+    /// Every plot as (file name under the output directory, SVG text).
+    pub fn draw(mut self) -> Result<Vec<(&'static str, String)>, String> {
+        self.end_series_run();
+        let plots: [(&str, Draw); 4] = [
+            ("plots/snapshots.svg", snapshots),
+            ("plots/area.svg", area),
+            ("plots/area_law_error.svg", area_law_error),
+            ("plots/mesh_ratio.svg", mesh_ratio),
+        ];
+        let mut out = Vec::new();
+        for (name, draw) in plots {
+            let mut svg = String::new();
+            draw(&self, &mut svg).map_err(|e| format!("{name}: cannot draw: {e}"))?;
+            out.push((name, svg));
+        }
+        Ok(out)
     }
-    let k = all.len().div_ceil(MAX_DRAWN);
-    let n = all.len();
-    let some: Vec<&Curve> = all.into_iter().step_by(k).collect();
-    let note = format!(" (1 in {k} of {n} drawn)");
-    (some, note)
 }
 
 fn t_max(curves: &BTreeMap<usize, Curve>) -> f64 {
@@ -278,7 +344,8 @@ fn empty_note(svg: &mut String, title: &str) -> PlotResult<()> {
     Ok(())
 }
 
-fn snapshots(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
+fn snapshots(sample: &Sample, svg: &mut String) -> PlotResult<()> {
+    let curves = &sample.curves;
     let chosen: Vec<&Curve> = curves
         .values()
         .filter(|c| !c.snapshots.is_empty())
@@ -424,8 +491,12 @@ where
     Ok(())
 }
 
-fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
-    let (ran, note) = thin(curves.values().filter(|c| !c.series.is_empty()).collect());
+fn area(sample: &Sample, svg: &mut String) -> PlotResult<()> {
+    let curves = &sample.curves;
+    let (ran, note) = sample.thin(
+        curves.values().filter(|c| !c.series.is_empty()).collect(),
+        sample.ran,
+    );
     if ran.is_empty() {
         return empty_note(svg, "Area");
     }
@@ -511,8 +582,12 @@ fn area(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
     Ok(())
 }
 
-fn area_law_error(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
-    let (ran, note) = thin(curves.values().filter(|c| c.series.len() > 1).collect());
+fn area_law_error(sample: &Sample, svg: &mut String) -> PlotResult<()> {
+    let curves = &sample.curves;
+    let (ran, note) = sample.thin(
+        curves.values().filter(|c| c.series.len() > 1).collect(),
+        sample.ran_twice,
+    );
     if ran.is_empty() {
         return empty_note(svg, "Area-law error");
     }
@@ -586,8 +661,12 @@ fn area_law_error(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResu
     Ok(())
 }
 
-fn mesh_ratio(curves: &BTreeMap<usize, Curve>, svg: &mut String) -> PlotResult<()> {
-    let (ran, note) = thin(curves.values().filter(|c| !c.series.is_empty()).collect());
+fn mesh_ratio(sample: &Sample, svg: &mut String) -> PlotResult<()> {
+    let curves = &sample.curves;
+    let (ran, note) = sample.thin(
+        curves.values().filter(|c| !c.series.is_empty()).collect(),
+        sample.ran,
+    );
     if ran.is_empty() {
         return empty_note(svg, "Mesh ratio");
     }

@@ -1,12 +1,16 @@
-//! The output tables of a run: file names, columns, and CSV reading and writing.
+//! The output tables of a run: file names, the writer and reader of either format, and
+//! a by-name CSV reader for small files.
 //!
-//! CSVs have one header row; floats are written with Rust's shortest round-trip
-//! representation (`{:?}`), so reading a number back gives the very same `f64`. Every
-//! file is written to a temporary name in its directory and renamed when complete.
+//! The tables' columns are in [`columns`](crate::run::columns); CSV is in
+//! [`csv`](crate::run::csv), Parquet in [`parquet`](crate::run::parquet).
 
 use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
+
+use crate::run::columns::{Columns, Schema};
+use crate::run::csv::{CsvReader, CsvWriter};
+use crate::run::sweep::Format;
 
 /// Errors reading or writing outputs.
 #[derive(Debug, thiserror::Error)]
@@ -17,6 +21,8 @@ pub enum OutputError {
     Format { path: PathBuf, reason: String },
     #[error("{0}")]
     Merge(String),
+    #[error("{path} is in use by {holder}: wait for it to finish, or choose another directory")]
+    Locked { path: PathBuf, holder: String },
 }
 
 pub(crate) fn io_err(path: &Path) -> impl FnOnce(io::Error) -> OutputError + '_ {
@@ -33,87 +39,81 @@ pub(crate) fn format_err(path: &Path, reason: impl Into<String>) -> OutputError 
     }
 }
 
-pub const SUMMARY: &str = "summary.csv";
-pub const TIMESERIES: &str = "timeseries.csv";
-pub const FINAL_POLYGONS: &str = "final_polygons.csv";
-pub const SNAPSHOTS: &str = "snapshots.csv";
 pub const MANIFEST: &str = "manifest.json";
-/// Exact per-curve states of an interrupted run (removed once a run completes).
-pub const STATE: &str = "state.csv";
+/// The directory of an interrupted run's saved chunk (removed once a run completes).
+pub const RESUME: &str = "resume";
 
-/// The columns of `summary.csv`: the documented core columns in their order, then extras.
-pub const SUMMARY_COLUMNS: &[&str] = &[
-    "curve_id",
-    "family",
-    "shape",
-    // Shape parameters (empty where a shape has none).
-    "radius",
-    "centre_x",
-    "centre_y",
-    "a",
-    "b",
-    "petals",
-    "amplitude",
-    "seed",
-    "modes",
-    "path",
-    "reverse",
-    "nodes",
-    "tau",
-    "steps",
-    "status",
-    "t",
-    "area",
-    "length",
-    "mesh_ratio",
-    "max_mesh_ratio",
-    "area_law_error",
-    "extinction_time_estimate",
-    "a0_over_2pi",
-    "name",
-    "lambda",
-    "t_end",
-    "status_step",
-    "area0",
-    "max_curvature",
-];
-pub const TIMESERIES_COLUMNS: &[&str] = &[
-    "curve_id",
-    "t",
-    "area",
-    "length",
-    "mesh_ratio",
-    "max_curvature",
-];
-pub const FINAL_POLYGONS_COLUMNS: &[&str] = &["curve_id", "node", "x", "y"];
-pub const SNAPSHOTS_COLUMNS: &[&str] = &["curve_id", "t", "node", "x", "y"];
-pub(crate) const STATE_COLUMNS: &[&str] = &[
-    "curve_id",
-    "step",
-    "status",
-    "status_step",
-    "area0",
-    "area",
-    "length",
-    "min_edge",
-    "max_edge",
-    "max_curvature",
-    "max_mesh_ratio",
-];
-
-/// A float in its shortest representation that parses back to the same `f64`.
-pub fn num(x: f64) -> String {
-    format!("{x:?}")
+/// The file name of a table in a format: `summary.csv`, `summary.parquet`.
+pub fn file_name(schema: &Schema, format: Format) -> String {
+    format!("{}.{}", schema.name, format.extension())
 }
 
-/// A CSV field, quoted (RFC 4180) when it holds a comma, a quote or a line break.
-pub fn field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
+/// Writes one table in either format.
+pub enum TableWriter {
+    Csv(CsvWriter),
+}
+
+impl TableWriter {
+    /// Creates the table file `path` (its header, for CSV).
+    pub fn create(
+        path: &Path,
+        schema: &'static Schema,
+        format: Format,
+    ) -> Result<TableWriter, OutputError> {
+        match format {
+            Format::Csv => Ok(TableWriter::Csv(CsvWriter::create(path, schema)?)),
+            Format::Parquet => Err(format_err(path, "Parquet is not built in")),
+        }
+    }
+
+    /// Appends the rows of a block.
+    pub fn write(&mut self, block: &Columns) -> Result<(), OutputError> {
+        match self {
+            TableWriter::Csv(w) => w.write(block),
+        }
+    }
+
+    /// Completes the file on disk; returns its rows and bytes.
+    pub fn finish(self) -> Result<(u64, u64), OutputError> {
+        match self {
+            TableWriter::Csv(w) => w.finish(),
+        }
     }
 }
+
+/// Reads one table of either format in blocks of rows.
+pub enum TableReader {
+    Csv(CsvReader),
+}
+
+impl TableReader {
+    /// Opens the table file `path`, checking its columns against the schema.
+    pub fn open(
+        path: &Path,
+        schema: &'static Schema,
+        format: Format,
+    ) -> Result<TableReader, OutputError> {
+        match format {
+            Format::Csv => Ok(TableReader::Csv(CsvReader::open(path, schema)?)),
+            Format::Parquet => Err(format_err(path, "Parquet is not built in")),
+        }
+    }
+
+    pub fn path(&self) -> &Path {
+        match self {
+            TableReader::Csv(r) => r.path(),
+        }
+    }
+
+    /// The next block of at most `rows` rows (`None` at the end).
+    pub fn next_block(&mut self, rows: usize) -> Result<Option<Columns>, OutputError> {
+        match self {
+            TableReader::Csv(r) => r.next_block(rows),
+        }
+    }
+}
+
+pub use crate::run::columns::{field, num};
 
 /// Splits one CSV line into fields (RFC 4180 quoting).
 pub fn split_csv_line(line: &str) -> Vec<String> {
@@ -135,26 +135,6 @@ pub fn split_csv_line(line: &str) -> Vec<String> {
     }
     out.push(cur);
     out
-}
-
-/// Writes `bytes` to `dir/name` through a temporary file and a rename.
-pub fn write_atomic(dir: &Path, name: &str, bytes: &[u8]) -> Result<PathBuf, OutputError> {
-    let path = dir.join(name);
-    let parent = path.parent().unwrap_or(dir);
-    fs::create_dir_all(parent).map_err(io_err(parent))?;
-    let file_name = path
-        .file_name()
-        .map_or_else(|| name.to_string(), |f| f.to_string_lossy().into_owned());
-    let tmp = parent.join(format!(".{file_name}.tmp-{}", std::process::id()));
-    fs::write(&tmp, bytes).map_err(io_err(&tmp))?;
-    fs::rename(&tmp, &path).map_err(io_err(&path))?;
-    Ok(path)
-}
-
-pub(crate) fn header(cols: &[&str]) -> String {
-    let mut s = cols.join(",");
-    s.push('\n');
-    s
 }
 
 /// A CSV table read back: its header and its rows, every field looked up by the name of
