@@ -118,6 +118,12 @@ impl Shape {
 
     /// Point `X_0(rho)` and derivative `X_0'(rho)`.
     pub fn eval(&self, rho: f64) -> ([f64; 2], [f64; 2]) {
+        self.eval_with(rho, &self.star_coefficients())
+    }
+
+    /// [`Shape::eval`] with a star's Fourier coefficients computed once by the caller
+    /// (`coeffs` is ignored by the other shapes).
+    fn eval_with(&self, rho: f64, coeffs: &[(f64, f64)]) -> ([f64; 2], [f64; 2]) {
         let th = TAU * rho;
         let (s, c) = th.sin_cos();
         match *self {
@@ -137,7 +143,6 @@ impl Shape {
                 polar(r, dr, c, s)
             }
             Shape::Star { .. } => {
-                let coeffs = self.star_coefficients();
                 let mut r = 1.0;
                 let mut dr = 0.0;
                 for (m, (a, b)) in coeffs.iter().enumerate() {
@@ -153,8 +158,10 @@ impl Shape {
 
     /// The nodal interpolant: node `j` at `rho_j = j / nodes`.
     pub fn sample(&self, nodes: usize) -> Vec<[f64; 2]> {
+        // A star's coefficients once per polygon, not once per node (a seeded generator).
+        let coeffs = self.star_coefficients();
         (0..nodes)
-            .map(|j| self.eval(j as f64 / nodes as f64).0)
+            .map(|j| self.eval_with(j as f64 / nodes as f64, &coeffs).0)
             .collect()
     }
 
