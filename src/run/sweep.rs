@@ -175,6 +175,7 @@ struct TopKeys {
     positions: Option<crate::model::real::Positions>,
     min_edge_fraction: Option<f64>,
     extinction_area_fraction: Option<f64>,
+    format: Option<Format>,
 }
 
 /// The step keys of one curve of a family (the top-level settings where absent).
@@ -470,6 +471,19 @@ fn positions_ok(v: &Value) -> Result<(), String> {
         .map(|_| ())
 }
 
+fn format_ok(v: &Value) -> Result<(), String> {
+    text_of(v)?.parse::<Format>().map(|_| ())
+}
+
+fn output_ok(v: &Value) -> Result<(), String> {
+    let name = text_of(v)?;
+    if Outputs::NAMES.contains(&name) {
+        Ok(())
+    } else {
+        Err(Outputs::unknown(name))
+    }
+}
+
 fn shape_ok(v: &Value) -> Result<(), String> {
     match text_of(v)? {
         "circle" | "ellipse" | "flower" | "star" | "file" => Ok(()),
@@ -526,6 +540,10 @@ const TOP: &[KeySpec] = &[
         None,
         fraction,
     ),
+    key("format", Kind::Str, false, None, format_ok),
+    // `outputs` and `save_at` are lists, read by `Sweep::parse` itself.
+    key("outputs", Kind::Str, true, None, output_ok),
+    key("save_at", Kind::Float, true, None, positive),
 ];
 
 /// Keys of every family. `lambda`, `tau` and `t_end` default to the top-level settings.
@@ -578,7 +596,19 @@ fn shape_keys(shape: &str) -> Vec<KeySpec> {
 pub struct Settings {
     pub t_end: f64,
     pub step: StepRule,
-    pub output_every: f64,
+    /// The spacing of the regular grid of output times: `output_every` as written, else
+    /// `t_end / 16` when `save_at` is not given either; `None` when only `save_at` is
+    /// given (the output times are then the `save_at` times and the end times).
+    pub output_every: Option<f64>,
+    /// Explicit output times (`save_at`), in the order written; `None` when not given.
+    pub save_at: Option<Vec<f64>>,
+    /// `save_at` as written (a number, a list or a range), for [`Sweep::record`].
+    pub save_at_written: Option<Values>,
+    /// The sweep file's `format` (`None`: not given; a `--format` flag overrides it, and
+    /// the default is CSV).
+    pub format: Option<Format>,
+    /// Which tables and plots to write (`outputs`; all when not given).
+    pub outputs: Outputs,
     pub backend: Option<crate::backend::Backend>,
     pub precision: Option<crate::model::real::Precision>,
     /// How positions are stored with f32 arithmetic (`None`: the backend's accurate
@@ -587,11 +617,164 @@ pub struct Settings {
     pub limits: crate::model::record::Limits,
 }
 
+/// The format of the tables a run writes (`format` in a sweep file, `--format` on the
+/// command line).
+#[derive(
+    Clone,
+    Copy,
+    Debug,
+    Default,
+    PartialEq,
+    Eq,
+    Hash,
+    serde::Serialize,
+    serde::Deserialize,
+    clap::ValueEnum,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    /// Comma-separated text (the default).
+    #[default]
+    Csv,
+    /// Apache Parquet: the same tables and columns, typed.
+    Parquet,
+}
+
+impl Format {
+    /// The file name extension of its tables, without the dot.
+    pub fn extension(self) -> &'static str {
+        match self {
+            Format::Csv => "csv",
+            Format::Parquet => "parquet",
+        }
+    }
+}
+
+impl fmt::Display for Format {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.extension())
+    }
+}
+
+impl std::str::FromStr for Format {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "csv" => Ok(Format::Csv),
+            "parquet" => Ok(Format::Parquet),
+            other => Err(format!(
+                "unknown format `{other}` (expected csv or parquet)"
+            )),
+        }
+    }
+}
+
+/// Which tables and plots a run writes (`outputs` in a sweep file; all by default).
+/// `summary` is always written: the manifest's counts, `bgn merge` and `--resume` read it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Outputs {
+    pub summary: bool,
+    pub timeseries: bool,
+    pub final_polygons: bool,
+    pub snapshots: bool,
+    pub plots: bool,
+}
+
+impl Default for Outputs {
+    /// Everything.
+    fn default() -> Outputs {
+        Outputs {
+            summary: true,
+            timeseries: true,
+            final_polygons: true,
+            snapshots: true,
+            plots: true,
+        }
+    }
+}
+
+impl Outputs {
+    /// The names of the outputs, as written in `outputs = [...]`.
+    pub const NAMES: [&str; 5] = [
+        "summary",
+        "timeseries",
+        "final_polygons",
+        "snapshots",
+        "plots",
+    ];
+
+    fn flags(&self) -> [bool; 5] {
+        [
+            self.summary,
+            self.timeseries,
+            self.final_polygons,
+            self.snapshots,
+            self.plots,
+        ]
+    }
+
+    /// The names of the outputs written, in [`Outputs::NAMES`] order.
+    pub fn names(&self) -> Vec<&'static str> {
+        Outputs::NAMES
+            .iter()
+            .zip(self.flags())
+            .filter(|(_, on)| *on)
+            .map(|(n, _)| *n)
+            .collect()
+    }
+
+    /// All outputs are written (the default).
+    pub fn is_all(&self) -> bool {
+        self.flags().iter().all(|on| *on)
+    }
+
+    /// The outputs named (repeats are fine). An unknown name is an error listing the
+    /// names, and so is a list without `summary`.
+    pub fn from_names<'a>(names: impl IntoIterator<Item = &'a str>) -> Result<Outputs, String> {
+        let mut o = Outputs {
+            summary: false,
+            timeseries: false,
+            final_polygons: false,
+            snapshots: false,
+            plots: false,
+        };
+        for name in names {
+            let flag = match name {
+                "summary" => &mut o.summary,
+                "timeseries" => &mut o.timeseries,
+                "final_polygons" => &mut o.final_polygons,
+                "snapshots" => &mut o.snapshots,
+                "plots" => &mut o.plots,
+                other => return Err(Outputs::unknown(other)),
+            };
+            *flag = true;
+        }
+        if !o.summary {
+            return Err(
+                "must include \"summary\" (the manifest's counts, `bgn merge` and `--resume` \
+                 read summary); list the other outputs next to it"
+                    .to_string(),
+            );
+        }
+        Ok(o)
+    }
+
+    fn unknown(name: &str) -> String {
+        format!(
+            "unknown output `{name}` (allowed: {})",
+            Outputs::NAMES.join(", ")
+        )
+    }
+}
+
 /// One swept key of a family: its values in order (a single value when not swept).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Param {
     pub key: String,
     pub values: Vec<Value>,
+    /// The key as written (a scalar, a list or a range; a default as its value), which
+    /// is what [`Sweep::record`] keeps.
+    pub written: Values,
     /// Written in the file (as opposed to a default).
     pub given: bool,
 }
@@ -726,26 +909,30 @@ impl Ctx<'_> {
         Ok(value)
     }
 
-    /// A key's values: a scalar, a list, or a range table.
+    /// A key's values: a scalar, a list, or a range table; with the key as written.
     fn values(
         &self,
         path: &str,
         v: &Spanned<DeValue>,
         spec: &KeySpec,
-    ) -> Result<Vec<Value>, SweepError> {
+    ) -> Result<(Vec<Value>, Values), SweepError> {
         let span = v.span();
         match v.get_ref() {
             DeValue::Array(items) if spec.sweepable => {
                 if items.is_empty() {
                     return Err(self.err(path, &span, "empty list: give at least one value"));
                 }
-                items
+                let values = items
                     .iter()
                     .enumerate()
                     .map(|(i, item)| self.checked(&format!("{path}[{i}]"), item, spec))
-                    .collect()
+                    .collect::<Result<Vec<_>, _>>()?;
+                Ok((values.clone(), Values::Many(values)))
             }
-            DeValue::Table(t) if spec.sweepable => self.range(path, &span, t, spec),
+            DeValue::Table(t) if spec.sweepable => {
+                let (values, range) = self.range(path, &span, t, spec)?;
+                Ok((values, Values::Range(range)))
+            }
             DeValue::Array(_) | DeValue::Table(_) => Err(self.err(
                 path,
                 &span,
@@ -760,7 +947,10 @@ impl Ctx<'_> {
                     }
                 ),
             )),
-            _ => Ok(vec![self.checked(path, v, spec)?]),
+            _ => {
+                let value = self.checked(path, v, spec)?;
+                Ok((vec![value.clone()], Values::One(value)))
+            }
         }
     }
 
@@ -771,7 +961,7 @@ impl Ctx<'_> {
         span: &Range<usize>,
         t: &DeTable,
         spec: &KeySpec,
-    ) -> Result<Vec<Value>, SweepError> {
+    ) -> Result<(Vec<Value>, RangeRecord), SweepError> {
         if !matches!(spec.kind, Kind::Float | Kind::Int) {
             return Err(self.err(
                 path,
@@ -830,6 +1020,12 @@ impl Ctx<'_> {
         }
         let Some(from) = from else {
             return Err(self.err(path, span, "a range needs `from`"));
+        };
+        let written = RangeRecord {
+            count,
+            from: from.0.clone(),
+            step: step.as_ref().map(|(v, _)| v.0.clone()),
+            to: to.as_ref().map(|(v, _)| v.0.clone()),
         };
         let int = spec.kind == Kind::Int;
         let f0 = from.1;
@@ -910,7 +1106,8 @@ impl Ctx<'_> {
                     .map_err(|m| self.err(path, span, format!("range value {m}")))?;
                 Ok(value)
             })
-            .collect()
+            .collect::<Result<Vec<_>, _>>()
+            .map(|values| (values, written))
     }
 }
 
@@ -974,6 +1171,8 @@ impl Sweep {
         let root = doc.get_ref();
         let mut top: Vec<(String, Value, Range<usize>)> = Vec::new();
         let mut curves = None;
+        let mut outputs = Outputs::default();
+        let mut save_at: Option<(Vec<f64>, Values)> = None;
         for (k, v) in sorted(root) {
             let name = k.get_ref().as_ref();
             if name == "curves" {
@@ -986,13 +1185,26 @@ impl Sweep {
                     &k.span(),
                     format!(
                         "unknown key `{name}` (top-level keys: t_end, lambda, tau, output_every, \
-                         backend, precision, positions, min_edge_fraction, \
-                         extinction_area_fraction, and \
+                         save_at, backend, precision, positions, min_edge_fraction, \
+                         extinction_area_fraction, format, outputs, and \
                          [[curves]] tables)"
                     ),
                 ));
             };
-            let value = ctx.values(name, v, spec)?.remove(0);
+            match name {
+                "outputs" => {
+                    outputs = ctx.outputs(v, spec)?;
+                    continue;
+                }
+                "save_at" => {
+                    let (values, written) = ctx.values(name, v, spec)?;
+                    let times = values.iter().filter_map(Value::number).collect();
+                    save_at = Some((times, written));
+                    continue;
+                }
+                _ => {}
+            }
+            let value = ctx.values(name, v, spec)?.0.remove(0);
             top.push((name.to_string(), value, k.span()));
         }
         let get = |k: &str| top.iter().find(|(n, _, _)| n == k);
@@ -1016,7 +1228,15 @@ impl Sweep {
         let settings = Settings {
             t_end: keys.t_end,
             step,
-            output_every: keys.output_every.unwrap_or(keys.t_end / 16.0),
+            output_every: match (keys.output_every, &save_at) {
+                (Some(every), _) => Some(every),
+                (None, None) => Some(keys.t_end / 16.0),
+                (None, Some(_)) => None,
+            },
+            save_at_written: save_at.as_ref().map(|(_, w)| w.clone()),
+            save_at: save_at.map(|(t, _)| t),
+            format: keys.format,
+            outputs,
             backend: keys.backend,
             precision: keys.precision,
             positions: keys.positions,
@@ -1103,7 +1323,9 @@ impl Sweep {
         out
     }
 
-    /// Output times: `k * output_every` up to the latest end time, plus every family's end
+    /// Output times, sorted and without repeats: `k * output_every` up to the latest end
+    /// time (when there is a regular grid, see [`Settings::output_every`]), the `save_at`
+    /// times up to the latest end time (later ones are dropped), and every family's end
     /// time (so that every shard of a sweep stops at the same times).
     pub fn output_times(&self) -> Vec<f64> {
         let mut ends: Vec<f64> = vec![self.settings.t_end];
@@ -1113,16 +1335,22 @@ impl Sweep {
             }
         }
         let t_max = ends.iter().copied().fold(0.0, f64::max);
-        let mut times =
-            crate::backend::solver::RunConfig::every(Some(self.settings.output_every), t_max);
+        let mut times = match self.settings.output_every {
+            Some(every) => crate::backend::solver::RunConfig::every(Some(every), t_max),
+            None => Vec::new(),
+        };
+        if let Some(at) = &self.settings.save_at {
+            times.extend(at.iter().copied().filter(|t| *t <= t_max));
+        }
         times.extend(ends);
         times.sort_by(f64::total_cmp);
         times.dedup();
         times
     }
 
-    /// The sweep as run, defaults filled in (the `sweep` of `manifest.json`). A key with one
-    /// value is written as that value, a swept key as the list of its values.
+    /// The sweep as run, defaults filled in (the `sweep` of `manifest.json`). Every key is
+    /// kept as written (a scalar, a list, or a range table with the keys written: never
+    /// the expanded values), with the number of curves of each family and of the sweep.
     pub fn record(&self) -> SweepRecord {
         let s = &self.settings;
         SweepRecord {
@@ -1137,22 +1365,19 @@ impl Sweep {
                     params: f
                         .params
                         .iter()
-                        .map(|p| {
-                            let v = match p.values.as_slice() {
-                                [one] => Values::One(one.clone()),
-                                many => Values::Many(many.to_vec()),
-                            };
-                            (p.key.clone(), v)
-                        })
+                        .map(|p| (p.key.clone(), p.written.clone()))
                         .collect(),
                 })
                 .collect(),
             extinction_area_fraction: s.limits.extinction_area_fraction,
+            format: s.format,
             lambda: s.step.lambda(),
             min_edge_fraction: s.limits.min_edge_fraction,
             output_every: s.output_every,
+            outputs: s.outputs,
             positions: s.positions,
             precision: s.precision,
+            save_at: s.save_at_written.clone(),
             t_end: s.t_end,
             tau: match s.step {
                 StepRule::Tau(t) => Some(t),
@@ -1176,17 +1401,35 @@ pub struct SweepRecord {
     pub backend: Option<crate::backend::Backend>,
     pub curves: Vec<FamilyRecord>,
     pub extinction_area_fraction: f64,
+    /// The sweep file's `format` (absent when not given, and in manifests written before
+    /// it existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub format: Option<Format>,
     /// Either `lambda` or `tau` is written.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lambda: Option<f64>,
     pub min_edge_fraction: f64,
-    pub output_every: f64,
+    /// The spacing of the regular output grid ([`Settings::output_every`]; absent when
+    /// only `save_at` is given).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub output_every: Option<f64>,
+    /// The tables and plots written, as the list of their names (absent when all are, as
+    /// in manifests written before `outputs` existed).
+    #[serde(
+        default,
+        skip_serializing_if = "Outputs::is_all",
+        with = "output_names"
+    )]
+    pub outputs: Outputs,
     /// How positions were stored (in a manifest), or the sweep file's `positions`
     /// (absent in manifests written before it existed: plain storage).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub positions: Option<crate::model::real::Positions>,
     /// The precision that ran (in a manifest), or the sweep file's `precision`.
     pub precision: Option<crate::model::real::Precision>,
+    /// `save_at` as written (absent when not given).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub save_at: Option<Values>,
     pub t_end: f64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tau: Option<f64>,
@@ -1227,12 +1470,43 @@ impl Serialize for FamilyRecord {
     }
 }
 
-/// The values of one key: one value, or the list a swept key runs through.
+/// A key as written in the sweep file: one value, a list, or a range table. (Manifests
+/// written before ranges were kept have the expanded list of a range instead.)
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum Values {
     One(Value),
     Many(Vec<Value>),
+    Range(RangeRecord),
+}
+
+/// A range table as written: `from` and the keys given of `to`, `count`, `step` (written
+/// in alphabetical order, absent keys left out).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RangeRecord {
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub count: Option<u64>,
+    pub from: Value,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step: Option<Value>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to: Option<Value>,
+}
+
+/// [`Outputs`] in a manifest: the list of its names.
+mod output_names {
+    use super::Outputs;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(o: &Outputs, s: S) -> Result<S::Ok, S::Error> {
+        o.names().serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Outputs, D::Error> {
+        let names = Vec::<String>::deserialize(d)?;
+        Outputs::from_names(names.iter().map(String::as_str)).map_err(serde::de::Error::custom)
+    }
 }
 
 /// The curve at `idx` (one value index per key) of a family: its keys deserialized into
@@ -1269,6 +1543,29 @@ fn curve(
 }
 
 impl Ctx<'_> {
+    /// `outputs = [names]`: a list of [`Outputs::NAMES`] that includes `summary`.
+    fn outputs(&self, v: &Spanned<DeValue>, spec: &KeySpec) -> Result<Outputs, SweepError> {
+        let span = v.span();
+        let DeValue::Array(items) = v.get_ref() else {
+            return Err(self.err(
+                "outputs",
+                &span,
+                format!(
+                    "expected a list of names (from {}), found {}",
+                    Outputs::NAMES.join(", "),
+                    type_name(v.get_ref())
+                ),
+            ));
+        };
+        let names = items
+            .iter()
+            .enumerate()
+            .map(|(i, item)| self.checked(&format!("outputs[{i}]"), item, spec))
+            .collect::<Result<Vec<_>, _>>()?;
+        Outputs::from_names(names.iter().filter_map(Value::text))
+            .map_err(|m| self.err("outputs", &span, m))
+    }
+
     fn family(&self, index: usize, table: &Spanned<DeValue>) -> Result<Family, SweepError> {
         let fpath = format!("curves[{index}]");
         let DeValue::Table(t) = table.get_ref() else {
@@ -1337,9 +1634,11 @@ impl Ctx<'_> {
                 }
                 _ => {}
             }
+            let (values, written) = self.values(&path, v, spec)?;
             params.push(Param {
                 key: kname.to_string(),
-                values: self.values(&path, v, spec)?,
+                values,
+                written,
                 given: true,
             });
         }
@@ -1351,6 +1650,7 @@ impl Ctx<'_> {
                 Some(d) => params.push(Param {
                     key: spec.key.to_string(),
                     values: vec![d.value()],
+                    written: Values::One(d.value()),
                     given: false,
                 }),
                 None => {
@@ -1407,5 +1707,305 @@ mod tests {
         let s = Sweep::default_sweep();
         assert!(s.len() >= 2000, "{}", s.len());
         assert_eq!(s.expand().len(), s.len());
+    }
+
+    /// A sweep with `top` (one line) as its line 2.
+    fn with_top(top: &str) -> String {
+        format!("t_end = 0.1\n{top}\n[[curves]]\nshape = \"circle\"\n")
+    }
+
+    fn settings(top: &str) -> Settings {
+        match Sweep::parse(&with_top(top)) {
+            Ok(s) => s.settings,
+            Err(e) => panic!("{top}: {e}"),
+        }
+    }
+
+    /// `top` fails at `key`, on line 2 at the column of `at`, with a message containing
+    /// `message`.
+    #[track_caller]
+    fn fails(top: &str, key: &str, at: &str, message: &str) {
+        let e = Sweep::parse(&with_top(top)).unwrap_err();
+        let shown = e.to_string();
+        assert_eq!(e.key, key, "{shown}");
+        assert_eq!(e.line, 2, "{shown}");
+        assert_eq!(e.column, top.find(at).unwrap() + 1, "{shown}");
+        assert!(e.message.contains(message), "{shown}");
+        assert!(shown.contains(&format!("key `{key}`")), "{shown}");
+    }
+
+    #[test]
+    fn format_key() {
+        assert_eq!(settings("").format, None);
+        assert_eq!(settings("format = \"csv\"").format, Some(Format::Csv));
+        assert_eq!(
+            settings("format = \"parquet\"").format,
+            Some(Format::Parquet)
+        );
+        assert_eq!(Format::default(), Format::Csv);
+        assert_eq!(Format::Parquet.to_string(), "parquet");
+        assert_eq!(Format::Csv.to_string(), "csv");
+        assert_eq!(Format::Parquet.extension(), "parquet");
+        assert_eq!(Format::Csv.extension(), "csv");
+        fails(
+            "format = \"xlsx\"",
+            "format",
+            "\"xlsx\"",
+            "unknown format `xlsx` (expected csv or parquet)",
+        );
+        fails(
+            "format = 3",
+            "format",
+            "3",
+            "expected a string, found an integer",
+        );
+        fails(
+            "format = [\"csv\"]",
+            "format",
+            "[",
+            "expected a single value (a string), found a list",
+        );
+    }
+
+    #[test]
+    fn outputs_key() {
+        let all = settings("").outputs;
+        assert_eq!(all, Outputs::default());
+        assert!(all.is_all());
+        assert_eq!(all.names(), Outputs::NAMES.to_vec());
+        let o = settings("outputs = [\"plots\", \"summary\", \"plots\"]").outputs;
+        assert_eq!(
+            o,
+            Outputs {
+                summary: true,
+                timeseries: false,
+                final_polygons: false,
+                snapshots: false,
+                plots: true,
+            }
+        );
+        assert_eq!(o.names(), vec!["summary", "plots"]);
+        assert!(!o.is_all());
+        let every = format!("outputs = {:?}", Outputs::NAMES);
+        assert!(settings(&every).outputs.is_all());
+        assert_eq!(Outputs::from_names(Outputs::NAMES), Ok(Outputs::default()));
+        fails(
+            "outputs = [\"summary\", \"tables\"]",
+            "outputs[1]",
+            "\"tables\"",
+            "unknown output `tables` (allowed: summary, timeseries, final_polygons, \
+             snapshots, plots)",
+        );
+        for top in ["outputs = [\"plots\"]", "outputs = []"] {
+            fails(top, "outputs", "[", "must include \"summary\"");
+        }
+        fails(
+            "outputs = [\"summary\", 3]",
+            "outputs[1]",
+            "3",
+            "expected a string, found an integer",
+        );
+        fails(
+            "outputs = \"summary\"",
+            "outputs",
+            "\"summary\"",
+            "expected a list of names (from summary, timeseries, final_polygons, snapshots, \
+             plots), found a string",
+        );
+    }
+
+    #[test]
+    fn save_at_key() {
+        assert_eq!(settings("").save_at, None);
+        assert_eq!(settings("save_at = 0.05").save_at, Some(vec![0.05]));
+        assert_eq!(settings("save_at = 1").save_at, Some(vec![1.0]));
+        assert_eq!(
+            settings("save_at = [0.05, 0.01]").save_at,
+            Some(vec![0.05, 0.01])
+        );
+        assert_eq!(
+            settings("save_at = { from = 0.02, to = 0.06, step = 0.02 }").save_at,
+            Some(vec![0.02, 0.04, 0.06])
+        );
+        assert_eq!(
+            settings("save_at = { from = 0.01, count = 3 }").save_at,
+            Some(vec![0.01, 1.01, 2.01])
+        );
+        fails(
+            "save_at = [0.1, -1]",
+            "save_at[1]",
+            "-1",
+            "must be finite and > 0, found -1.0",
+        );
+        fails(
+            "save_at = 0",
+            "save_at",
+            "0",
+            "must be finite and > 0, found 0.0",
+        );
+        fails(
+            "save_at = nan",
+            "save_at",
+            "nan",
+            "must be finite and > 0, found NaN",
+        );
+        fails(
+            "save_at = { from = 0, count = 3 }",
+            "save_at",
+            "{",
+            "range value must be finite and > 0, found 0.0",
+        );
+        fails(
+            "save_at = \"soon\"",
+            "save_at",
+            "\"soon\"",
+            "expected a number, found a string",
+        );
+        fails("save_at = []", "save_at", "[", "empty list");
+        fails(
+            "save_at = { from = 0.1, until = 1 }",
+            "save_at.until",
+            "until",
+            "unknown range key `until`",
+        );
+    }
+
+    fn times(top: &str) -> Vec<f64> {
+        Sweep::parse(&with_top(top)).unwrap().output_times()
+    }
+
+    #[test]
+    fn output_times_with_and_without_save_at() {
+        // Neither: every t_end / 16.
+        let t = times("");
+        assert_eq!(t.len(), 16);
+        assert_eq!(t[0], 0.1 / 16.0);
+        assert_eq!(*t.last().unwrap(), 0.1);
+        assert_eq!(settings("").output_every, Some(0.1 / 16.0));
+        // output_every alone, as before.
+        assert_eq!(times("output_every = 0.05"), vec![0.05, 0.1]);
+        // save_at alone: its times (sorted, repeats and times after the end dropped) and
+        // the end time, no default grid.
+        assert_eq!(
+            times("save_at = [0.05, 0.02, 0.5, 0.05, 0.1]"),
+            vec![0.02, 0.05, 0.1]
+        );
+        assert_eq!(settings("save_at = 0.05").output_every, None);
+        // Both: both grids.
+        let s = "output_every = 0.05\nsave_at = [0.025, 0.05, 0.07]";
+        assert_eq!(times(s), vec![0.025, 0.05, 0.07, 0.1]);
+        assert_eq!(settings(s).output_every, Some(0.05));
+        // Every family's end time counts, and so do save_at times up to the latest one.
+        let text = "t_end = 0.1\nsave_at = [0.15, 0.3]\n[[curves]]\nshape = \"circle\"\n\
+                    t_end = [0.1, 0.2]\n";
+        let s = Sweep::parse(text).unwrap();
+        assert_eq!(s.output_times(), vec![0.1, 0.15, 0.2]);
+    }
+
+    fn json_of(text: &str) -> serde_json::Value {
+        Sweep::parse(text).unwrap().to_json()
+    }
+
+    #[test]
+    fn record_keeps_ranges_as_written_not_expanded() {
+        let text =
+            "t_end = 0.1\n[[curves]]\nshape = \"star\"\nseed = { from = 0, count = 1000000 }\n";
+        let sweep = Sweep::parse(text).unwrap();
+        let record = sweep.record();
+        let json = serde_json::to_string(&record).unwrap();
+        assert!(json.len() < 2048, "{} bytes: {json}", json.len());
+        assert_eq!(record.total_curves, 1_000_000);
+        assert_eq!(record.curves[0].curves, 1_000_000);
+        let j: serde_json::Value = serde_json::from_str(&json).unwrap();
+        assert_eq!(j["total_curves"], 1_000_000);
+        assert_eq!(
+            j["curves"][0]["seed"],
+            serde_json::json!({ "count": 1_000_000, "from": 0 })
+        );
+        // Defaults are filled in as their values.
+        assert_eq!(j["curves"][0]["modes"], 4);
+        assert_eq!(j["curves"][0]["amplitude"], 0.15);
+        // The record reads back, and is the same for the same sweep.
+        let back: SweepRecord = serde_json::from_str(&json).unwrap();
+        assert_eq!(back, record);
+        assert_eq!(Sweep::parse(text).unwrap().record(), record);
+    }
+
+    #[test]
+    fn record_keeps_scalars_lists_and_every_range_form() {
+        let text = "t_end = 0.1\n[[curves]]\nshape = \"flower\"\nnodes = [64]\n\
+                    petals = { from = 3, to = 7 }\namplitude = { from = 0.0, to = 0.3, count = 4 }\n\
+                    radius = 2\n[[curves]]\nshape = \"ellipse\"\nb = { from = 0.5, to = 2.0, step = 0.5 }\n\
+                    a = [1, 2]\n";
+        let j = json_of(text);
+        let f = &j["curves"][0];
+        assert_eq!(f["nodes"], serde_json::json!([64]));
+        assert_eq!(f["petals"], serde_json::json!({ "from": 3, "to": 7 }));
+        assert_eq!(
+            f["amplitude"],
+            serde_json::json!({ "count": 4, "from": 0.0, "to": 0.3 })
+        );
+        assert_eq!(f["radius"], 2.0);
+        assert_eq!(f["curves"], 20);
+        let e = &j["curves"][1];
+        assert_eq!(
+            e["b"],
+            serde_json::json!({ "from": 0.5, "step": 0.5, "to": 2.0 })
+        );
+        assert_eq!(e["a"], serde_json::json!([1.0, 2.0]));
+        assert_eq!(e["curves"], 8);
+        assert_eq!(j["total_curves"], 28);
+        let back: SweepRecord = serde_json::from_value(j).unwrap();
+        assert_eq!(back, Sweep::parse(text).unwrap().record());
+    }
+
+    #[test]
+    fn record_has_format_outputs_and_save_at_when_given() {
+        let plain = json_of(&with_top(""));
+        for k in ["format", "outputs", "save_at"] {
+            assert!(plain.get(k).is_none(), "{k}: {plain}");
+        }
+        assert_eq!(plain["output_every"], 0.1 / 16.0);
+        let text = with_top(
+            "format = \"parquet\"\noutputs = [\"summary\", \"plots\"]\n\
+             save_at = { from = 0.01, to = 0.03, count = 3 }",
+        );
+        let j = json_of(&text);
+        assert_eq!(j["format"], "parquet");
+        assert_eq!(j["outputs"], serde_json::json!(["summary", "plots"]));
+        assert_eq!(
+            j["save_at"],
+            serde_json::json!({ "count": 3, "from": 0.01, "to": 0.03 })
+        );
+        assert!(j.get("output_every").is_none(), "{j}");
+        let back: SweepRecord = serde_json::from_value(j).unwrap();
+        assert_eq!(back, Sweep::parse(&text).unwrap().record());
+        assert_eq!(back.outputs.names(), vec!["summary", "plots"]);
+        let j = json_of(&with_top("save_at = [0.02, 0.01]\noutput_every = 0.05"));
+        assert_eq!(j["save_at"], serde_json::json!([0.02, 0.01]));
+        assert_eq!(j["output_every"], 0.05);
+        assert_eq!(json_of(&with_top("save_at = 0.02"))["save_at"], 0.02);
+    }
+
+    #[test]
+    fn records_written_before_still_read() {
+        // The old form: swept keys as expanded lists, no format, outputs or save_at.
+        let old = r#"{"backend": "cpu", "curves": [{"curves": 3, "name": "star",
+            "shape": "star", "seed": [0, 1, 2], "modes": 4, "amplitude": 0.15,
+            "nodes": 128}], "extinction_area_fraction": 0.001, "lambda": 1.0,
+            "min_edge_fraction": 0.001, "output_every": 0.00625, "precision": "f64",
+            "t_end": 0.1, "total_curves": 3}"#;
+        let r: SweepRecord = serde_json::from_str(old).unwrap();
+        assert_eq!(
+            r.curves[0].params["seed"],
+            Values::Many(vec![Value::Int(0), Value::Int(1), Value::Int(2)])
+        );
+        assert_eq!(r.format, None);
+        assert!(r.outputs.is_all());
+        assert_eq!(r.save_at, None);
+        assert_eq!(r.output_every, Some(0.00625));
+        let again: serde_json::Value = serde_json::to_value(&r).unwrap();
+        let old: serde_json::Value = serde_json::from_str(old).unwrap();
+        assert_eq!(again, old);
     }
 }
