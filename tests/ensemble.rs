@@ -233,7 +233,12 @@ seed = { from = 10, to = 40, count = 4 }
     // Defaults are filled in in the sweep as run.
     let j = s.to_json();
     assert_eq!(j["curves"][2]["modes"], 4);
-    assert_eq!(j["curves"][1]["b"], serde_json::json!([0.5, 1.0, 1.5, 2.0]));
+    // A range is recorded as written (a million seeds stay one line), with the counts.
+    assert_eq!(
+        j["curves"][1]["b"],
+        serde_json::json!({"from": 0.5, "step": 0.5, "to": 2.0})
+    );
+    assert_eq!(j["curves"][1]["curves"], 8);
     assert_eq!(j["output_every"], 0.5 / 16.0);
     assert_eq!(j["total_curves"], 36);
     // Output times: every t_end / 16 up to t_end.
@@ -551,13 +556,16 @@ fn reduced_default_sweep_end_to_end_on_the_cpu() {
     assert_eq!(manifest["precision"], "f64");
     assert_eq!(manifest["curves"], 78);
     assert_eq!(manifest["version"], env!("CARGO_PKG_VERSION"));
-    assert_eq!(
-        manifest["sweep"]["curves"][3]["seed"]
-            .as_array()
-            .unwrap()
-            .len(),
-        6
-    );
+    assert_eq!(manifest["sweep"]["curves"][3]["seed"]["count"], 6);
+    assert_eq!(manifest["sweep"]["format"], "csv");
+    assert_eq!(manifest["format"], "csv");
+    let tables = &manifest["tables"];
+    for name in CSVS {
+        let bytes = std::fs::metadata(d.join(name)).unwrap().len();
+        assert_eq!(tables[name]["bytes"], bytes, "{name}");
+        let rows = read(d, name).lines().count() as u64 - 1;
+        assert_eq!(tables[name]["rows"], rows, "{name}");
+    }
     assert!(manifest["node_steps_per_s"].as_f64().unwrap() > 0.0);
     assert!(manifest["wall_s"].is_number());
 

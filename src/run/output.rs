@@ -674,6 +674,7 @@ pub fn run(
     sweep.backend = Some(info.backend);
     sweep.precision = Some(info.precision);
     sweep.positions = Some(info.positions);
+    sweep.format = Some(info.format);
     let manifest = Manifest {
         adapter: info.adapter.clone(),
         backend: OrMixed::One(info.backend),

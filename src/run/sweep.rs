@@ -15,8 +15,8 @@
 //! each expanded curve into `ShapeKeys` and `StepKeys`; no value is ever read with a
 //! getter that falls back to NaN, 0 or "". This module never reads polygon files or
 //! touches the solver: it only says which curves a sweep asks for.
-use std::fmt;
 
+use std::fmt;
 use std::ops::Range;
 
 use serde::{Deserialize, Serialize};
@@ -615,8 +615,6 @@ pub struct Settings {
     /// default, `backend::solver::default_positions`).
     pub positions: Option<crate::model::real::Positions>,
     pub limits: crate::model::record::Limits,
-    pub format: Option<Format>,
-    pub outputs: Outputs,
 }
 
 /// The format of the tables a run writes (`format` in a sweep file, `--format` on the
@@ -1248,8 +1246,6 @@ impl Sweep {
                     .extinction_area_fraction
                     .unwrap_or(defaults.extinction_area_fraction),
             },
-            format: None,
-            outputs: Outputs::default(),
         };
         let Some(curves) = curves else {
             return Err(ctx.err(
@@ -2011,157 +2007,5 @@ mod tests {
         let again: serde_json::Value = serde_json::to_value(&r).unwrap();
         let old: serde_json::Value = serde_json::from_str(old).unwrap();
         assert_eq!(again, old);
-    }
-}
-
-// TEMP (replaced by the sweep branch)
-
-/// The format of the tables a run writes (`format` in a sweep file, `--format` on the
-/// command line).
-#[derive(
-    Clone,
-    Copy,
-    Debug,
-    Default,
-    PartialEq,
-    Eq,
-    Hash,
-    serde::Serialize,
-    serde::Deserialize,
-    clap::ValueEnum,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum Format {
-    /// Comma-separated text (the default).
-    #[default]
-    Csv,
-    /// Apache Parquet: the same tables and columns, typed.
-    Parquet,
-}
-
-impl Format {
-    /// The file name extension of its tables, without the dot.
-    pub fn extension(self) -> &'static str {
-        match self {
-            Format::Csv => "csv",
-            Format::Parquet => "parquet",
-        }
-    }
-}
-
-impl fmt::Display for Format {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.extension())
-    }
-}
-
-impl std::str::FromStr for Format {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "csv" => Ok(Format::Csv),
-            "parquet" => Ok(Format::Parquet),
-            other => Err(format!(
-                "unknown format `{other}` (expected csv or parquet)"
-            )),
-        }
-    }
-}
-
-/// Which tables and plots a run writes (`outputs` in a sweep file; all by default).
-/// `summary` is always written: the manifest's counts, `bgn merge` and `--resume` read it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct Outputs {
-    pub summary: bool,
-    pub timeseries: bool,
-    pub final_polygons: bool,
-    pub snapshots: bool,
-    pub plots: bool,
-}
-
-impl Default for Outputs {
-    /// Everything.
-    fn default() -> Outputs {
-        Outputs {
-            summary: true,
-            timeseries: true,
-            final_polygons: true,
-            snapshots: true,
-            plots: true,
-        }
-    }
-}
-
-impl Outputs {
-    /// The names of the outputs, as written in `outputs = [...]`.
-    pub const NAMES: [&str; 5] = [
-        "summary",
-        "timeseries",
-        "final_polygons",
-        "snapshots",
-        "plots",
-    ];
-
-    fn flags(&self) -> [bool; 5] {
-        [
-            self.summary,
-            self.timeseries,
-            self.final_polygons,
-            self.snapshots,
-            self.plots,
-        ]
-    }
-
-    /// The names of the outputs written, in [`Outputs::NAMES`] order.
-    pub fn names(&self) -> Vec<&'static str> {
-        Outputs::NAMES
-            .iter()
-            .zip(self.flags())
-            .filter(|(_, on)| *on)
-            .map(|(n, _)| *n)
-            .collect()
-    }
-
-    /// All outputs are written (the default).
-    pub fn is_all(&self) -> bool {
-        self.flags().iter().all(|on| *on)
-    }
-
-    /// The outputs named (repeats are fine). An unknown name is an error listing the
-    /// names, and so is a list without `summary`.
-    pub fn from_names<'a>(names: impl IntoIterator<Item = &'a str>) -> Result<Outputs, String> {
-        let mut o = Outputs {
-            summary: false,
-            timeseries: false,
-            final_polygons: false,
-            snapshots: false,
-            plots: false,
-        };
-        for name in names {
-            let flag = match name {
-                "summary" => &mut o.summary,
-                "timeseries" => &mut o.timeseries,
-                "final_polygons" => &mut o.final_polygons,
-                "snapshots" => &mut o.snapshots,
-                "plots" => &mut o.plots,
-                other => return Err(Outputs::unknown(other)),
-            };
-            *flag = true;
-        }
-        if !o.summary {
-            return Err(
-                "must include \"summary\" (the manifest's counts, `bgn merge` and `--resume` \
-                 read summary); list the other outputs next to it"
-                    .to_string(),
-            );
-        }
-        Ok(o)
-    }
-
-    fn unknown(name: &str) -> String {
-        format!(
-            "unknown output `{name}` (allowed: {})",
-            Outputs::NAMES.join(", ")
-        )
     }
 }
