@@ -834,6 +834,176 @@ fn shards_merged_equal_the_whole_run() {
     );
 }
 
+/// Chunks of a few curves (bounded memory) give the very bytes of one chunk, and so do
+/// stops every few output times, landing inside chunks and between them, each resumed.
+#[test]
+fn chunked_and_resumed_runs_equal_the_whole_run() {
+    let whole = tempfile::tempdir().unwrap();
+    let text = reduced_default();
+    let plan = plan_of(&text, whole.path());
+    run_into(&mut cpu(), &plan, whole.path(), Shard::WHOLE, None, false);
+    let chunk = ChunkSize {
+        nodes: 300,
+        ..ChunkSize::default()
+    };
+    let chunked = tempfile::tempdir().unwrap();
+    let out = run_chunked(
+        &mut cpu(),
+        &plan,
+        chunked.path(),
+        Shard::WHOLE,
+        None,
+        false,
+        chunk,
+    );
+    assert!(out.chunks > 10, "{} chunks", out.chunks);
+    let parts = tempfile::tempdir().unwrap();
+    let mut resume = false;
+    let mut stops = 0;
+    loop {
+        let o = run_chunked(
+            &mut cpu(),
+            &plan,
+            parts.path(),
+            Shard::WHOLE,
+            Some(7),
+            resume,
+            chunk,
+        );
+        if o.interrupted_at.is_none() {
+            break;
+        }
+        stops += 1;
+        resume = true;
+        assert!(stops < 100, "no progress");
+    }
+    assert!(stops > 10, "{stops} stops");
+    for dir in [chunked.path(), parts.path()] {
+        for name in CSVS
+            .iter()
+            .chain(&["plots/area.svg", "plots/snapshots.svg"])
+        {
+            assert!(read(whole.path(), name) == read(dir, name), "{name}");
+        }
+    }
+    assert_eq!(
+        manifest(parts.path())["node_steps"],
+        manifest(whole.path())["node_steps"]
+    );
+}
+
+/// `outputs` writes only the tables named; `save_at` alone gives only its times (and the
+/// end time) as output times.
+#[test]
+fn outputs_and_save_at_choose_what_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = "t_end = 0.05\nsave_at = [0.01, 0.02]\noutputs = [\"summary\", \"timeseries\"]\n\
+                [[curves]]\nshape = \"circle\"\nradius = [1.0, 2.0]\nnodes = 32\n";
+    let plan = plan_of(text, dir.path());
+    run_into(&mut cpu(), &plan, dir.path(), Shard::WHOLE, None, false);
+    let d = dir.path();
+    assert!(d.join("summary.csv").exists() && d.join("timeseries.csv").exists());
+    for gone in ["final_polygons.csv", "snapshots.csv", "plots"] {
+        assert!(!d.join(gone).exists(), "{gone}");
+    }
+    let rows = table(d, "timeseries.csv");
+    // t = 0, the two save_at times, the end time and the last step (just past it): 5 rows
+    // per curve, each within a step tau = 1/32^2 of its time.
+    for id in ["0", "1"] {
+        let t: Vec<f64> = rows
+            .iter()
+            .filter(|r| r["curve_id"] == id)
+            .map(|r| f(r, "t"))
+            .collect();
+        assert_eq!(t.len(), 5, "{t:?}");
+        let tau = 1.0 / 1024.0;
+        for (got, want) in t.iter().zip([0.0, 0.01, 0.02, 0.05, 0.05]) {
+            assert!((got - want).abs() < tau, "{t:?}");
+        }
+    }
+    assert_eq!(
+        manifest(d)["outputs"],
+        serde_json::json!(["summary", "timeseries"])
+    );
+}
+
+/// `bgn merge` checks every shard's tables against its manifest and its summary: a table
+/// cut short, or a curve's rows missing, is refused with the file and what is wrong.
+#[test]
+fn merge_refuses_damaged_shards() {
+    let text = reduced_default();
+    let base = tempfile::tempdir().unwrap();
+    let plan = plan_of(&text, base.path());
+    let dirs: Vec<tempfile::TempDir> = (0..2).map(|_| tempfile::tempdir().unwrap()).collect();
+    for (k, d) in dirs.iter().enumerate() {
+        run_into(
+            &mut cpu(),
+            &plan,
+            d.path(),
+            Shard {
+                index: k + 1,
+                count: 2,
+            },
+            None,
+            false,
+        );
+    }
+    let paths: Vec<PathBuf> = dirs.iter().map(|d| d.path().to_path_buf()).collect();
+    let merge = || {
+        let out = tempfile::tempdir().unwrap();
+        output::merge(&paths, &mut OutDir::lock(out.path(), "test").unwrap())
+            .map(|_| ())
+            .map_err(|e| e.to_string())
+    };
+    assert_eq!(merge(), Ok(()));
+    let ts = dirs[1].path().join("timeseries.csv");
+    let good = std::fs::read_to_string(&ts).unwrap();
+    // Cut inside the last value.
+    std::fs::write(&ts, &good[..good.len() - 4]).unwrap();
+    let e = merge().unwrap_err();
+    assert!(
+        e.contains("timeseries.csv") && e.contains("its manifest says"),
+        "{e}"
+    );
+    // A manifest without sizes (an older bgn) still gets every row checked: the cut value
+    // does not parse, and a curve's missing polygon rows are found against its summary.
+    let m = dirs[1].path().join("manifest.json");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&read(dirs[1].path(), "manifest.json")).unwrap();
+    json.as_object_mut().unwrap().remove("tables");
+    std::fs::write(&m, serde_json::to_string_pretty(&json).unwrap()).unwrap();
+    let e = merge().unwrap_err();
+    assert!(
+        e.contains("timeseries.csv") && e.contains("cut short"),
+        "{e}"
+    );
+    std::fs::write(&ts, &good).unwrap();
+    let fp = dirs[1].path().join("final_polygons.csv");
+    let poly = read(dirs[1].path(), "final_polygons.csv");
+    let second_curve = poly
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .next()
+        .unwrap()
+        .to_string();
+    let kept: Vec<&str> = poly
+        .lines()
+        .enumerate()
+        .filter(|(n, l)| {
+            *n == 0 || !(l.starts_with(&format!("{second_curve},")) && l.contains(",5,"))
+        })
+        .map(|(_, l)| l)
+        .collect();
+    std::fs::write(&fp, kept.join("\n") + "\n").unwrap();
+    let e = merge().unwrap_err();
+    assert!(
+        e.contains("final_polygons.csv") && e.contains(&format!("curve {second_curve}:")),
+        "{e}"
+    );
+}
+
 // ---------------------------------------------------------------------------------------
 // Failing curves
 
@@ -1081,66 +1251,194 @@ fn cli_sigint_then_resume_equals_an_uninterrupted_run() {
     let text = "t_end = 0.1\noutput_every = 0.0015625\n[[curves]]\nshape = \"flower\"\n\
                 petals = [3, 5]\namplitude = { from = 0.05, to = 0.2, count = 6 }\nnodes = 128\n";
     std::fs::write(d.join("s.toml"), text).unwrap();
+    let whole = d.join("whole");
+    let plan = plan_of(text, d);
+    run_into(&mut cpu(), &plan, &whole, Shard::WHOLE, None, false);
+
+    // Ctrl-C (SIGINT, exit 130) in one chunk; SIGTERM (scancel, preemption: exit 143) with
+    // chunks of 4 curves, so the stop may come in a later chunk.
+    for (signal, code, chunk_nodes) in [("-INT", 130, None), ("-TERM", 143, Some("512"))] {
+        let out = format!("cut{code}");
+        let mut cmd = bgn();
+        cmd.args(["run", "s.toml", "--backend", "cpu", "--out", &out])
+            .current_dir(d)
+            .stderr(Stdio::piped())
+            .stdout(Stdio::null());
+        if let Some(n) = chunk_nodes {
+            cmd.env("BGN_CHUNK_NODES", n);
+        }
+        let mut child = cmd.spawn().unwrap();
+        let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+        // Wait for the first progress line (stderr is a pipe: plain lines).
+        for line in lines.by_ref() {
+            if line.unwrap().starts_with("progress:") {
+                break;
+            }
+        }
+        // While it runs, a second run into the same directory is refused by name.
+        let o = bgn_in(
+            d,
+            &[
+                "run",
+                "s.toml",
+                "--backend",
+                "cpu",
+                "--out",
+                &out,
+                "--quiet",
+            ],
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(
+            err.contains("is in use by `bgn run s.toml --backend cpu --out")
+                && err.contains(&format!("pid {}", child.id())),
+            "{err}"
+        );
+        let kill = Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        let rest: Vec<String> = lines.map_while(Result::ok).collect();
+        let status = child.wait().unwrap();
+        assert_eq!(status.code(), Some(code), "{signal}: {rest:?}");
+        assert!(rest.iter().any(|l| l.contains("--resume")), "{rest:?}");
+        let cut = d.join(&out);
+        let m = manifest(&cut);
+        assert_eq!(m["complete"], false);
+        assert!(read(&cut, "summary.csv").contains(",interrupted,"));
+        // Running into the interrupted directory without --resume is refused.
+        let o = bgn_in(
+            d,
+            &[
+                "run",
+                "s.toml",
+                "--backend",
+                "cpu",
+                "--out",
+                &out,
+                "--quiet",
+            ],
+        );
+        assert_eq!(o.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
+        let o = bgn_in(d, &["run", "--resume", &out, "--quiet"]);
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        for name in CSVS {
+            assert!(
+                read(&whole, name) == read(&cut, name),
+                "{name} differs after {signal} and --resume"
+            );
+        }
+        let m = manifest(&cut);
+        assert_eq!(m["runs"].as_array().unwrap().len(), 2);
+        assert!(!cut.join("resume").exists());
+    }
+}
+
+/// The output directory never lies: a run killed (`kill -9`) while it would replace an
+/// older complete run leaves that run whole, manifest and tables; its temporary files go
+/// with the next run; an unwritable `--out` is refused before any computation.
+#[test]
+fn a_killed_run_leaves_the_old_complete_run_whole() {
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let small = "t_end = 0.01\n[[curves]]\nshape = \"circle\"\nradius = [1.0, 2.0]\nnodes = 32\n";
+    let long = "t_end = 0.1\noutput_every = 0.0015625\n[[curves]]\nshape = \"flower\"\n\
+                amplitude = { from = 0.05, to = 0.2, count = 6 }\nnodes = 128\n";
+    std::fs::write(d.join("small.toml"), small).unwrap();
+    std::fs::write(d.join("long.toml"), long).unwrap();
+    let o = bgn_in(
+        d,
+        &[
+            "run",
+            "small.toml",
+            "--backend",
+            "cpu",
+            "--out",
+            "o",
+            "--quiet",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0));
+    let before: Vec<String> = CSVS.iter().map(|n| read(&d.join("o"), n)).collect();
+    let manifest_before = read(&d.join("o"), "manifest.json");
+
     let mut child = bgn()
-        .args(["run", "s.toml", "--backend", "cpu", "--out", "cut"])
+        .args(["run", "long.toml", "--backend", "cpu", "--out", "o"])
         .current_dir(d)
         .stderr(Stdio::piped())
         .stdout(Stdio::null())
         .spawn()
         .unwrap();
     let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
-    // Wait for the first progress line (stderr is a pipe: plain lines).
     for line in lines.by_ref() {
         if line.unwrap().starts_with("progress:") {
             break;
         }
     }
-    let kill = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    let rest: Vec<String> = lines.map_while(Result::ok).collect();
-    let status = child.wait().unwrap();
-    assert_eq!(status.code(), Some(130), "{rest:?}");
-    assert!(rest.iter().any(|l| l.contains("--resume")), "{rest:?}");
-    let m = manifest(&d.join("cut"));
-    assert_eq!(m["complete"], false);
-    assert!(read(&d.join("cut"), "summary.csv").contains(",interrupted,"));
-    // Running into the interrupted directory without --resume is refused.
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // The old run is still exactly there, and says so.
+    assert_eq!(read(&d.join("o"), "manifest.json"), manifest_before);
+    for (n, b) in CSVS.iter().zip(&before) {
+        assert!(
+            read(&d.join("o"), n) == *b,
+            "{n} changed under a complete manifest"
+        );
+    }
+    let temporaries = |p: &Path| {
+        std::fs::read_dir(p)
+            .unwrap()
+            .filter(|e| {
+                e.as_ref()
+                    .unwrap()
+                    .file_name()
+                    .to_string_lossy()
+                    .contains(".tmp-")
+            })
+            .count()
+    };
+    assert!(
+        temporaries(&d.join("o")) > 0,
+        "the killed run wrote under temporary names"
+    );
     let o = bgn_in(
         d,
         &[
             "run",
-            "s.toml",
+            "small.toml",
             "--backend",
             "cpu",
             "--out",
-            "cut",
+            "o",
             "--quiet",
         ],
     );
-    assert_eq!(o.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
-    let o = bgn_in(d, &["run", "--resume", "cut", "--quiet"]);
-    assert_eq!(
-        o.status.code(),
-        Some(0),
-        "{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    assert_eq!(o.status.code(), Some(0));
+    assert_eq!(temporaries(&d.join("o")), 0);
 
-    let whole = d.join("whole");
-    let plan = plan_of(text, d);
-    run_into(&mut cpu(), &plan, &whole, Shard::WHOLE, None, false);
-    for name in CSVS {
-        assert!(
-            read(&whole, name) == read(&d.join("cut"), name),
-            "{name} differs after SIGINT and --resume"
-        );
-    }
-    let m = manifest(&d.join("cut"));
-    assert_eq!(m["runs"].as_array().unwrap().len(), 2);
+    // An --out that cannot be a directory is refused at once, naming it.
+    std::fs::write(d.join("file"), "x").unwrap();
+    let o = bgn_in(
+        d,
+        &["run", "long.toml", "--backend", "cpu", "--out", "file/sub"],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("file/sub"), "{err}");
+    // Refused before the plan (whose line says how much work it is) or any step.
+    assert!(
+        !err.contains("planned") && !err.contains("progress"),
+        "{err}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------

@@ -620,7 +620,12 @@ pub fn run(
             checkpoints += 1;
             last_t = cp.t;
             let e = cp.ensemble;
-            if checkpoints > chunk_skip {
+            // Output times an interrupted chunk had recorded are passed again, without
+            // rows and without the observer (a stop there would repeat the last one).
+            if checkpoints <= chunk_skip {
+                return Flow::Continue;
+            }
+            {
                 for (i, running) in prev_running.iter_mut().enumerate() {
                     if !*running {
                         continue;
