@@ -5,6 +5,8 @@
 //! - [`ensemble`]: the runner: builds the curves, drives a `Solver`, resumes;
 //! - [`columns`]: the tables' schemas and blocks of rows stored column by column;
 //! - [`csv`](mod@csv): CSV tables written and read in blocks;
+//! - [`parquet`](mod@parquet): Parquet tables written and read in blocks (snappy, 1Mi-row
+//!   row groups);
 //! - [`tables`]: the output tables' names, columns and CSV reading and writing;
 //! - [`output`]: a run's output directory (tables, manifest, state) and the merge;
 //! - [`manifest`]: `manifest.json`, one serde type written and read back;
@@ -17,6 +19,7 @@ pub mod csv;
 pub mod ensemble;
 pub mod manifest;
 pub mod output;
+pub mod parquet;
 pub mod plots;
 pub mod sweep;
 pub mod tables;
