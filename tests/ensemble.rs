@@ -8,8 +8,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use bgn_ensemble::backend::solver::Flow;
+use bgn_ensemble::run::columns::{Schema, TABLES, cell_text};
 use bgn_ensemble::run::ensemble::{ChunkSize, Outcome, Plan, Shard};
-use bgn_ensemble::run::output::{self, OutDir, RunInfo};
+use bgn_ensemble::run::output::{self, OutDir, RunInfo, TableReader};
+use bgn_ensemble::run::sweep::Format;
 use bgn_ensemble::run::sweep::{DEFAULT_SWEEP, ShapeSpec, StepRule, Sweep};
 use bgn_ensemble::{Backend, Precision, Shape, Solver};
 
@@ -889,6 +891,117 @@ fn chunked_and_resumed_runs_equal_the_whole_run() {
     assert_eq!(
         manifest(parts.path())["node_steps"],
         manifest(whole.path())["node_steps"]
+    );
+}
+
+/// The rows of a table file of either format as CSV text lines (header first).
+fn lines_of(dir: &Path, table: &'static Schema, format: Format) -> Vec<String> {
+    let path = dir.join(format!("{}.{}", table.name, format.extension()));
+    let mut r = TableReader::open(&path, table, format).unwrap();
+    let mut out = vec![table.names().join(",")];
+    while let Some(b) = r.next_block(1000).unwrap() {
+        for row in 0..b.len() {
+            let cells: Vec<String> = (0..table.columns.len())
+                .map(|c| cell_text(b.cell(c, row)))
+                .collect();
+            out.push(cells.join(","));
+        }
+    }
+    out
+}
+
+/// Parquet holds the very values of CSV, typed (every cell of every table equal once
+/// written as CSV text); its shards merge and its interrupted runs resume to the same.
+#[test]
+fn parquet_tables_hold_the_csv_values_and_merge_and_resume() {
+    let text = reduced_default();
+    let base = tempfile::tempdir().unwrap();
+    let csv_plan = plan_of(&text, base.path());
+    let pq_plan = plan_of(&format!("format = \"parquet\"\n{text}"), base.path());
+    let csv_dir = tempfile::tempdir().unwrap();
+    run_into(
+        &mut cpu(),
+        &csv_plan,
+        csv_dir.path(),
+        Shard::WHOLE,
+        None,
+        false,
+    );
+    let pq = tempfile::tempdir().unwrap();
+    run_into(&mut cpu(), &pq_plan, pq.path(), Shard::WHOLE, None, false);
+    assert!(!pq.path().join("summary.csv").exists());
+    for t in TABLES {
+        let want: Vec<String> = read(csv_dir.path(), &format!("{}.csv", t.name))
+            .lines()
+            .map(String::from)
+            .collect();
+        assert!(
+            lines_of(pq.path(), t, Format::Parquet) == want,
+            "{}",
+            t.name
+        );
+    }
+    assert_eq!(manifest(pq.path())["format"], "parquet");
+    // Shards merged, and a run stopped twice and resumed, give the same tables.
+    let shards: Vec<tempfile::TempDir> = (0..2).map(|_| tempfile::tempdir().unwrap()).collect();
+    for (k, d) in shards.iter().enumerate() {
+        let shard = Shard {
+            index: k + 1,
+            count: 2,
+        };
+        run_into(&mut cpu(), &pq_plan, d.path(), shard, None, false);
+    }
+    let paths: Vec<PathBuf> = shards.iter().map(|d| d.path().to_path_buf()).collect();
+    let merged = tempfile::tempdir().unwrap();
+    output::merge(&paths, &mut OutDir::lock(merged.path(), "test").unwrap()).unwrap();
+    let parts = tempfile::tempdir().unwrap();
+    let chunk = ChunkSize {
+        nodes: 500,
+        ..ChunkSize::default()
+    };
+    run_chunked(
+        &mut cpu(),
+        &pq_plan,
+        parts.path(),
+        Shard::WHOLE,
+        Some(5),
+        false,
+        chunk,
+    );
+    run_chunked(
+        &mut cpu(),
+        &pq_plan,
+        parts.path(),
+        Shard::WHOLE,
+        Some(30),
+        true,
+        chunk,
+    );
+    run_chunked(
+        &mut cpu(),
+        &pq_plan,
+        parts.path(),
+        Shard::WHOLE,
+        None,
+        true,
+        chunk,
+    );
+    for t in TABLES {
+        let want = lines_of(pq.path(), t, Format::Parquet);
+        assert!(
+            lines_of(merged.path(), t, Format::Parquet) == want,
+            "merged {}",
+            t.name
+        );
+        assert!(
+            lines_of(parts.path(), t, Format::Parquet) == want,
+            "resumed {}",
+            t.name
+        );
+    }
+    assert_eq!(
+        read(merged.path(), "plots/area.svg"),
+        read(pq.path(), "plots/area.svg")
     );
 }
 

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use crate::run::columns::{Columns, Schema};
 use crate::run::csv::{CsvReader, CsvWriter};
+use crate::run::parquet::{ParquetReader, ParquetWriter};
 use crate::run::sweep::Format;
 
 /// Errors reading or writing outputs.
@@ -51,6 +52,7 @@ pub fn file_name(schema: &Schema, format: Format) -> String {
 /// Writes one table in either format.
 pub enum TableWriter {
     Csv(CsvWriter),
+    Parquet(ParquetWriter),
 }
 
 impl TableWriter {
@@ -62,7 +64,7 @@ impl TableWriter {
     ) -> Result<TableWriter, OutputError> {
         match format {
             Format::Csv => Ok(TableWriter::Csv(CsvWriter::create(path, schema)?)),
-            Format::Parquet => Err(format_err(path, "Parquet is not built in")),
+            Format::Parquet => Ok(TableWriter::Parquet(ParquetWriter::create(path, schema)?)),
         }
     }
 
@@ -70,6 +72,7 @@ impl TableWriter {
     pub fn write(&mut self, block: &Columns) -> Result<(), OutputError> {
         match self {
             TableWriter::Csv(w) => w.write(block),
+            TableWriter::Parquet(w) => w.write(block),
         }
     }
 
@@ -77,6 +80,7 @@ impl TableWriter {
     pub fn finish(self) -> Result<(u64, u64), OutputError> {
         match self {
             TableWriter::Csv(w) => w.finish(),
+            TableWriter::Parquet(w) => w.finish(),
         }
     }
 }
@@ -84,6 +88,7 @@ impl TableWriter {
 /// Reads one table of either format in blocks of rows.
 pub enum TableReader {
     Csv(CsvReader),
+    Parquet(ParquetReader),
 }
 
 impl TableReader {
@@ -95,13 +100,14 @@ impl TableReader {
     ) -> Result<TableReader, OutputError> {
         match format {
             Format::Csv => Ok(TableReader::Csv(CsvReader::open(path, schema)?)),
-            Format::Parquet => Err(format_err(path, "Parquet is not built in")),
+            Format::Parquet => Ok(TableReader::Parquet(ParquetReader::open(path, schema)?)),
         }
     }
 
     pub fn path(&self) -> &Path {
         match self {
             TableReader::Csv(r) => r.path(),
+            TableReader::Parquet(r) => r.path(),
         }
     }
 
@@ -109,6 +115,7 @@ impl TableReader {
     pub fn next_block(&mut self, rows: usize) -> Result<Option<Columns>, OutputError> {
         match self {
             TableReader::Csv(r) => r.next_block(rows),
+            TableReader::Parquet(r) => r.next_block(rows),
         }
     }
 }
