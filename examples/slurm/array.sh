@@ -44,8 +44,9 @@ if [ -n "${BGN_SHARDS:-}" ]; then
 else
     N=${SLURM_ARRAY_TASK_COUNT:?run this script with sbatch --array=1-N}
     if [ "${SLURM_ARRAY_TASK_MIN:-1}" != 1 ] || [ "${SLURM_ARRAY_TASK_MAX:-$N}" != "$N" ]; then
-        echo "bgn-array: the array must be 1-N (got ${SLURM_ARRAY_TASK_MIN}-${SLURM_ARRAY_TASK_MAX}" \
-            "with $N tasks); set BGN_SHARDS=N to run only some shards of N" >&2
+        echo "bgn-array: the array must be 1-N (got" \
+            "${SLURM_ARRAY_TASK_MIN}-${SLURM_ARRAY_TASK_MAX} with $N tasks);" \
+            "set BGN_SHARDS=N to run only some shards of N" >&2
         exit 2
     fi
 fi
