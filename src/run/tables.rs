@@ -52,7 +52,7 @@ pub fn file_name(schema: &Schema, format: Format) -> String {
 /// Writes one table in either format.
 pub enum TableWriter {
     Csv(CsvWriter),
-    Parquet(ParquetWriter),
+    Parquet(Box<ParquetWriter>),
 }
 
 impl TableWriter {
@@ -64,7 +64,9 @@ impl TableWriter {
     ) -> Result<TableWriter, OutputError> {
         match format {
             Format::Csv => Ok(TableWriter::Csv(CsvWriter::create(path, schema)?)),
-            Format::Parquet => Ok(TableWriter::Parquet(ParquetWriter::create(path, schema)?)),
+            Format::Parquet => Ok(TableWriter::Parquet(Box::new(ParquetWriter::create(
+                path, schema,
+            )?))),
         }
     }
 
