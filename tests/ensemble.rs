@@ -1005,6 +1005,28 @@ fn parquet_tables_hold_the_csv_values_and_merge_and_resume() {
     );
 }
 
+/// A smooth shape whose sampled polygon fails its checks (a circle of radius 1e-320: its
+/// nodes round to repeated points) is rejected when its chunk is built, by name and
+/// reason, and the other curves run.
+#[test]
+fn a_degenerate_smooth_curve_is_rejected_and_the_others_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let text = "t_end = 0.01\n[[curves]]\nshape = \"circle\"\nradius = [1.0, 1e-320]\nnodes = 32\n";
+    let plan = plan_of(text, dir.path());
+    run_into(&mut cpu(), &plan, dir.path(), Shard::WHOLE, None, false);
+    let s = table(dir.path(), "summary.csv");
+    assert_eq!(s[0]["status"], "done");
+    assert!(
+        s[1]["status"].starts_with("failed: invalid input: polygon"),
+        "{}",
+        s[1]["status"]
+    );
+    assert_eq!(s[1]["t"], "");
+    let m = manifest(dir.path());
+    assert_eq!(m["counts"]["failed: invalid input"], 1);
+    assert!(!read(dir.path(), "final_polygons.csv").contains("\n1,"));
+}
+
 /// `outputs` writes only the tables named; `save_at` alone gives only its times (and the
 /// end time) as output times.
 #[test]

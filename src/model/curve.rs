@@ -181,6 +181,46 @@ pub fn validate_polygon(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
     Ok(())
 }
 
+/// [`validate_polygon`] for a polygon known to be star-shaped about some centre: its nodes
+/// at strictly increasing polar angles about it, once around, consecutive ones less than
+/// pi apart (every smooth [`Shape`](crate::Shape) sampled at `2 pi j / J`, `J >= 3`: a
+/// circle, a linear image of one, or `r(theta) > 0`). Each edge then lies in its own
+/// angular sector, so non-adjacent edges cannot meet (rounding moves a node by an ulp, far
+/// less than a sector for `J <= 2^20`), and the sweep for self-intersections, the costliest
+/// check, is left out; what rounding can break (a non-finite or repeated node, the
+/// orientation) is still checked, in `O(J)`.
+pub fn validate_star_shaped(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
+    let n = p.len();
+    if n < 3 {
+        return Err(CurveProblem::TooFewNodes { nodes: n });
+    }
+    if let Some(node) = p
+        .iter()
+        .position(|q| !(q[0].is_finite() && q[1].is_finite()))
+    {
+        return Err(CurveProblem::NonFinite {
+            node,
+            x: p[node][0],
+            y: p[node][1],
+        });
+    }
+    for edge in 0..n {
+        let from = (edge + n - 1) % n;
+        if p[from] == p[edge] {
+            return Err(CurveProblem::ZeroLengthEdge {
+                edge,
+                from,
+                to: edge,
+            });
+        }
+    }
+    let signed_area = signed_area(p);
+    if signed_area <= 0.0 {
+        return Err(CurveProblem::Clockwise { signed_area });
+    }
+    Ok(())
+}
+
 /// The first pair of non-adjacent edges that touch or cross, if any.
 ///
 /// Edges are sorted by their smallest x and each is only compared with the edges whose

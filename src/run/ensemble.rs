@@ -20,7 +20,7 @@ use std::time::Duration;
 use rayon::prelude::*;
 
 use crate::backend::solver::{Checkpoint, Flow, Report, RunConfig, Solver};
-use crate::model::curve::{Batch, reverse_orientation, validate_polygon};
+use crate::model::curve::{Batch, reverse_orientation, validate_polygon, validate_star_shaped};
 use crate::model::state::{CurveParams, CurveState, Ensemble};
 use crate::model::status::Status;
 use crate::run::sweep::{CurveSpec, ShapeSpec, Sweep};
@@ -87,7 +87,9 @@ impl Plan {
     /// reason: it is reported as `failed: invalid input: ...` and never run, and the other
     /// curves go on.
     pub fn new(sweep: Sweep, base_dir: &Path) -> Plan {
+        let started = std::time::Instant::now();
         let specs = sweep.expand();
+        let expanded = started.elapsed();
         let mut files = FilePolygons::new();
         for spec in &specs {
             if let ShapeSpec::File { path, .. } = &spec.shape {
@@ -98,15 +100,27 @@ impl Plan {
                 });
             }
         }
-        let curves = specs
+        let curves: Vec<Planned> = specs
             .into_par_iter()
             .map(|spec| {
-                let polygon = initial_polygon(&spec.shape, &files);
-                let nodes = polygon.as_ref().map_or(0, Vec::len);
-                let invalid = polygon
-                    .and_then(|p| validate_polygon(&p).map_err(|e| format!("polygon {e}")))
-                    .err()
-                    .map(|e| format!("invalid input: {e}"));
+                // A smooth shape is a polar curve r(theta) > 0 (the sweep's constraints)
+                // sampled at increasing angles 2 pi j / J with J >= 3: a star-shaped
+                // polygon, so simple and counterclockwise. What rounding can still break
+                // is checked once, when its chunk is built (`validate_star_shaped`:
+                // sampling is most of the cost of a plan of a million curves); a file
+                // polygon is checked here, in full.
+                let (nodes, invalid) = match &spec.shape {
+                    ShapeSpec::Smooth { nodes, .. } => (*nodes, None),
+                    ShapeSpec::File { .. } => {
+                        let polygon = initial_polygon(&spec.shape, &files);
+                        let nodes = polygon.as_ref().map_or(0, Vec::len);
+                        let invalid = polygon
+                            .and_then(|p| check(&p))
+                            .err()
+                            .map(|e| format!("invalid input: {e}"));
+                        (nodes, invalid)
+                    }
+                };
                 let params = if nodes == 0 {
                     None
                 } else {
@@ -120,6 +134,12 @@ impl Plan {
                 }
             })
             .collect();
+        log::debug!(
+            "plan: {} curves expanded in {:.2} s, checked in {:.2} s",
+            curves.len(),
+            expanded.as_secs_f64(),
+            (started.elapsed() - expanded).as_secs_f64()
+        );
         Plan {
             sweep,
             base_dir: base_dir.to_path_buf(),
@@ -197,6 +217,11 @@ impl Plan {
     pub fn work(&self, ids: &[usize]) -> u64 {
         ids.iter().map(|&i| self.curves[i].cost()).sum()
     }
+}
+
+/// The checks of an initial polygon (`validate_polygon`), as the outputs word them.
+fn check(p: &[[f64; 2]]) -> Result<(), String> {
+    validate_polygon(p).map_err(|e| format!("polygon {e}"))
 }
 
 /// A curve's initial polygon: a smooth shape sampled, or a file's polygon (reversed if
@@ -323,6 +348,9 @@ pub struct Chunk<'a> {
     pub ids: &'a [usize],
     /// The valid curves of the chunk, in id order (`valid[k]` is curve `k` of `ensemble`).
     pub valid: &'a [usize],
+    /// Curves whose polygon failed its checks when the chunk was built, with the reason
+    /// (`invalid input: polygon ...`), in id order.
+    pub rejected: &'a [(usize, String)],
     pub ensemble: &'a Ensemble,
     /// Per valid curve: its diagnostics at `t = 0` and every output time it ran to.
     pub series: &'a [Vec<SeriesRow>],
@@ -518,27 +546,59 @@ pub fn run(
             break;
         }
         let first_chunk = c == 0 && resumed > 0;
-        let valid: Vec<usize> = chunk_ids
+        let building = std::time::Instant::now();
+        let planned: Vec<usize> = chunk_ids
             .iter()
             .copied()
             .filter(|&i| plan.curves[i].is_valid())
             .collect();
-        // The chunk's curves: the saved state, or the initial polygons (sampled and
-        // measured in parallel).
+        // The chunk's curves: the saved state, or the initial polygons (sampled, checked
+        // and measured in parallel). A polygon that fails its checks here is rejected
+        // like an invalid file polygon.
         struct Start {
             polygon: Vec<[f64; 2]>,
             state: CurveState,
             series: Vec<SeriesRow>,
             snapshots: Option<Vec<Snapshot>>,
         }
-        let starts: Vec<Start> = if first_chunk {
-            valid
+        let fresh = |i: usize| -> Result<Start, String> {
+            let polygon = plan.polygon(i)?;
+            // A file polygon was checked by the plan; a smooth one is star-shaped.
+            if let ShapeSpec::Smooth { .. } = plan.curves[i].spec.shape {
+                validate_star_shaped(&polygon)
+                    .map_err(|e| format!("invalid input: polygon {e}"))?;
+            }
+            let p = plan.curves[i].params.expect("valid curves have parameters");
+            let state = CurveState::initial(&polygon);
+            let mut row = SeriesRow::of(&state, &p);
+            row.max_curvature = initial_curvature(&polygon);
+            let snapshots = snap_ids.binary_search(&i).is_ok().then(|| {
+                vec![Snapshot {
+                    t: 0.0,
+                    points: polygon.clone(),
+                }]
+            });
+            Ok(Start {
+                polygon,
+                state,
+                series: vec![row],
+                snapshots,
+            })
+        };
+        let started: Vec<Result<Start, String>> = if first_chunk {
+            planned
                 .iter()
                 .map(|&i| {
                     let c = &plan.curves[i];
-                    let r = saved_curves.remove(&i).ok_or_else(|| {
-                        RunError::Resume(format!("the saved state has no curve {i}"))
-                    })?;
+                    let Some(r) = saved_curves.remove(&i) else {
+                        // Not saved: rejected when the chunk was built, so again now.
+                        return match fresh(i) {
+                            Err(why) => Ok(Err(why)),
+                            Ok(_) => Err(RunError::Resume(format!(
+                                "the saved state has no curve {i}"
+                            ))),
+                        };
+                    };
                     if r.polygon.len() != c.nodes {
                         return Err(RunError::Resume(format!(
                             "curve {i} has {} saved nodes, the sweep gives {}",
@@ -547,44 +607,33 @@ pub fn run(
                         )));
                     }
                     let want = snap_ids.binary_search(&i).is_ok();
-                    Ok(Start {
+                    Ok(Ok(Start {
                         polygon: r.polygon,
                         state: r.state,
                         series: r.series,
                         snapshots: want.then_some(r.snapshots),
-                    })
+                    }))
                 })
                 .collect::<Result<_, RunError>>()?
         } else {
-            valid
-                .par_iter()
-                .map(|&i| {
-                    let polygon = plan
-                        .polygon(i)
-                        .unwrap_or_else(|e| unreachable!("curve {i} was checked: {e}"));
-                    let p = plan.curves[i].params.expect("valid curves have parameters");
-                    let state = CurveState::initial(&polygon);
-                    let mut row = SeriesRow::of(&state, &p);
-                    row.max_curvature = initial_curvature(&polygon);
-                    let snapshots = snap_ids.binary_search(&i).is_ok().then(|| {
-                        vec![Snapshot {
-                            t: 0.0,
-                            points: polygon.clone(),
-                        }]
-                    });
-                    Start {
-                        polygon,
-                        state,
-                        series: vec![row],
-                        snapshots,
-                    }
-                })
-                .collect()
+            planned.par_iter().map(|&i| fresh(i)).collect()
         };
         if first_chunk && let Some(&i) = saved_curves.keys().next() {
             return Err(RunError::Resume(format!(
                 "curve {i} was saved as valid but is not valid now"
             )));
+        }
+        let mut valid = Vec::with_capacity(planned.len());
+        let mut rejected = Vec::new();
+        let mut starts = Vec::with_capacity(planned.len());
+        for (st, &i) in started.into_iter().zip(&planned) {
+            match st {
+                Ok(st) => {
+                    valid.push(i);
+                    starts.push(st);
+                }
+                Err(why) => rejected.push((i, why)),
+            }
         }
         let mut batch = Batch::<f64>::new();
         let mut params = Vec::with_capacity(valid.len());
@@ -653,6 +702,8 @@ pub fn run(
                 chunks,
             })
         };
+        let built = building.elapsed();
+        let solving = std::time::Instant::now();
         let stopped = if ens.is_empty() {
             false
         } else {
@@ -665,15 +716,26 @@ pub fn run(
         let chunk_interrupted = (stopped && ens.running() > 0).then_some(last_t);
         let steps: u64 = ens.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
         node_steps += steps;
+        let solved = solving.elapsed();
+        let writing = std::time::Instant::now();
         write(&Chunk {
             ids: chunk_ids,
             valid: &valid,
+            rejected: &rejected,
             ensemble: &ens,
             series: &series,
             snapshots: &snaps,
             checkpoints,
             interrupted_at: chunk_interrupted,
         })?;
+        log::debug!(
+            "chunk {}/{chunks}: {} curves built in {:.2} s, solved in {:.2} s, written in {:.2} s",
+            c + 1,
+            chunk_ids.len(),
+            built.as_secs_f64(),
+            solved.as_secs_f64(),
+            writing.elapsed().as_secs_f64()
+        );
         finished_before += chunk_ids.len();
         work_before += plan.work(chunk_ids);
         if stopped {

@@ -158,11 +158,13 @@ fn selected(o: Outputs, schema: &Schema) -> bool {
     }
 }
 
-/// The summary rows of `ids`: `state(i)` gives a curve's state where it has one.
+/// The summary rows of `ids`: `state(i)` gives a curve's state where it has one;
+/// `rejected` (by id) the curves whose polygon failed its checks when their chunk was built.
 fn summary_block<'a>(
     plan: &Plan,
     ids: &[usize],
     state: impl Fn(usize) -> Option<&'a CurveState>,
+    rejected: &[(usize, String)],
     interrupted: bool,
 ) -> Columns {
     let two_pi = 2.0 * std::f64::consts::PI;
@@ -176,7 +178,10 @@ fn summary_block<'a>(
         let c = &plan.curves[i];
         let spec = &c.spec;
         let s = state(i);
-        let status = status_label(plan, i, s, interrupted);
+        let status = match rejected.binary_search_by_key(&i, |r| r.0) {
+            Ok(k) => format!("failed: {}", rejected[k].1),
+            Err(_) => status_label(plan, i, s, interrupted),
+        };
         let mut cells = vec![Cell::Null; SUMMARY.columns.len()];
         cells[col("curve_id")] = Cell::U64(i as u64);
         cells[col("family")] = Cell::U64(spec.family as u64);
@@ -271,7 +276,7 @@ fn series_block<'a>(curves: impl Iterator<Item = (usize, &'a [SeriesRow])>) -> C
 /// [`POLYGON_BLOCK`] rows (a curve may span two blocks), each handed to `out`.
 fn polygon_blocks<'a>(
     curves: impl Iterator<Item = (usize, &'a [[f64; 2]])>,
-    out: &mut dyn FnMut(&Columns) -> Result<(), OutputError>,
+    out: &mut dyn FnMut(Columns) -> Result<(), OutputError>,
 ) -> Result<(), OutputError> {
     let mut b = Columns::new(&FINAL_POLYGONS, 0);
     for (id, poly) in curves {
@@ -281,13 +286,15 @@ fn polygon_blocks<'a>(
             b.f64s(2).push(p[0]);
             b.f64s(3).push(p[1]);
             if b.len() == POLYGON_BLOCK {
-                out(&b)?;
-                b = Columns::new(&FINAL_POLYGONS, POLYGON_BLOCK);
+                out(std::mem::replace(
+                    &mut b,
+                    Columns::new(&FINAL_POLYGONS, POLYGON_BLOCK),
+                ))?;
             }
         }
     }
     if !b.is_empty() {
-        out(&b)?;
+        out(b)?;
     }
     Ok(())
 }
@@ -330,43 +337,105 @@ fn state_block<'a>(curves: impl Iterator<Item = (usize, &'a CurveState)>) -> Col
     b
 }
 
-/// Writes one chunk's rows: snapshots first (the plots' sample needs to know the snapshot
-/// curves before their summary rows), then summary, timeseries and final polygons.
-fn write_chunk(w: &mut Writers, plan: &Plan, ch: &Chunk<'_>) -> Result<(), OutputError> {
+/// One chunk's rows as blocks, in the order they are written: snapshots first (the plots'
+/// sample needs to know the snapshot curves before their summary rows), then summary,
+/// timeseries and final polygons; only the tables in `outputs` (and always the summary).
+fn chunk_blocks(outputs: Outputs, plan: &Plan, ch: &Chunk<'_>) -> Vec<Columns> {
     let e = ch.ensemble;
     let interrupted = ch.interrupted_at.is_some();
-    if w.writes(&SNAPSHOTS) {
+    let mut blocks = Vec::new();
+    if outputs.snapshots {
         let snaps = ch
             .valid
             .iter()
             .zip(ch.snapshots)
             .filter_map(|(&i, s)| s.as_ref().map(|s| (i, s.as_slice())));
-        w.write(&snapshot_block(snaps))?;
+        blocks.push(snapshot_block(snaps));
     }
     let index: BTreeMap<usize, usize> = ch.valid.iter().enumerate().map(|(k, &i)| (i, k)).collect();
-    w.write(&summary_block(
+    blocks.push(summary_block(
         plan,
         ch.ids,
         |i| index.get(&i).map(|&k| &e.states[k]),
+        ch.rejected,
         interrupted,
-    ))?;
-    if w.writes(&TIMESERIES) {
+    ));
+    if outputs.timeseries {
         let series = ch
             .valid
             .iter()
             .zip(ch.series)
             .map(|(&i, s)| (i, s.as_slice()));
-        w.write(&series_block(series))?;
+        blocks.push(series_block(series));
     }
-    if w.writes(&FINAL_POLYGONS) {
+    if outputs.final_polygons {
         let polys = ch
             .valid
             .iter()
             .enumerate()
             .map(|(k, &i)| (i, e.batch.curve(k)));
-        polygon_blocks(polys, &mut |b| w.write(b))?;
+        let _ = polygon_blocks(polys, &mut |b| {
+            blocks.push(b);
+            Ok(())
+        });
     }
-    Ok(())
+    blocks
+}
+
+/// Writes blocks on a thread of its own while the solver runs the next chunk (formatting
+/// and compressing overlap the computation); at most one chunk's blocks wait for it.
+struct Background {
+    queue: Option<std::sync::mpsc::SyncSender<Vec<Columns>>>,
+    thread: Option<std::thread::JoinHandle<Result<Writers, OutputError>>>,
+}
+
+impl Background {
+    fn start(mut w: Writers) -> Background {
+        let (queue, jobs) = std::sync::mpsc::sync_channel::<Vec<Columns>>(1);
+        let thread = std::thread::spawn(move || {
+            for blocks in jobs {
+                for b in &blocks {
+                    w.write(b)?;
+                }
+            }
+            Ok(w)
+        });
+        Background {
+            queue: Some(queue),
+            thread: Some(thread),
+        }
+    }
+
+    /// Queues blocks; an error of the writer comes back here (or from [`Self::finish`]).
+    fn send(&mut self, blocks: Vec<Columns>) -> Result<(), OutputError> {
+        let sent = self.queue.as_ref().is_some_and(|q| q.send(blocks).is_ok());
+        if sent {
+            Ok(())
+        } else {
+            // The writer stopped: its error says why.
+            self.finish().map(|_| ())
+        }
+    }
+
+    /// Waits for every queued block to be written and gives the writers back.
+    fn finish(&mut self) -> Result<Writers, OutputError> {
+        self.queue = None;
+        let thread = self
+            .thread
+            .take()
+            .ok_or_else(|| OutputError::Merge("the table writer already stopped".into()))?;
+        thread
+            .join()
+            .unwrap_or_else(|_| Err(OutputError::Merge("the table writer panicked".into())))
+    }
+}
+
+impl Drop for Background {
+    fn drop(&mut self) {
+        if self.thread.is_some() {
+            let _ = self.finish();
+        }
+    }
 }
 
 /// Saves an interrupted chunk's exact state in `resume/` (always CSV: floats round-trip).
@@ -379,7 +448,7 @@ fn save_chunk(dir: &mut OutDir, ch: &Chunk<'_>) -> Result<(), OutputError> {
             .enumerate()
             .map(|(k, &i)| (i, e.batch.curve(k))),
         &mut |b| {
-            polygons.push(b.clone());
+            polygons.push(b);
             Ok(())
         },
     )?;
@@ -626,12 +695,14 @@ pub fn run(
         earlier_steps = m.node_steps.saturating_sub(partial);
     }
     let mut saved_chunk = false;
+    let mut background = Background::start(w);
     let outcome = {
         let dir_ref = &mut *dir;
-        let w_ref = &mut w;
+        let bg = &mut background;
         let saved_ref = &mut saved_chunk;
+        let outputs = info.outputs;
         let mut write = |ch: &Chunk<'_>| -> Result<(), RunError> {
-            write_chunk(w_ref, plan, ch)?;
+            bg.send(chunk_blocks(outputs, plan, ch))?;
             if ch.interrupted_at.is_some() {
                 save_chunk(dir_ref, ch)?;
                 *saved_ref = true;
@@ -640,8 +711,9 @@ pub fn run(
         };
         ensemble::run(solver, plan, shard, info.chunk, saved, observe, &mut write)?
     };
+    let mut w = background.finish()?;
     if !outcome.pending.is_empty() {
-        w.write(&summary_block(plan, &outcome.pending, |_| None, true))?;
+        w.write(&summary_block(plan, &outcome.pending, |_| None, &[], true))?;
     }
     let counts = w.counts.clone();
     let curves = w.curves;
