@@ -146,6 +146,28 @@ pub fn reverse_orientation<T: Copy>(p: &mut [[T; 2]]) {
 /// Checks what BGN needs of an initial polygon: at least 3 nodes, finite coordinates,
 /// edges of positive length, counterclockwise orientation, and no self-intersection.
 pub fn validate_polygon(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
+    check_nodes(p)?;
+    if let Some((edge_a, edge_b)) = first_self_intersection(p) {
+        return Err(CurveProblem::SelfIntersecting { edge_a, edge_b });
+    }
+    check_orientation(p)
+}
+
+/// [`validate_polygon`] for a polygon known to be star-shaped about some centre: its nodes
+/// at strictly increasing polar angles about it, once around, consecutive ones less than
+/// pi apart (every smooth [`Shape`](crate::Shape) sampled at `2 pi j / J`, `J >= 3`: a
+/// circle, a linear image of one, or `r(theta) > 0`). Each edge then lies in its own
+/// angular sector, so non-adjacent edges cannot meet (rounding moves a node by an ulp, far
+/// less than a sector for `J <= 2^20`), and the sweep for self-intersections, the costliest
+/// check, is left out; what rounding can break (a non-finite or repeated node, the
+/// orientation) is still checked, in `O(J)`.
+pub fn validate_star_shaped(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
+    check_nodes(p)?;
+    check_orientation(p)
+}
+
+/// At least 3 nodes, all finite, and no edge of zero length.
+fn check_nodes(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
     let n = p.len();
     if n < 3 {
         return Err(CurveProblem::TooFewNodes { nodes: n });
@@ -171,49 +193,11 @@ pub fn validate_polygon(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
             });
         }
     }
-    if let Some((edge_a, edge_b)) = first_self_intersection(p) {
-        return Err(CurveProblem::SelfIntersecting { edge_a, edge_b });
-    }
-    let signed_area = signed_area(p);
-    if signed_area <= 0.0 {
-        return Err(CurveProblem::Clockwise { signed_area });
-    }
     Ok(())
 }
 
-/// [`validate_polygon`] for a polygon known to be star-shaped about some centre: its nodes
-/// at strictly increasing polar angles about it, once around, consecutive ones less than
-/// pi apart (every smooth [`Shape`](crate::Shape) sampled at `2 pi j / J`, `J >= 3`: a
-/// circle, a linear image of one, or `r(theta) > 0`). Each edge then lies in its own
-/// angular sector, so non-adjacent edges cannot meet (rounding moves a node by an ulp, far
-/// less than a sector for `J <= 2^20`), and the sweep for self-intersections, the costliest
-/// check, is left out; what rounding can break (a non-finite or repeated node, the
-/// orientation) is still checked, in `O(J)`.
-pub fn validate_star_shaped(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
-    let n = p.len();
-    if n < 3 {
-        return Err(CurveProblem::TooFewNodes { nodes: n });
-    }
-    if let Some(node) = p
-        .iter()
-        .position(|q| !(q[0].is_finite() && q[1].is_finite()))
-    {
-        return Err(CurveProblem::NonFinite {
-            node,
-            x: p[node][0],
-            y: p[node][1],
-        });
-    }
-    for edge in 0..n {
-        let from = (edge + n - 1) % n;
-        if p[from] == p[edge] {
-            return Err(CurveProblem::ZeroLengthEdge {
-                edge,
-                from,
-                to: edge,
-            });
-        }
-    }
+/// A positive signed area: counterclockwise.
+fn check_orientation(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
     let signed_area = signed_area(p);
     if signed_area <= 0.0 {
         return Err(CurveProblem::Clockwise { signed_area });
@@ -292,6 +276,43 @@ mod tests {
 
     fn square() -> Vec<[f64; 2]> {
         vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
+    }
+
+    /// The star-shaped check finds what rounding can break and accepts every sampled smooth
+    /// shape that the full check accepts.
+    #[test]
+    fn star_shaped_check_agrees_with_the_full_one() {
+        use crate::Shape;
+        for shape in [
+            Shape::Flower {
+                radius: 1.0,
+                amplitude: 0.9,
+                petals: 7,
+            },
+            Shape::Ellipse { a: 50.0, b: 0.01 },
+            Shape::Star {
+                seed: 3,
+                modes: 8,
+                amplitude: 0.95,
+            },
+        ] {
+            for n in [3, 4, 7, 64, 1000] {
+                let p = shape.sample(n);
+                assert_eq!(validate_star_shaped(&p), Ok(()), "{shape:?} J={n}");
+                assert_eq!(validate_polygon(&p), Ok(()), "{shape:?} J={n}");
+            }
+        }
+        let mut cw = square();
+        cw.reverse();
+        assert!(matches!(
+            validate_star_shaped(&cw),
+            Err(CurveProblem::Clockwise { .. })
+        ));
+        let repeated = vec![[0.0, 0.0], [0.0, 0.0], [1.0, 1.0]];
+        assert!(matches!(
+            validate_star_shaped(&repeated),
+            Err(CurveProblem::ZeroLengthEdge { .. })
+        ));
     }
 
     #[test]
