@@ -440,8 +440,19 @@ impl ChunkSize {
         Ok(c)
     }
 
-    /// Cuts `ids` (ascending) into chunks of consecutive curves within the budgets.
-    fn cut(&self, plan: &Plan, ids: &[usize], outputs: usize) -> Vec<std::ops::Range<usize>> {
+    /// Cuts `ids` (ascending) into chunks of consecutive curves within the budgets. When
+    /// the curves need more than one chunk, each of the `alone` curves (the snapshot curves,
+    /// ascending) gets a chunk of its own: the positions of a chunk with a snapshot curve
+    /// are read back at every output time, which is cheap for one curve only.
+    fn cut(
+        &self,
+        plan: &Plan,
+        ids: &[usize],
+        outputs: usize,
+        alone: &[usize],
+    ) -> Vec<std::ops::Range<usize>> {
+        let total: usize = ids.iter().map(|&i| plan.curves[i].nodes).sum();
+        let alone = if total > self.nodes { alone } else { &[] };
         let mut chunks = Vec::new();
         let (mut start, mut nodes, mut rows) = (0usize, 0usize, 0usize);
         for (k, &i) in ids.iter().enumerate() {
@@ -451,7 +462,11 @@ impl ChunkSize {
             } else {
                 (0, 0)
             };
-            if k > start && (nodes + n > self.nodes || rows + r > self.rows) {
+            let single = alone.binary_search(&i).is_ok();
+            let after_single = k > 0 && alone.binary_search(&ids[k - 1]).is_ok();
+            if k > start
+                && (nodes + n > self.nodes || rows + r > self.rows || single || after_single)
+            {
                 chunks.push(start..k);
                 (start, nodes, rows) = (k, 0, 0);
             }
@@ -515,7 +530,7 @@ pub fn run(
         ranges.push(0..resumed);
     }
     ranges.extend(
-        size.cut(plan, &ids[resumed..], outputs.len())
+        size.cut(plan, &ids[resumed..], outputs.len(), &snap_ids)
             .into_iter()
             .map(|r| r.start + resumed..r.end + resumed),
     );
