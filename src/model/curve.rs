@@ -155,7 +155,7 @@ pub fn validate_polygon(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
 
 /// [`validate_polygon`] for a polygon known to be star-shaped about some centre: its nodes
 /// at strictly increasing polar angles about it, once around, consecutive ones less than
-/// pi apart (every smooth [`Shape`](crate::Shape) sampled at `2 pi j / J`, `J >= 3`: a
+/// pi apart (every smooth [`Shape`](crate::model::shapes::Shape) sampled at `2 pi j / J`, `J >= 3`: a
 /// circle, a linear image of one, or `r(theta) > 0`). Each edge then lies in its own
 /// angular sector, so non-adjacent edges cannot meet (rounding moves a node by an ulp, far
 /// less than a sector for `J <= 2^20`), and the sweep for self-intersections, the costliest
@@ -282,7 +282,7 @@ mod tests {
     /// shape that the full check accepts.
     #[test]
     fn star_shaped_check_agrees_with_the_full_one() {
-        use crate::Shape;
+        use crate::model::shapes::Shape;
         for shape in [
             Shape::Flower {
                 radius: 1.0,
