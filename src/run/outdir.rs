@@ -26,7 +26,7 @@ pub const LOCK: &str = ".bgn.lock";
 pub struct OutDir {
     path: PathBuf,
     /// Held for the life of the value (the lock goes with the file handle).
-    _lock: File,
+    lock: File,
     /// Temporary files of this process not yet committed: (temporary path, final name).
     pending: Vec<(PathBuf, String)>,
 }
@@ -82,7 +82,7 @@ impl OutDir {
             .map_err(io_err(&lock_path))?;
         let dir = OutDir {
             path: path.to_path_buf(),
-            _lock: file,
+            lock: file,
             pending: Vec::new(),
         };
         dir.remove_stale_temporaries()?;
@@ -173,11 +173,15 @@ impl OutDir {
 }
 
 impl Drop for OutDir {
-    /// A run that fails before its commit leaves no temporary file behind.
+    /// A run that fails before its commit leaves no temporary file behind. The lock is
+    /// released explicitly: a child process forked meanwhile (by another thread) shares the
+    /// open lock file until it execs, and closing our handle alone would leave the lock
+    /// held by that copy for a moment.
     fn drop(&mut self) {
         for (tmp, _) in &self.pending {
             let _ = fs::remove_file(tmp);
         }
+        let _ = self.lock.unlock();
     }
 }
 
