@@ -32,12 +32,13 @@ const CSVS: [&str; 4] = [
     "snapshots.csv",
 ];
 
-/// 48 curves at J = 128 with a small time step (lambda = 0.05): one of 4 shards takes about
-/// three seconds on one thread, with an output time every 1/40 of the run (where a stop
-/// takes effect).
+/// 48 curves at J = 128 with a small time step (lambda = 0.02): one of 4 shards takes about
+/// five seconds on one thread (at lambda = 0.05, two: a requeue sometimes came after the
+/// task had finished), with an output time every 1/40 of the run (where a stop takes
+/// effect).
 const SWEEP: &str = r#"
 t_end = 0.1
-lambda = 0.05
+lambda = 0.02
 output_every = 0.0025
 backend = "cpu"
 
