@@ -130,7 +130,15 @@ pub struct Solver {
     precision: Precision,
     positions: Positions,
     engine: Box<dyn Engine>,
+    /// Asked between slices of steps: `true` stops the run ([`Solver::set_interrupt`]).
+    interrupt: Option<fn() -> bool>,
+    /// Steps per slice, adapted so that a slice takes about [`SLICE_S`].
+    slice_steps: u64,
 }
+
+/// The wall time of one slice of steps when the solver can be interrupted: how long a
+/// stop request waits at most (plus one slice's variation).
+pub const SLICE_S: f64 = 0.1;
 
 impl Solver {
     /// A solver on `backend` computing in `precision`, with positions stored as
@@ -163,6 +171,8 @@ impl Solver {
             precision,
             positions: Positions::plain(precision),
             engine,
+            interrupt: None,
+            slice_steps: 1,
         })
     }
 
@@ -210,7 +220,18 @@ impl Solver {
             precision,
             positions,
             engine,
+            interrupt: None,
+            slice_steps: 1,
         })
+    }
+
+    /// From now on, runs advance in slices of about [`SLICE_S`] seconds and ask `asked`
+    /// between them; when it says `true` the run stops there, between output times, with
+    /// every curve's state and positions current (`Report::stopped`). The engines keep no
+    /// state besides positions and `CurveState`, so a run continued from there gives the
+    /// same numbers as one never stopped (tests/hostile.rs checks it on every backend).
+    pub fn set_interrupt(&mut self, asked: fn() -> bool) {
+        self.interrupt = Some(asked);
     }
 
     /// How node positions are stored (usually plainly in the arithmetic precision).
@@ -271,7 +292,15 @@ impl Solver {
         let mut stopped = false;
         for &t in &times {
             let stop: Vec<u64> = (0..ens.len()).map(|i| ens.steps_at(i, t)).collect();
-            self.engine.advance(&stop, &mut ens.states)?;
+            match self.interrupt {
+                None => self.engine.advance(&stop, &mut ens.states)?,
+                Some(asked) => {
+                    if self.advance_in_slices(&stop, ens, asked)? {
+                        stopped = true;
+                        break;
+                    }
+                }
+            }
             if cfg.positions_at_outputs {
                 self.engine.positions(&mut ens.batch)?;
             }
@@ -295,6 +324,43 @@ impl Solver {
             node_steps: steps_after - steps_before,
             stopped,
         })
+    }
+
+    /// Advances every curve to `stop` in slices of about [`SLICE_S`] seconds, asking
+    /// `asked` before each; returns whether it asked to stop.
+    fn advance_in_slices(
+        &mut self,
+        stop: &[u64],
+        ens: &mut Ensemble,
+        asked: fn() -> bool,
+    ) -> Result<bool> {
+        loop {
+            let left = ens
+                .states
+                .iter()
+                .zip(&ens.params)
+                .zip(stop)
+                .any(|((s, p), &stop)| s.takes_step(p, stop));
+            if !left {
+                return Ok(false);
+            }
+            if asked() {
+                return Ok(true);
+            }
+            let n = self.slice_steps;
+            let target: Vec<u64> = ens
+                .states
+                .iter()
+                .zip(stop)
+                .map(|(s, &stop)| stop.min(s.step.saturating_add(n)))
+                .collect();
+            let started = Instant::now();
+            self.engine.advance(&target, &mut ens.states)?;
+            let took = started.elapsed().as_secs_f64();
+            // Aim at SLICE_S, changing by at most 4x per slice (timings are noisy).
+            let scale = (SLICE_S / took.max(1e-6)).clamp(0.25, 4.0);
+            self.slice_steps = ((n as f64 * scale) as u64).max(1);
+        }
     }
 
     /// Runs every curve to its end time.

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use bgn_ensemble::model::real::Positions;
 use bgn_ensemble::run::bench::{self, BenchConfig};
+use bgn_ensemble::run::limits::MAX_CURVES;
 use bgn_ensemble::{Backend, Precision};
 
 #[derive(clap::Args)]
@@ -45,6 +46,9 @@ pub struct BenchArgs {
     max_nodes: Option<usize>,
 }
 
+/// The most nodes per curve, as in a sweep.
+const MAX_BENCH_NODES: usize = 1 << 20;
+
 pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let mut cfg = if args.quick {
         BenchConfig::quick()
@@ -71,24 +75,30 @@ pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
     if let Some(&j) = cfg.nodes.iter().find(|&&j| j < 3) {
         anyhow::bail!("--nodes {j}: a closed polygon needs at least 3 nodes");
     }
-    println!("machine: {}", bench::machine());
-    println!(
+    if let Some(&j) = cfg.nodes.iter().find(|&&j| j > MAX_BENCH_NODES) {
+        anyhow::bail!("--nodes {j}: at most {MAX_BENCH_NODES} (2^20) nodes per curve");
+    }
+    if let Some(&b) = cfg.curves.iter().find(|&&b| b == 0 || b > MAX_CURVES) {
+        anyhow::bail!("--curves {b}: give 1 to {MAX_CURVES} curves");
+    }
+    say!("machine: {}", bench::machine());
+    say!(
         "threads: {} (fast CPU backend; the reference runs on 1)",
         rayon::current_num_threads()
     );
-    println!(
+    say!(
         "mode: {} (repeats of ~{} s, median of {}; tau = h^2, t <= {} from the initial curves)",
         if args.quick { "quick" } else { "full" },
         cfg.repeat_s,
         cfg.repeats,
         bench::T_BUDGET
     );
-    println!("{}", bench::table_header());
+    say!("{}", bench::table_header());
     let started = std::time::Instant::now();
-    let mut report = bench::run(&cfg, &mut |row| println!("{}", bench::table_row(&row)));
+    let mut report = bench::run(&cfg, &mut |row| say!("{}", bench::table_row(&row)));
     report.quick = args.quick;
-    println!("adapter: {}", report.adapter);
-    println!(
+    say!("adapter: {}", report.adapter);
+    say!(
         "{} points measured, {} skipped, {:.1} s",
         report.records.len(),
         report.skipped.len(),
@@ -97,7 +107,7 @@ pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&report)?;
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
-        println!("wrote {}", path.display());
+        say!("wrote {}", path.display());
     }
     Ok(ExitCode::SUCCESS)
 }

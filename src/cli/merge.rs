@@ -36,14 +36,14 @@ pub fn main(args: MergeArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("merging {} shard directories", args.dirs.len()))?;
     if !args.quiet {
         let m = bgn_ensemble::run::output::read_manifest(&args.out)?;
-        println!(
+        say!(
             "merged {} shards: {} curves into {}",
             args.dirs.len(),
             m.curves,
             args.out.display()
         );
         for (k, v) in &m.counts {
-            println!("  {k:<28} {v:>8}");
+            say!("  {k:<28} {v:>8}");
         }
     }
     Ok(ExitCode::SUCCESS)

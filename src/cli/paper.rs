@@ -121,7 +121,7 @@ pub(super) fn emit(
 ) -> anyhow::Result<ExitCode> {
     match format {
         "csv" => print!("{}", out.csv),
-        "json" => println!("{}", serde_json::to_string_pretty(&out.json)?),
+        "json" => say!("{}", serde_json::to_string_pretty(&out.json)?),
         _ => print!("{}", out.table),
     }
     if let Some(dir) = dir {
@@ -134,7 +134,7 @@ pub(super) fn emit(
         let json = base.with_extension("json");
         std::fs::write(&json, serde_json::to_string_pretty(&out.json)?)
             .with_context(|| format!("writing {}", json.display()))?;
-        eprintln!("wrote {}, .csv and .json", svg.display());
+        tell!("wrote {}, .csv and .json", svg.display());
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -12,6 +12,7 @@ use anyhow::{Context, bail};
 use bgn_ensemble::backend::solver::Flow;
 use bgn_ensemble::model::real::Positions;
 use bgn_ensemble::run::ensemble::{ChunkSize, Plan, Progress, Shard};
+use bgn_ensemble::run::limits::{self, Budget, DEFAULT_MAX_NODE_STEPS};
 use bgn_ensemble::run::output::{self, OutDir, RunInfo};
 use bgn_ensemble::run::sweep::{DEFAULT_SWEEP, Format, Sweep};
 use bgn_ensemble::{Backend, Precision, Solver};
@@ -55,6 +56,10 @@ pub struct RunArgs {
     /// tables with typed columns (for pandas, polars, pyarrow), for large runs.
     #[arg(long, value_enum)]
     format: Option<Format>,
+    /// Refuse a run that plans more node-steps (SPEC §6) than this [default: 10^13, about
+    /// 9 hours of the fast CPU backend on 2 cores]: a guard against a mistyped `tau`.
+    #[arg(long, value_name = "N")]
+    max_node_steps: Option<u64>,
 }
 
 /// Set by Ctrl-C: the run stops at the next output time.
@@ -91,10 +96,10 @@ fn exit_interrupted() -> u8 {
 fn install_stop_handlers() -> anyhow::Result<()> {
     ctrlc::set_handler(|| {
         if INTERRUPTED.swap(true, Ordering::SeqCst) {
-            eprintln!("\nsecond interrupt: exiting now (completed output files are kept)");
+            tell!("\nsecond interrupt: exiting now (completed output files are kept)");
             std::process::exit(exit_interrupted().into());
         }
-        eprintln!("\ninterrupt: stopping at the next output time (Ctrl-C again to quit at once)");
+        tell!("\ninterrupt: stopping within a second (Ctrl-C again to quit at once)");
     })
     .context("installing the Ctrl-C handler")?;
     #[cfg(unix)]
@@ -265,8 +270,16 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     let loading = Instant::now();
     let plan = Plan::new(sweep, &base_dir);
     let ids = plan.shard_ids(shard);
+    // A resumed run was checked when it started (and may have been given a larger
+    // --max-node-steps then).
+    if stored.is_none() {
+        let budget = Budget {
+            max_node_steps: args.max_node_steps.unwrap_or(DEFAULT_MAX_NODE_STEPS),
+        };
+        limits::check(&plan, &ids, budget).map_err(|e| anyhow::anyhow!("{sweep_file}: {e}"))?;
+    }
     if !args.quiet {
-        eprintln!(
+        tell!(
             "bgn run: {} curves{} of {}, {} node-steps planned; backend {} ({}), {} -> {} \
              ({format}; planned in {:.1} s)",
             ids.len(),
@@ -286,6 +299,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
 
     install_stop_handlers()?;
+    solver.set_interrupt(stop_requested);
 
     let info = RunInfo {
         backend: solver.backend(),
@@ -312,7 +326,7 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             progress.update(p);
             if stop_requested() {
                 if TERMINATED.load(Ordering::SeqCst) {
-                    eprintln!("\nSIGTERM: stopping at this output time");
+                    tell!("\nSIGTERM: stopping within a second");
                 }
                 Flow::Stop
             } else {
@@ -323,15 +337,46 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     .with_context(|| format!("running the sweep into {}", out.display()))?;
     progress.finish();
 
+    // Failed curves are named on stderr, also with --quiet: the first few, then a count.
+    let failed_total: u64 = finished
+        .counts
+        .iter()
+        .filter(|(k, _)| k.starts_with("failed"))
+        .map(|(_, v)| v)
+        .sum();
+    if failed_total > 0 {
+        tell!(
+            "warning: {failed_total} of {} curves failed:",
+            finished.counts.values().sum::<u64>()
+        );
+        for (id, status) in &finished.failures {
+            let c = &plan.curves[*id as usize];
+            tell!(
+                "  curve {id} (family {} `{}`): {}",
+                c.spec.family + 1,
+                c.spec.name.escape_debug(),
+                status
+            );
+        }
+        let named = finished.failures.len() as u64;
+        if failed_total > named {
+            tell!(
+                "  ... and {} more (the status column of summary.{})",
+                failed_total - named,
+                format.extension()
+            );
+        }
+    }
+
     let counts = &finished.counts;
     let outcome = &finished.outcome;
     if !args.quiet {
-        println!("{:<28} {:>8}", "status", "curves");
+        say!("{:<28} {:>8}", "status", "curves");
         for (k, v) in counts {
-            println!("{k:<28} {v:>8}");
+            say!("{k:<28} {v:>8}");
         }
         let r = &outcome.report;
-        println!(
+        say!(
             "{} node-steps in {:.2} s: {:.1} M node-steps/s ({}, {}, {}){}; {:.2} s in all",
             r.node_steps,
             r.wall.as_secs_f64(),
@@ -342,12 +387,13 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             if resumed { ", this resumed part" } else { "" },
             started.elapsed().as_secs_f64()
         );
-        println!("outputs in {}", out.display());
+        say!("outputs in {}", out.display());
     }
     if let Some(t) = outcome.interrupted_at {
-        eprintln!(
-            "interrupted at t = {t}: outputs written with the curves' current state; continue \
+        tell!(
+            "interrupted after t = {}: outputs written with the curves' current state; continue \
              with `bgn run --resume {}`",
+            time(t),
             out.display()
         );
         return Ok(ExitCode::from(exit_interrupted()));
@@ -358,10 +404,20 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         .map(|(_, v)| v)
         .sum();
     if args.strict && failed > 0 {
-        eprintln!("--strict: {failed} curve(s) failed (see the status column of summary.csv)");
+        tell!("--strict: {failed} curve(s) failed (see the status column of summary.csv)");
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// A simulated time for the progress line: 4 decimals, or 4 significant digits when that
+/// would hide it (below 1e-3 or above 1e4).
+fn time(t: f64) -> String {
+    if t == 0.0 || (1e-3..1e4).contains(&t.abs()) {
+        format!("{t:.4}")
+    } else {
+        format!("{t:.3e}")
+    }
 }
 
 /// A count with an SI prefix: `640.0 M`, `1.280 G`.
@@ -423,13 +479,13 @@ fn choose_solver(
             // software rasteriser such as lavapipe is slower than it).
             let (b, why) = bgn_ensemble::backend::default_backend();
             if b == Backend::Cpu {
-                eprintln!("note: {why}");
+                tell!("note: {why}");
             }
             match start(b, precision.unwrap_or(default_precision(b))) {
                 Ok(s) => Ok(s),
                 Err(e) if b == Backend::Gpu => {
                     let p = precision.unwrap_or(Precision::F64);
-                    eprintln!("note: no GPU backend ({e:#}); running on the CPU backend in {p}");
+                    tell!("note: no GPU backend ({e:#}); running on the CPU backend in {p}");
                     start(Backend::Cpu, p)
                 }
                 Err(e) => Err(e),
@@ -475,8 +531,11 @@ impl Reporter {
             String::new()
         };
         let msg = format!(
-            "curves {}/{} finished, t = {:.4}/{:.4}{chunk}",
-            p.finished, p.curves, p.t, p.t_end
+            "curves {}/{} finished, t = {}/{}{chunk}",
+            p.finished,
+            p.curves,
+            time(p.t),
+            time(p.t_end)
         );
         if let Some(bar) = &self.bar {
             bar.set_length(p.work_total.max(1));
@@ -495,12 +554,12 @@ impl Reporter {
                 };
                 let el = self.start.elapsed().as_secs_f64();
                 let eta = if frac > 0.0 {
-                    el * (1.0 - frac) / frac
+                    format!("{:.0} s", el * (1.0 - frac) / frac)
                 } else {
-                    f64::NAN
+                    "unknown".to_string()
                 };
-                eprintln!(
-                    "progress: {msg}, {:.0}% of node-steps, {el:.1} s elapsed, ETA {eta:.0} s",
+                tell!(
+                    "progress: {msg}, {:.0}% of node-steps, {el:.1} s elapsed, ETA {eta}",
                     100.0 * frac.min(1.0)
                 );
                 self.last_line = Some(now);

@@ -35,11 +35,20 @@ pub enum CurveProblem {
     },
 }
 
-/// A bad time step.
+/// A bad time step or end time.
 #[derive(Clone, Debug, Error, PartialEq)]
-#[error("time step tau = {tau} is invalid: it must be finite and > 0")]
-pub struct InvalidTau {
-    pub tau: f64,
+pub enum InvalidTau {
+    #[error("time step tau = {tau} is invalid: it must be finite and > 0")]
+    NotPositive { tau: f64 },
+    #[error("end time t_end = {t_end} is invalid: it must be finite and > 0")]
+    End { t_end: f64 },
+    #[error(
+        "t_end / tau = {t_end:e} / {tau:e} = {steps:.4e} steps, over the limit of {} steps \
+         per curve (the GPU counts steps in 32 bits): choose a larger tau (or lambda) or a \
+         smaller t_end",
+        crate::model::state::MAX_STEPS
+    )]
+    TooManySteps { tau: f64, t_end: f64, steps: f64 },
 }
 
 /// Errors of the library.

@@ -16,17 +16,34 @@ use crate::model::status::Status;
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CurveParams {
     pub tau: f64,
-    /// Number of steps to the end time: `ceil(t_end / tau)` (to within 1e-9 steps).
+    /// Number of steps to the end time: `ceil(t_end / tau)` (to within 1e-9 steps), at
+    /// least 1 and at most [`MAX_STEPS`].
     pub steps: u64,
 }
 
+/// The most steps one curve may take: the GPU backend counts steps in 32 bits, and every
+/// backend takes the same limit so that a sweep runs on all of them or on none.
+pub const MAX_STEPS: u64 = u32::MAX as u64;
+
 impl CurveParams {
+    /// The step count is computed in `f64` and checked before it becomes an integer, so
+    /// it never saturates: `t_end / tau` above [`MAX_STEPS`] is an error, and a `tau`
+    /// beyond `t_end` gives one step (of length `tau`).
     pub fn new(tau: f64, t_end: f64) -> std::result::Result<Self, InvalidTau> {
         if !(tau.is_finite() && tau > 0.0) {
-            return Err(InvalidTau { tau });
+            return Err(InvalidTau::NotPositive { tau });
         }
-        let steps = (t_end / tau - 1e-9).ceil().max(0.0) as u64;
-        Ok(CurveParams { tau, steps })
+        if !(t_end.is_finite() && t_end > 0.0) {
+            return Err(InvalidTau::End { t_end });
+        }
+        let steps = (t_end / tau - 1e-9).ceil().max(1.0);
+        if !(steps <= MAX_STEPS as f64) {
+            return Err(InvalidTau::TooManySteps { tau, t_end, steps });
+        }
+        Ok(CurveParams {
+            tau,
+            steps: steps as u64,
+        })
     }
 
     pub fn t_end(&self) -> f64 {
@@ -165,7 +182,7 @@ impl Ensemble {
             if !(p.tau.is_finite() && p.tau > 0.0) {
                 return Err(Error::Tau {
                     curve,
-                    source: InvalidTau { tau: p.tau },
+                    source: InvalidTau::NotPositive { tau: p.tau },
                 });
             }
         }

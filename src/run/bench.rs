@@ -384,7 +384,7 @@ pub const MIN_STEPS: u64 = 5;
 
 /// Steps after the warm-up step that fit into the time budget of one run at `tau = h^2`.
 pub fn room(nodes: usize) -> u64 {
-    ((T_BUDGET * (nodes * nodes) as f64).floor() as u64)
+    ((T_BUDGET * (nodes as f64).powi(2)).floor().min(u64::MAX as f64) as u64)
         .saturating_sub(1)
         .max(1)
 }
@@ -397,7 +397,7 @@ fn measure(
     nodes: usize,
     rate: f64,
 ) -> Result<Record> {
-    let work = (curves * nodes) as f64;
+    let work = curves as f64 * nodes as f64;
     let h = 1.0 / nodes as f64;
     let tau = h * h;
     let room = room(nodes);
@@ -502,7 +502,8 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
             let mut rate = guess(backend);
             for &nodes in &cfg.nodes {
                 for &curves in &cfg.curves {
-                    let work = curves * nodes;
+                    // Saturating: any product over the limit is skipped, none wraps.
+                    let work = curves.saturating_mul(nodes);
                     let step_s = work as f64 / rate;
                     let repeat_s = step_s * MIN_STEPS.min(room(nodes)) as f64;
                     let reason = if work > cfg.max_total_nodes {

@@ -695,14 +695,20 @@ pub fn run(
                         continue;
                     }
                     let s = &e.states[i];
-                    series[i].push(SeriesRow::of(s, &e.params[i]));
+                    *running = s.status == Status::Running;
+                    // Output times closer than the curve's `tau` meet it at the same
+                    // step: one row per step (deduplicated against the step grid).
+                    let row = SeriesRow::of(s, &e.params[i]);
+                    if series[i].last().is_some_and(|last| last.t == row.t) {
+                        continue;
+                    }
+                    series[i].push(row);
                     if let Some(sn) = snaps[i].as_mut() {
                         sn.push(Snapshot {
                             t: s.t(&e.params[i]),
                             points: e.batch.curve(i).to_vec(),
                         });
                     }
-                    *running = s.status == Status::Running;
                 }
             }
             let work_done: u64 = e.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();

@@ -3,6 +3,7 @@
 //!
 //! - [`sweep`]: the sweep file (TOML) and its expansion into curves;
 //! - [`ensemble`]: the runner: builds the curves, drives a `Solver`, resumes;
+//! - [`limits`]: the bounds on what a sweep may ask for, checked before anything is built;
 //! - [`columns`]: the tables' schemas and blocks of rows stored column by column;
 //! - [`csv`](mod@csv): CSV tables written and read in blocks;
 //! - [`parquet`](mod@parquet): Parquet tables written and read in blocks (snappy, 1Mi-row
@@ -18,6 +19,7 @@ pub mod bench;
 pub mod columns;
 pub mod csv;
 pub mod ensemble;
+pub mod limits;
 pub mod manifest;
 pub mod outdir;
 pub mod output;

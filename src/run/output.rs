@@ -64,9 +64,15 @@ pub struct Finished {
     /// Curves per status (`failed: invalid input: ...` counted as one status), of the
     /// whole shard (finished curves of an earlier, resumed part included).
     pub counts: BTreeMap<String, u64>,
+    /// The first [`REPORTED_FAILURES`] failed curves this run wrote, with their status
+    /// (`failed: ...`), in the order written.
+    pub failures: Vec<(u64, String)>,
     pub manifest: Manifest,
     pub files: Vec<PathBuf>,
 }
+
+/// How many failed curves [`Finished::failures`] names (the rest are counted).
+pub const REPORTED_FAILURES: usize = 5;
 
 /// The table writers of one run (the selected tables, under temporary names), what they
 /// wrote, and the plots' sample.
@@ -75,6 +81,7 @@ struct Writers {
     tables: Vec<(&'static Schema, TableWriter)>,
     sample: Option<Sample>,
     counts: BTreeMap<String, u64>,
+    failures: Vec<(u64, String)>,
     curves: u64,
 }
 
@@ -97,6 +104,7 @@ impl Writers {
             tables,
             sample: outputs.plots.then(|| Sample::new(sweep_curves)),
             counts: BTreeMap::new(),
+            failures: Vec::new(),
             curves: 0,
         })
     }
@@ -110,10 +118,18 @@ impl Writers {
     fn write(&mut self, block: &Columns) -> Result<(), OutputError> {
         if std::ptr::eq(block.schema, &SUMMARY) {
             let col = SUMMARY.index("status").unwrap_or(0);
+            let id_col = SUMMARY.index("curve_id").unwrap_or(0);
             for r in 0..block.len() {
                 let Cell::Text(label) = block.cell(col, r) else {
                     continue;
                 };
+                if label.starts_with("failed") && self.failures.len() < REPORTED_FAILURES {
+                    let id = match block.cell(id_col, r) {
+                        Cell::U64(id) => id,
+                        _ => 0,
+                    };
+                    self.failures.push((id, label.to_string()));
+                }
                 let label = if label.starts_with("failed: invalid input") {
                     "failed: invalid input"
                 } else {
@@ -716,6 +732,7 @@ pub fn run(
         w.write(&summary_block(plan, &outcome.pending, |_| None, &[], true))?;
     }
     let counts = w.counts.clone();
+    let failures = std::mem::take(&mut w.failures);
     let curves = w.curves;
     let (tables, sample) = w.finish()?;
     if let Some(sample) = sample {
@@ -786,6 +803,7 @@ pub fn run(
     Ok(Finished {
         outcome,
         counts,
+        failures,
         manifest,
         files,
     })

@@ -31,6 +31,11 @@ pub const DEFAULT_SWEEP: &str = include_str!("default_sweep.toml");
 /// At most this many curves in one sweep (the expansion is held in memory).
 pub const MAX_CURVES: usize = 10_000_000;
 
+/// At most this many output times in one run: every curve gets a `timeseries` row at each
+/// (a million curves at this limit would be 10^11 rows), and a run of this many is one
+/// whose `output_every` was mistyped far more often than one that needs them.
+pub const MAX_OUTPUT_TIMES: usize = 100_000;
+
 /// A problem with a sweep file, at a key, line and column.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub struct SweepError {
@@ -1027,9 +1032,55 @@ impl Ctx<'_> {
             step: step.as_ref().map(|(v, _)| v.0.clone()),
             to: to.as_ref().map(|(v, _)| v.0.clone()),
         };
-        let int = spec.kind == Kind::Int;
-        let f0 = from.1;
-        let raw: Vec<f64> = match (&to, count, &step) {
+        let values: Vec<Value> = if spec.kind == Kind::Int {
+            let int = |v: &Value| v.integer().unwrap_or(0);
+            self.int_range(
+                path,
+                span,
+                int(&from.0),
+                to.as_ref().map(|(v, sp)| (int(&v.0), sp)),
+                count,
+                step.as_ref().map(|(v, sp)| (int(&v.0), sp)),
+            )?
+            .into_iter()
+            .map(Value::Int)
+            .collect()
+        } else {
+            self.float_range(
+                path,
+                span,
+                &from,
+                to.as_ref().map(|(v, sp)| (v, sp)),
+                count,
+                step.as_ref().map(|(v, sp)| (v.1, sp)),
+            )?
+            .into_iter()
+            .map(|x| Value::Float(tidy(x)))
+            .collect()
+        };
+        values
+            .into_iter()
+            .map(|value| {
+                (spec.check)(&value)
+                    .map_err(|m| self.err(path, span, format!("range value {m}")))?;
+                Ok(value)
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map(|values| (values, written))
+    }
+
+    /// The values of a range of an integer key, in exact integer arithmetic (a seed above
+    /// 2^53 is an integer like any other).
+    fn int_range(
+        &self,
+        path: &str,
+        span: &Range<usize>,
+        from: i64,
+        to: Option<(i64, &Range<usize>)>,
+        count: Option<u64>,
+        step: Option<(i64, &Range<usize>)>,
+    ) -> Result<Vec<i64>, SweepError> {
+        let (f0, d, n): (i128, i128, u64) = match (to, count, step) {
             (Some(_), Some(_), Some((_, s))) => {
                 return Err(self.err(
                     &format!("{path}.step"),
@@ -1037,10 +1088,89 @@ impl Ctx<'_> {
                     "give two of `to`, `count` and `step`, not all three",
                 ));
             }
+            (Some((to, to_span)), Some(n), None) => {
+                // Evenly spaced, both ends included, which must all be integers.
+                let diff = i128::from(to) - i128::from(from);
+                if n == 1 {
+                    (from.into(), 0, 1)
+                } else if diff % i128::from(n - 1) != 0 {
+                    return Err(self.err(
+                        &format!("{path}.to"),
+                        to_span,
+                        format!(
+                            "{n} evenly spaced values from {from} to {to} are not all integers \
+                             (this key takes integers): give `step` instead of `count`"
+                        ),
+                    ));
+                } else {
+                    (from.into(), diff / i128::from(n - 1), n)
+                }
+            }
+            (None, Some(n), s) => (from.into(), s.map_or(1, |(d, _)| d.into()), n),
+            (Some((to, to_span)), None, s) => {
+                let d = s.map_or(1, |(d, _)| i128::from(d));
+                if d <= 0 {
+                    let sspan = s.map_or(span, |(_, sp)| sp);
+                    return Err(self.err(
+                        &format!("{path}.step"),
+                        sspan,
+                        format!("step = {d} must be > 0"),
+                    ));
+                }
+                if to < from {
+                    return Err(self.err(
+                        &format!("{path}.to"),
+                        to_span,
+                        format!("empty range: to = {to} is below from = {from}"),
+                    ));
+                }
+                let n = (i128::from(to) - i128::from(from)) / d + 1;
+                if n > MAX_CURVES as i128 {
+                    return Err(self.err(path, span, too_many_values(n as f64)));
+                }
+                (from.into(), d, n as u64)
+            }
+            (None, None, _) => {
+                return Err(self.err(path, span, "a range needs `to` or `count` next to `from`"));
+            }
+        };
+        (0..n)
+            .map(|k| {
+                let x = f0 + i128::from(k) * d;
+                i64::try_from(x).map_err(|_| {
+                    self.err(
+                        path,
+                        span,
+                        format!("range value {x} is beyond the 64-bit integers of TOML"),
+                    )
+                })
+            })
+            .collect()
+    }
+
+    /// The values of a range of a float key. The number of values is computed and checked
+    /// in `f64` before it becomes an integer, so a tiny `step` is an error, not a hang or
+    /// a wrapped count.
+    fn float_range(
+        &self,
+        path: &str,
+        span: &Range<usize>,
+        from: &(Value, f64),
+        to: Option<(&(Value, f64), &Range<usize>)>,
+        count: Option<u64>,
+        step: Option<(f64, &Range<usize>)>,
+    ) -> Result<Vec<f64>, SweepError> {
+        let f0 = from.1;
+        match (to, count, step) {
+            (Some(_), Some(_), Some((_, s))) => Err(self.err(
+                &format!("{path}.step"),
+                s,
+                "give two of `to`, `count` and `step`, not all three",
+            )),
             (Some((to, _)), Some(n), None) => {
                 // Evenly spaced, both ends included (numpy.linspace).
                 let f1 = to.1;
-                (0..n)
+                Ok((0..n)
                     .map(|k| {
                         if k + 1 == n && n > 1 {
                             f1
@@ -1050,19 +1180,19 @@ impl Ctx<'_> {
                             f0 + (f1 - f0) * (k as f64 / (n - 1) as f64)
                         }
                     })
-                    .collect()
+                    .collect())
             }
             (None, Some(n), s) => {
-                let d = s.as_ref().map_or(1.0, |(v, _)| v.1);
-                (0..n).map(|k| f0 + k as f64 * d).collect()
+                let d = s.map_or(1.0, |(d, _)| d);
+                Ok((0..n).map(|k| f0 + k as f64 * d).collect())
             }
             (Some((to, to_span)), None, s) => {
-                let d = s.as_ref().map_or(1.0, |(v, _)| v.1);
+                let d = s.map_or(1.0, |(d, _)| d);
+                let sspan = s.map_or(span, |(_, sp)| sp);
                 if !(d.is_finite() && d > 0.0) {
-                    let sspan = s.as_ref().map_or(span.clone(), |(_, sp)| sp.clone());
                     return Err(self.err(
                         &format!("{path}.step"),
-                        &sspan,
+                        sspan,
                         format!("step = {d} must be finite and > 0"),
                     ));
                 }
@@ -1078,37 +1208,36 @@ impl Ctx<'_> {
                         ),
                     ));
                 }
-                let n = ((f1 - f0) / d * (1.0 + 1e-12) + 1e-9).floor() as u64 + 1;
-                if n as usize > MAX_CURVES {
-                    return Err(self.err(path, span, format!("range has {n} values")));
+                let n = ((f1 - f0) / d * (1.0 + 1e-12) + 1e-9).floor() + 1.0;
+                if !(n <= MAX_CURVES as f64) {
+                    return Err(self.err(path, span, too_many_values(n)));
                 }
-                (0..n).map(|k| f0 + k as f64 * d).collect()
+                if n > 1.0 && (f0 + d == f0 || f1 - d == f1) {
+                    return Err(self.err(
+                        &format!("{path}.step"),
+                        sspan,
+                        format!(
+                            "step = {d:e} is below the resolution of the values near {:e}: \
+                             they would repeat",
+                            f0.abs().max(f1.abs())
+                        ),
+                    ));
+                }
+                Ok((0..n as u64).map(|k| f0 + k as f64 * d).collect())
             }
             (None, None, _) => {
-                return Err(self.err(path, span, "a range needs `to` or `count` next to `from`"));
+                Err(self.err(path, span, "a range needs `to` or `count` next to `from`"))
             }
-        };
-        raw.into_iter()
-            .map(|x| {
-                let value = if int {
-                    if x.fract() != 0.0 || !x.is_finite() || x.abs() > 9.0e15 {
-                        return Err(self.err(
-                            path,
-                            span,
-                            format!("range value {x} is not an integer (this key takes integers)"),
-                        ));
-                    }
-                    Value::Int(x as i64)
-                } else {
-                    Value::Float(tidy(x))
-                };
-                (spec.check)(&value)
-                    .map_err(|m| self.err(path, span, format!("range value {m}")))?;
-                Ok(value)
-            })
-            .collect::<Result<Vec<_>, _>>()
-            .map(|values| (values, written))
+        }
     }
+}
+
+/// The message for a range of more values than a sweep may have curves.
+fn too_many_values(n: f64) -> String {
+    format!(
+        "the range has {n:.4e} values, more than the {MAX_CURVES} curves a sweep may have \
+         (is `step` too small?)"
+    )
 }
 
 /// A computed range value rounded to 15 significant digits (every decimal with 15 digits
@@ -1198,6 +1327,16 @@ impl Sweep {
                 }
                 "save_at" => {
                     let (values, written) = ctx.values(name, v, spec)?;
+                    if values.len() > MAX_OUTPUT_TIMES {
+                        return Err(ctx.err(
+                            name,
+                            &k.span(),
+                            format!(
+                                "{} output times, more than the {MAX_OUTPUT_TIMES} a run may have",
+                                values.len()
+                            ),
+                        ));
+                    }
                     let times = values.iter().filter_map(Value::number).collect();
                     save_at = Some((times, written));
                     continue;
@@ -1281,11 +1420,40 @@ impl Sweep {
             }
             families.push(fam);
         }
-        Ok(Sweep {
+        let sweep = Sweep {
             settings,
             families,
             source: text.to_string(),
-        })
+        };
+        if let (Some(every), Some((_, _, span))) = (sweep.settings.output_every, get("output_every"))
+        {
+            // Checked before the grid is made: `output_every = 1e-300` would otherwise fill
+            // memory making it.
+            let t_max = sweep.t_max();
+            let n = t_max / every;
+            if !(n <= MAX_OUTPUT_TIMES as f64) {
+                return Err(ctx.err(
+                    "output_every",
+                    span,
+                    format!(
+                        "output_every = {every:e} gives {n:.4e} output times up to t = {t_max}, \
+                         more than the {MAX_OUTPUT_TIMES} a run may have"
+                    ),
+                ));
+            }
+        }
+        Ok(sweep)
+    }
+
+    /// The latest end time of any curve.
+    fn t_max(&self) -> f64 {
+        let mut t_max = self.settings.t_end;
+        for fam in &self.families {
+            if let Some(p) = fam.get("t_end") {
+                t_max = p.values.iter().filter_map(Value::number).fold(t_max, f64::max);
+            }
+        }
+        t_max
     }
 
     /// Number of curves.
@@ -1334,7 +1502,7 @@ impl Sweep {
                 ends.extend(p.values.iter().filter_map(Value::number));
             }
         }
-        let t_max = ends.iter().copied().fold(0.0, f64::max);
+        let t_max = self.t_max();
         let mut times = match self.settings.output_every {
             Some(every) => crate::backend::solver::RunConfig::every(Some(every), t_max),
             None => Vec::new(),
