@@ -375,8 +375,11 @@ fn si(x: f64) -> String {
 }
 
 fn read_sweep(path: &Path) -> anyhow::Result<Sweep> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("reading the sweep file {}", path.display()))?;
+    // A regular file, at most 16 MiB, UTF-8 or UTF-16 with a BOM; the error names the path.
+    let text = bgn_ensemble::model::input_file::read_text(
+        path,
+        bgn_ensemble::model::input_file::SWEEP_FILE,
+    )?;
     Sweep::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 

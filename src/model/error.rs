@@ -4,6 +4,9 @@
 
 use thiserror::Error;
 
+use crate::model::input_file::InputFileError;
+use crate::model::polygon_file::PolygonProblem;
+
 /// What is wrong with one input polygon.
 #[derive(Clone, Debug, Error, PartialEq)]
 pub enum CurveProblem {
@@ -56,8 +59,13 @@ pub enum Error {
         value: f64,
         why: &'static str,
     },
-    #[error("cannot read polygon file {path}: {reason}")]
-    PolygonFile { path: String, reason: String },
+    #[error("{path}: {problem}")]
+    PolygonFile {
+        path: String,
+        problem: PolygonProblem,
+    },
+    #[error(transparent)]
+    InputFile(#[from] InputFileError),
     #[error("{0}")]
     Gpu(String),
     #[error("{0}")]

@@ -3,6 +3,9 @@
 //! - [`real`]: the arithmetic precisions (`f32`, `f64`) behind one trait;
 //! - [`curve`]: ragged batches of closed polygons and their validation;
 //! - [`shapes`]: the initial curve families (circle, ellipse, flower, star, CSV file);
+//! - [`input_file`]: an input file read as untrusted data (regular file, size limit,
+//!   encoding);
+//! - [`polygon_file`]: the CSV polygon file and its rules;
 //! - [`status`]: where a curve stands (codes shared with the WGSL kernels);
 //! - [`record`]: what a step reports and the status rules ([`record::classify`]);
 //! - [`state`]: per-curve time step, state and the [`state::Ensemble`];
@@ -14,6 +17,8 @@
 pub mod curve;
 pub mod diagnostics;
 pub mod error;
+pub mod input_file;
+pub mod polygon_file;
 pub mod real;
 pub mod record;
 pub mod shapes;

@@ -6,12 +6,9 @@
 //! parametrisation and is used as it is.
 
 use std::f64::consts::TAU;
-use std::path::Path;
 
 use rand_chacha::ChaCha8Rng;
 use rand_chacha::rand_core::{Rng, SeedableRng};
-
-use crate::model::error::{Error, Result};
 
 /// A smooth closed initial curve, counterclockwise.
 #[derive(Clone, Debug, PartialEq)]
@@ -200,48 +197,9 @@ fn polar(r: f64, dr: f64, c: f64, s: f64) -> ([f64; 2], [f64; 2]) {
     ([r * c, r * s], [dr * c - TAU * r * s, dr * s + TAU * r * c])
 }
 
-/// Reads a polygon from a CSV file: one `x,y` pair per line, an optional header line,
-/// blank lines and `#` comments ignored. Errors name the file and the line.
-pub fn read_polygon_csv(path: &Path) -> Result<Vec<[f64; 2]>> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::PolygonFile {
-        path: path.display().to_string(),
-        reason: e.to_string(),
-    })?;
-    parse_polygon_csv(&text).map_err(|reason| Error::PolygonFile {
-        path: path.display().to_string(),
-        reason,
-    })
-}
-
-/// Parses the CSV text of [`read_polygon_csv`].
-pub fn parse_polygon_csv(text: &str) -> std::result::Result<Vec<[f64; 2]>, String> {
-    let mut points = Vec::new();
-    let mut seen_data = false;
-    for (n, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let fields: Vec<&str> = line.split([',', ';', '\t']).map(str::trim).collect();
-        let parsed: Option<Vec<f64>> = fields.iter().map(|f| f.parse::<f64>().ok()).collect();
-        match parsed {
-            Some(v) if v.len() == 2 => {
-                points.push([v[0], v[1]]);
-                seen_data = true;
-            }
-            Some(v) => {
-                return Err(format!(
-                    "line {}: expected 2 numbers `x,y`, found {}",
-                    n + 1,
-                    v.len()
-                ));
-            }
-            None if !seen_data && points.is_empty() => {} // a header line
-            None => return Err(format!("line {}: `{line}` is not `x,y`", n + 1)),
-        }
-    }
-    Ok(points)
-}
+/// Polygon files now live in [`crate::model::polygon_file`] (their rules are its module
+/// doc); re-exported here for the callers that read a file curve as one of the shapes.
+pub use crate::model::polygon_file::{parse_polygon_csv, read_polygon_csv};
 
 #[cfg(test)]
 mod tests {
@@ -306,13 +264,18 @@ mod tests {
         assert_ne!(s.sample(8), t.sample(8));
     }
 
+    /// The re-exported parser keeps the old behaviour that was right (the rest is tested
+    /// in `polygon_file`).
     #[test]
     fn csv_with_header_and_errors() {
         let p = parse_polygon_csv("x,y\n0,0\n1,0\n\n# c\n0,1\n").unwrap();
         assert_eq!(p, vec![[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]);
-        let e = parse_polygon_csv("0,0\n1,zero\n").unwrap_err();
+        let e = parse_polygon_csv("0,0\n1,zero\n").unwrap_err().to_string();
         assert!(e.contains("line 2"), "{e}");
-        let e = parse_polygon_csv("0,0,3\n").unwrap_err();
-        assert!(e.contains("expected 2 numbers"), "{e}");
+        let e = parse_polygon_csv("0,0,3\n").unwrap_err().to_string();
+        assert!(e.contains("3 fields"), "{e}");
+        // What the old parser skipped silently as a header is now an error.
+        let e = parse_polygon_csv("px,py\n0,0\n").unwrap_err().to_string();
+        assert!(e.starts_with("line 1: `px,py`"), "{e}");
     }
 }
