@@ -1373,7 +1373,7 @@ fn cli_exit_status_errors_and_strict() {
     assert_eq!(o.status.code(), Some(2));
 }
 
-/// Ctrl-C (SIGINT) stops the run at the next output time with exit status 130, and
+/// Ctrl-C (SIGINT) stops the run with exit status 130, and
 /// `--resume` finishes it with the same files as an uninterrupted run.
 #[cfg(unix)]
 #[test]

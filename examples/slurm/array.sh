@@ -84,7 +84,7 @@ run_bgn() {
     bgn "$@" &
     local pid=$! rc=0
     trap 'kill -INT "$pid" 2>/dev/null || true' INT
-    trap 'echo "bgn-array: SIGTERM: bgn stops at its next output time"
+    trap 'echo "bgn-array: SIGTERM: bgn stops within a second"
           kill -INT "$pid" 2>/dev/null || true' TERM
     while :; do
         rc=0

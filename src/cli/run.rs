@@ -62,7 +62,7 @@ pub struct RunArgs {
     max_node_steps: Option<u64>,
 }
 
-/// Set by Ctrl-C: the run stops at the next output time.
+/// Set by Ctrl-C: the run stops within a second (between two slices of steps).
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
 /// Set by SIGTERM (scancel, preemption, a time limit): the same clean stop, but the exit
@@ -76,9 +76,16 @@ const EXIT_INTERRUPTED: u8 = 130;
 /// Exit status of a run stopped by SIGTERM (128 + SIGTERM).
 const EXIT_TERMINATED: u8 = 143;
 
-/// Whether Ctrl-C or SIGTERM asked the run to stop.
+/// Whether Ctrl-C or SIGTERM asked the run to stop (asked by the solver between slices of
+/// steps and at every output time). The first time it sees SIGTERM it says so: the signal
+/// handler itself may only set a flag.
 fn stop_requested() -> bool {
-    INTERRUPTED.load(Ordering::SeqCst) || TERMINATED.load(Ordering::SeqCst)
+    static SAID: AtomicBool = AtomicBool::new(false);
+    let terminated = TERMINATED.load(Ordering::SeqCst);
+    if terminated && !SAID.swap(true, Ordering::SeqCst) {
+        tell!("\nSIGTERM: stopping within a second");
+    }
+    INTERRUPTED.load(Ordering::SeqCst) || terminated
 }
 
 /// The exit status of an interrupted run: 143 after SIGTERM, else 130.
@@ -90,7 +97,7 @@ fn exit_interrupted() -> u8 {
     }
 }
 
-/// Ctrl-C and SIGTERM stop the run at the next output time, with every output written and
+/// Ctrl-C and SIGTERM stop the run within a second, with every output written and
 /// the run resumable; a second signal of the same kind exits at once (completed files are
 /// kept).
 fn install_stop_handlers() -> anyhow::Result<()> {
@@ -133,6 +140,20 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     // a resume) what the interrupted run saved.
     let (sweep, sweep_file, base_dir, mut dir, saved, stored) = match &args.resume {
         Some(dir) => {
+            // Checked before the lock, which would create the directory.
+            if !dir.is_dir() {
+                bail!(
+                    "cannot resume {}: no such directory (give the --out directory of the \
+                     interrupted run)",
+                    dir.display()
+                );
+            }
+            if !dir.join("manifest.json").is_file() {
+                bail!(
+                    "cannot resume {}: it holds no bgn run (no manifest.json)",
+                    dir.display()
+                );
+            }
             let locked = OutDir::lock(dir, &what)?;
             let m = output::read_manifest(dir)
                 .with_context(|| format!("reading the run to resume in {}", dir.display()))?;
@@ -267,6 +288,12 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     let outputs = sweep.settings.outputs;
     let chunk = ChunkSize::from_env().map_err(|e| anyhow::anyhow!(e))?;
 
+    // The one way to check the panic hook from outside (tests/hostile.rs): a panic with
+    // the output directory locked.
+    if std::env::var_os("BGN_DEBUG_PANIC").is_some() {
+        panic!("BGN_DEBUG_PANIC is set");
+    }
+
     let loading = Instant::now();
     let plan = Plan::new(sweep, &base_dir);
     let ids = plan.shard_ids(shard);
@@ -325,9 +352,6 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         &mut |p| {
             progress.update(p);
             if stop_requested() {
-                if TERMINATED.load(Ordering::SeqCst) {
-                    tell!("\nSIGTERM: stopping within a second");
-                }
                 Flow::Stop
             } else {
                 Flow::Continue

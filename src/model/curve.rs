@@ -198,8 +198,36 @@ fn check_nodes(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
 
 /// A positive signed area: counterclockwise.
 fn check_orientation(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
-    let signed_area = signed_area(p);
-    if signed_area <= 0.0 {
+    // Relative to node 0, so that a polygon far from the origin loses no digits.
+    let o = p[0];
+    let n = p.len();
+    let signed_area = (0..n)
+        .map(|j| {
+            let a = p[(j + n - 1) % n];
+            let b = p[j];
+            (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+        })
+        .sum::<f64>()
+        / 2.0;
+    // The shoelace sum of J terms, each up to extent^2, is exact to about J eps extent^2:
+    // an area below that is zero as far as the coordinates can tell.
+    let (lo, hi) = p.iter().fold(
+        ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]),
+        |(lo, hi), q| {
+            (
+                [lo[0].min(q[0]), lo[1].min(q[1])],
+                [hi[0].max(q[0]), hi[1].max(q[1])],
+            )
+        },
+    );
+    let extent = (hi[0] - lo[0]).max(hi[1] - lo[1]);
+    if signed_area.abs() <= 4.0 * p.len() as f64 * f64::EPSILON * extent * extent {
+        return Err(CurveProblem::Degenerate {
+            signed_area,
+            extent,
+        });
+    }
+    if signed_area < 0.0 {
         return Err(CurveProblem::Clockwise { signed_area });
     }
     Ok(())

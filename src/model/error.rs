@@ -24,6 +24,11 @@ pub enum CurveProblem {
          file curve in a sweep)"
     )]
     Clockwise { signed_area: f64 },
+    #[error(
+        "has zero area (signed area {signed_area:.6e} for a bounding box of {extent:.6e}): its \
+         nodes lie on a line"
+    )]
+    Degenerate { signed_area: f64, extent: f64 },
     #[error("is self-intersecting: edge {edge_a} crosses edge {edge_b}")]
     SelfIntersecting { edge_a: usize, edge_b: usize },
     #[error(

@@ -37,7 +37,7 @@ impl CurveParams {
             return Err(InvalidTau::End { t_end });
         }
         let steps = (t_end / tau - 1e-9).ceil().max(1.0);
-        if !(steps <= MAX_STEPS as f64) {
+        if steps.is_nan() || steps > MAX_STEPS as f64 {
             return Err(InvalidTau::TooManySteps { tau, t_end, steps });
         }
         Ok(CurveParams {

@@ -384,7 +384,9 @@ pub const MIN_STEPS: u64 = 5;
 
 /// Steps after the warm-up step that fit into the time budget of one run at `tau = h^2`.
 pub fn room(nodes: usize) -> u64 {
-    ((T_BUDGET * (nodes as f64).powi(2)).floor().min(u64::MAX as f64) as u64)
+    ((T_BUDGET * (nodes as f64).powi(2))
+        .floor()
+        .min(u64::MAX as f64) as u64)
         .saturating_sub(1)
         .max(1)
 }

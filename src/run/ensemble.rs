@@ -803,6 +803,17 @@ pub fn status_label(
         (Some(s), _) if s.status == Status::Running && interrupted => {
             Status::Interrupted.label().to_string()
         }
+        (Some(s), _) if s.status == Status::Singular && s.status_step == 1 => {
+            // A healthy polygon (it passed its checks) whose very first system is
+            // singular: `tau` is far outside the scale h^2 of its mesh.
+            let h = s.length / c.nodes.max(1) as f64;
+            let tau = c.params.map_or(f64::NAN, |p| p.tau);
+            if tau < h * h {
+                "failed: singular system at the first step: tau too small".to_string()
+            } else {
+                "failed: singular system at the first step: tau too large".to_string()
+            }
+        }
         (Some(s), _) => s.status.label().to_string(),
         (None, Some(reason)) => format!("failed: {reason}"),
         (None, None) if c.params.is_none() => "failed: invalid input: no time step".to_string(),

@@ -68,7 +68,7 @@ pub fn check(plan: &Plan, ids: &[usize], budget: Budget) -> Result<(), String> {
                 return Err(format!(
                     "curve {id} (family {} `{}`, J = {}): {e}",
                     c.spec.family + 1,
-                    family.name,
+                    family.name.escape_debug(),
                     c.nodes
                 ));
             }

@@ -37,6 +37,12 @@ impl OutDir {
     /// process holds it; an error here (an unwritable directory) comes before any
     /// computation.
     pub fn lock(path: &Path, what: &str) -> Result<OutDir, OutputError> {
+        if path.exists() && !path.is_dir() {
+            return Err(OutputError::Format {
+                path: path.to_path_buf(),
+                reason: "exists and is not a directory: choose another output directory".into(),
+            });
+        }
         fs::create_dir_all(path).map_err(io_err(path))?;
         let lock_path = path.join(LOCK);
         let mut file = OpenOptions::new()

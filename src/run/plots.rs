@@ -636,6 +636,24 @@ impl Sample {
     }
 }
 
+/// The part of the exact law `A - A(0) = -2 pi t`, `0 <= t <= t1`, inside the axes
+/// `x` by `y` (none: an empty segment): plotters maps points outside its axes to pixels
+/// beyond them, which overflow `i32` for a line that runs far out.
+fn exact_law_segment(
+    x: &std::ops::Range<f64>,
+    y: &std::ops::Range<f64>,
+    t1: f64,
+) -> Vec<(f64, f64)> {
+    let law = |t: f64| -2.0 * PI * t;
+    let lo = x.start.max(0.0).max(-y.end / (2.0 * PI));
+    let hi = x.end.min(t1).min(-y.start / (2.0 * PI));
+    if lo < hi && [lo, hi, law(lo), law(hi)].iter().all(|v| v.is_finite()) {
+        vec![(lo, law(lo)), (hi, law(hi))]
+    } else {
+        Vec::new()
+    }
+}
+
 fn t_max(curves: &BTreeMap<usize, Curve>) -> f64 {
     curves
         .values()
@@ -936,6 +954,9 @@ fn area(sample: &Sample, svg: &mut String) -> PlotResult<()> {
                 .filter(|c| c.extinct)
                 .map(|c| (c.area0 / (2.0 * PI), 0.0))
                 .filter(|p| finite(*p))
+                // Only those inside the axes: plotters maps a point far outside them to a
+                // pixel beyond i32.
+                .filter(|p| rt.contains(&p.0) && range.start <= p.1 && p.1 <= range.end)
                 .collect();
             if !ends.is_empty() {
                 chart
@@ -950,7 +971,7 @@ fn area(sample: &Sample, svg: &mut String) -> PlotResult<()> {
         } else {
             chart
                 .draw_series(DashedLineSeries::new(
-                    [(0.0, 0.0), (t1, -2.0 * PI * t1)],
+                    exact_law_segment(&rt, &range, t1),
                     8,
                     5,
                     BLACK.stroke_width(2),

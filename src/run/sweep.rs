@@ -428,8 +428,25 @@ fn nodes_ok(v: &Value) -> Result<(), String> {
     Ok(())
 }
 
-fn one_or_more(v: &Value) -> Result<(), String> {
-    at_least(v, 1, "")
+fn at_most(v: &Value, max: i64, why: &str) -> Result<(), String> {
+    if v.integer().is_some_and(|n| n > max) {
+        return Err(format!("must be at most {max}{why}, found {}", show(v)));
+    }
+    Ok(())
+}
+
+/// The petals of a flower: at least 1, at most 2^20 (the most nodes of a curve; more
+/// petals than nodes only alias).
+fn petals_ok(v: &Value) -> Result<(), String> {
+    at_least(v, 1, "")?;
+    at_most(v, 1 << 20, " (2^20, the most nodes of a curve)")
+}
+
+/// The Fourier modes of a star: at least 1, at most 2^16 (its coefficients are held in
+/// memory; modes above J/2 alias on a curve of J nodes).
+fn modes_ok(v: &Value) -> Result<(), String> {
+    at_least(v, 1, "")?;
+    at_most(v, 1 << 16, " (2^16)")
 }
 
 fn seed_ok(v: &Value) -> Result<(), String> {
@@ -578,13 +595,13 @@ fn shape_keys(shape: &str) -> Vec<KeySpec> {
         ],
         "flower" => vec![
             key("radius", Kind::Float, true, f(1.0), positive),
-            key("petals", Kind::Int, true, Some(Dflt::I(5)), one_or_more),
+            key("petals", Kind::Int, true, Some(Dflt::I(5)), petals_ok),
             key("amplitude", Kind::Float, true, f(0.1), flower_amplitude),
             NODES,
         ],
         "star" => vec![
             key("seed", Kind::Int, true, Some(Dflt::I(0)), seed_ok),
-            key("modes", Kind::Int, true, Some(Dflt::I(4)), one_or_more),
+            key("modes", Kind::Int, true, Some(Dflt::I(4)), modes_ok),
             key("amplitude", Kind::Float, true, f(0.15), star_amplitude),
             NODES,
         ],
@@ -1088,18 +1105,21 @@ impl Ctx<'_> {
                     "give two of `to`, `count` and `step`, not all three",
                 ));
             }
-            (Some((to, to_span)), Some(n), None) => {
+            (Some((to, _)), Some(n), None) => {
                 // Evenly spaced, both ends included, which must all be integers.
                 let diff = i128::from(to) - i128::from(from);
                 if n == 1 {
                     (from.into(), 0, 1)
                 } else if diff % i128::from(n - 1) != 0 {
+                    // The second value is the first that is not an integer.
+                    let second = from as f64 + diff as f64 / (n - 1) as f64;
                     return Err(self.err(
-                        &format!("{path}.to"),
-                        to_span,
+                        path,
+                        span,
                         format!(
-                            "{n} evenly spaced values from {from} to {to} are not all integers \
-                             (this key takes integers): give `step` instead of `count`"
+                            "range value {second} is not an integer (this key takes \
+                             integers): {n} evenly spaced values from {from} to {to}; give \
+                             `step` instead of `count`"
                         ),
                     ));
                 } else {
@@ -1209,7 +1229,7 @@ impl Ctx<'_> {
                     ));
                 }
                 let n = ((f1 - f0) / d * (1.0 + 1e-12) + 1e-9).floor() + 1.0;
-                if !(n <= MAX_CURVES as f64) {
+                if n.is_nan() || n > MAX_CURVES as f64 {
                     return Err(self.err(path, span, too_many_values(n)));
                 }
                 if n > 1.0 && (f0 + d == f0 || f1 - d == f1) {
@@ -1425,19 +1445,31 @@ impl Sweep {
             families,
             source: text.to_string(),
         };
-        if let (Some(every), Some((_, _, span))) = (sweep.settings.output_every, get("output_every"))
-        {
+        // The grid's spacing is `output_every` as written, else `t_end / 16` (which a
+        // family's later `t_end` can make far too fine).
+        let every_key = get("output_every").or_else(|| get("t_end"));
+        if let (Some(every), Some((key, _, span))) = (sweep.settings.output_every, every_key) {
             // Checked before the grid is made: `output_every = 1e-300` would otherwise fill
             // memory making it.
             let t_max = sweep.t_max();
             let n = t_max / every;
-            if !(n <= MAX_OUTPUT_TIMES as f64) {
+            if n.is_nan() || n > MAX_OUTPUT_TIMES as f64 {
+                let every_is = if key == "output_every" {
+                    format!("output_every = {every:e}")
+                } else {
+                    format!("the default output_every = t_end / 16 = {every:e}")
+                };
                 return Err(ctx.err(
-                    "output_every",
+                    key,
                     span,
                     format!(
-                        "output_every = {every:e} gives {n:.4e} output times up to t = {t_max}, \
-                         more than the {MAX_OUTPUT_TIMES} a run may have"
+                        "{every_is} gives {n:.4e} output times up to t = {t_max}, more than \
+                         the {MAX_OUTPUT_TIMES} a run may have{}",
+                        if key == "output_every" {
+                            ""
+                        } else {
+                            ": give output_every"
+                        }
                     ),
                 ));
             }
@@ -1450,7 +1482,11 @@ impl Sweep {
         let mut t_max = self.settings.t_end;
         for fam in &self.families {
             if let Some(p) = fam.get("t_end") {
-                t_max = p.values.iter().filter_map(Value::number).fold(t_max, f64::max);
+                t_max = p
+                    .values
+                    .iter()
+                    .filter_map(Value::number)
+                    .fold(t_max, f64::max);
             }
         }
         t_max
