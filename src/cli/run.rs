@@ -378,8 +378,8 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
             tell!(
                 "  curve {id} (family {} `{}`): {}",
                 c.spec.family + 1,
-                c.spec.name.escape_debug(),
-                status
+                printable(&c.spec.name),
+                printable(status)
             );
         }
         let named = finished.failures.len() as u64;
@@ -432,6 +432,20 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// `s` with its control characters escaped (`\u{1b}`, `\n`), so that a name or path from
+/// a sweep cannot move the cursor or recolour the terminal.
+fn printable(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
 }
 
 /// A simulated time for the progress line: 4 decimals, or 4 significant digits when that
