@@ -422,13 +422,8 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
         );
         return Ok(ExitCode::from(exit_interrupted()));
     }
-    let failed: u64 = counts
-        .iter()
-        .filter(|(k, _)| k.starts_with("failed"))
-        .map(|(_, v)| v)
-        .sum();
-    if args.strict && failed > 0 {
-        tell!("--strict: {failed} curve(s) failed (see the status column of summary.csv)");
+    if args.strict && failed_total > 0 {
+        tell!("--strict: {failed_total} curve(s) failed (see the status column of summary.csv)");
         return Ok(ExitCode::from(1));
     }
     Ok(ExitCode::SUCCESS)

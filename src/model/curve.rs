@@ -122,14 +122,18 @@ impl<T: Real> Batch<T> {
     }
 }
 
-/// Signed area `1/2 sum_j X_{j-1} x X_j` (SPEC §3), positive for counterclockwise.
+/// Signed area `1/2 sum_j X_{j-1} x X_j` (SPEC §3), positive for counterclockwise; summed
+/// relative to node 0, so that a polygon far from the origin loses no digits.
 pub fn signed_area(p: &[[f64; 2]]) -> f64 {
+    let Some(&o) = p.first() else {
+        return 0.0;
+    };
     let n = p.len();
     (0..n)
         .map(|j| {
             let a = p[(j + n - 1) % n];
             let b = p[j];
-            a[0] * b[1] - a[1] * b[0]
+            (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
         })
         .sum::<f64>()
         / 2.0
@@ -198,17 +202,7 @@ fn check_nodes(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
 
 /// A positive signed area: counterclockwise.
 fn check_orientation(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
-    // Relative to node 0, so that a polygon far from the origin loses no digits.
-    let o = p[0];
-    let n = p.len();
-    let signed_area = (0..n)
-        .map(|j| {
-            let a = p[(j + n - 1) % n];
-            let b = p[j];
-            (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-        })
-        .sum::<f64>()
-        / 2.0;
+    let signed_area = signed_area(p);
     // The shoelace sum of J terms, each up to extent^2, is exact to about J eps extent^2:
     // an area below that is zero as far as the coordinates can tell.
     let (lo, hi) = p.iter().fold(
