@@ -44,6 +44,7 @@ fn ensemble(b: usize, j: usize) -> Ensemble {
         CurveParams {
             tau: 1e-6f64.min(h * h),
             steps: u32::MAX as u64,
+            flow: bgn_ensemble::model::flow::Flow::Mcf,
         };
         b
     ];

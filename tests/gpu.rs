@@ -180,6 +180,7 @@ fn params_h2(batch: &Batch<f64>, cap: f64, steps: u64) -> Vec<CurveParams> {
             CurveParams {
                 tau: (h * h).min(cap),
                 steps,
+                flow: bgn_ensemble::model::flow::Flow::Mcf,
             }
         })
         .collect()
@@ -1041,6 +1042,7 @@ fn isolation_case(precision: Precision, ctx: &GpuContext) {
         CurveParams {
             tau: 1e-3,
             steps: 200,
+            flow: bgn_ensemble::model::flow::Flow::Mcf,
         },
     );
     p_poisoned.insert(
@@ -1048,11 +1050,13 @@ fn isolation_case(precision: Precision, ctx: &GpuContext) {
         CurveParams {
             tau: 1e-3,
             steps: 200,
+            flow: bgn_ensemble::model::flow::Flow::Mcf,
         },
     );
     p_poisoned.push(CurveParams {
         tau: 2e-6,
         steps: 200,
+        flow: bgn_ensemble::model::flow::Flow::Mcf,
     });
     let a = scoped(ctx, "clean", || {
         run(Backend::Gpu, precision, ensemble(clean.clone(), p_clean))
@@ -1139,6 +1143,7 @@ fn ten_thousand_curve_ragged_batch() {
         .map(|_| CurveParams {
             tau: uniform(&mut rng, 1e-4, 2e-3),
             steps: 1 + rng.next_u64() % 60,
+            flow: bgn_ensemble::model::flow::Flow::Mcf,
         })
         .collect();
     let ens = ensemble(batch, params.clone());
@@ -1224,7 +1229,8 @@ fn too_few_nodes_is_a_typed_error() {
         params: vec![
             CurveParams {
                 tau: 1e-3,
-                steps: 1
+                steps: 1,
+                flow: bgn_ensemble::model::flow::Flow::Mcf,
             };
             2
         ],

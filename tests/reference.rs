@@ -363,7 +363,11 @@ fn bad_inputs_give_their_errors() {
         assert!(CurveParams::new(tau, 1.0).is_err(), "tau = {tau}");
         let mut one = Batch::new();
         one.push(&good).unwrap();
-        let p = vec![CurveParams { tau, steps: 10 }];
+        let p = vec![CurveParams {
+            tau,
+            steps: 10,
+            flow: bgn_ensemble::model::flow::Flow::Mcf,
+        }];
         match Ensemble::new(one, p) {
             Err(Error::Tau { curve: 0, .. }) => {}
             other => panic!("tau = {tau}: {other:?}"),

@@ -230,6 +230,29 @@ impl Solver {
     /// every curve's state and positions current (`Report::stopped`). The engines keep no
     /// state besides positions and `CurveState`, so a run continued from there gives the
     /// same numbers as one never stopped (tests/hostile.rs checks it on every backend).
+    /// At an output time: a running curve-diffusion curve whose polygon intersects itself
+    /// is frozen as `failed: self-intersection` (that flow does not keep curves embedded;
+    /// the others do). Fetches the positions when there is such a curve and says so.
+    fn check_embedded(&mut self, ens: &mut Ensemble) -> Result<bool> {
+        use crate::model::{flow::Flow, status::Status};
+        let watched: Vec<usize> = (0..ens.len())
+            .filter(|&i| {
+                ens.params[i].flow == Flow::CurveDiffusion
+                    && ens.states[i].status == Status::Running
+            })
+            .collect();
+        if watched.is_empty() {
+            return Ok(false);
+        }
+        self.engine.positions(&mut ens.batch)?;
+        for i in watched {
+            if crate::model::curve::first_self_intersection(ens.batch.curve(i)).is_some() {
+                ens.states[i].fail_self_intersection();
+            }
+        }
+        Ok(true)
+    }
+
     pub fn set_interrupt(&mut self, asked: fn() -> bool) {
         self.interrupt = Some(asked);
     }
@@ -301,13 +324,14 @@ impl Solver {
                     }
                 }
             }
-            if cfg.positions_at_outputs {
+            let checked = self.check_embedded(ens)?;
+            if cfg.positions_at_outputs && !checked {
                 self.engine.positions(&mut ens.batch)?;
             }
             let cp = Checkpoint {
                 t,
                 ensemble: ens,
-                positions_current: cfg.positions_at_outputs,
+                positions_current: cfg.positions_at_outputs || checked,
             };
             if observer(&cp) == Flow::Stop {
                 stopped = true;

@@ -58,3 +58,54 @@ pub fn assemble<T: Real, X: Position<T>>(x: &[X], tau: T, diag: &mut [[T; 4]], r
         rhs[j] = rj;
     }
 }
+
+/// The entries of the forced flow `V = -kappa + F` (SPEC §7): those of mean curvature
+/// flow with the right-hand side `b_j + F w_j`. A separate function, so that mean
+/// curvature flow never forms `F w_j` and keeps its bits.
+#[inline]
+pub fn assemble_edges_forced<T: Real>(
+    h0: [T; 2],
+    h1: [T; 2],
+    tau: T,
+    forcing: T,
+) -> ([T; 4], [T; 2]) {
+    let (diag, rhs) = assemble_edges(h0, h1, tau);
+    let w = nodal_normal(h0, h1);
+    (diag, [rhs[0] + forcing * w[0], rhs[1] + forcing * w[1]])
+}
+
+/// The weighted nodal normal `w_j = R (h_j + h_{j+1}) / 2`, `R(a, b) = (b, -a)`: outward
+/// for a counter-clockwise curve, of length about `l_j` (formed as in [`assemble_edges`]).
+#[inline]
+pub fn nodal_normal<T: Real>(h0: [T; 2], h1: [T; 2]) -> [T; 2] {
+    let half = T::of(0.5);
+    [half * (h0[1] + h1[1]), -half * (h0[0] + h1[0])]
+}
+
+/// Assembles every node of one curve of the forced flow.
+pub fn assemble_forced<T: Real, X: Position<T>>(
+    x: &[X],
+    tau: T,
+    forcing: T,
+    diag: &mut [[T; 4]],
+    rhs: &mut [[T; 2]],
+) {
+    let n = x.len();
+    for j in 0..n {
+        let (prev, here, next) = (x[(j + n - 1) % n], x[j], x[(j + 1) % n]);
+        let (dj, rj) =
+            assemble_edges_forced(X::diff(prev, here), X::diff(here, next), tau, forcing);
+        diag[j] = dj;
+        rhs[j] = rj;
+    }
+}
+
+/// The weighted nodal normals `w_j` of one curve (the second right-hand side of the
+/// area-preserving flow).
+pub fn nodal_normals<T: Real, X: Position<T>>(x: &[X], w: &mut [[T; 2]]) {
+    let n = x.len();
+    for j in 0..n {
+        let (prev, here, next) = (x[(j + n - 1) % n], x[j], x[(j + 1) % n]);
+        w[j] = nodal_normal(X::diff(prev, here), X::diff(here, next));
+    }
+}

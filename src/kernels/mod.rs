@@ -11,9 +11,16 @@
 //! in the flat node arrays (curves grouped by J, node-major); [`scheme`] is the unfused step of one curve, a thin API
 //! over that player.
 //!
+//! The flows beyond mean curvature flow (SPEC §7) have CPU ports of their own:
+//! [`conserve`] (the area-preserving flow's second right-hand side and `kbar`) and
+//! [`diffusion`] (the curve-diffusion step with its 3x3-block system); forced flow is
+//! `assemble` with one more term. Their WGSL kernels are not written yet.
+//!
 //! This layer depends only on `model`.
 
 pub mod assemble;
+pub mod conserve;
+pub mod diffusion;
 pub mod layout;
 pub mod position;
 pub mod scheme;

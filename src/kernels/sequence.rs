@@ -16,7 +16,8 @@
 
 use crate::kernels::position::Position;
 use crate::kernels::wgsl::{Binding, Kernel};
-use crate::kernels::{assemble, solve, step, update};
+use crate::kernels::{assemble, conserve, diffusion, solve, step, update};
+use crate::model::flow::Flow;
 use crate::model::real::Real;
 use crate::model::record::{Limits, StepDiagnostics};
 use crate::model::state::{CurveParams, CurveState, Ensemble};
@@ -184,8 +185,53 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
         }
     }
 
+    /// One time step of a flow other than mean curvature flow (SPEC §7) through the CPU
+    /// ports: forced = `assemble` with the forcing term, `solve`, `update`;
+    /// area-preserving = `assemble`, `solve`, `conserve`, `update`; curve diffusion = the
+    /// 3x3-block `diffusion` step. Mean curvature flow is [`Self::play`].
+    pub fn play_flow(
+        &mut self,
+        flow: Flow,
+        tau: T,
+        prev_length: T,
+        scratch: &mut FlowScratch<T>,
+    ) -> Result<StepDiagnostics<T>, SolveFailure> {
+        let n = self.x.len();
+        match flow {
+            Flow::Mcf => self.play(Sequence::Unfused, tau, prev_length),
+            Flow::Forced { forcing } => {
+                let f = T::of(forcing);
+                assemble::assemble_forced(self.x, tau, f, self.diag, self.rhs);
+                solve::solve(self.diag, self.rhs, self.sinv, self.z, self.d)?;
+                let max_curvature = update::max_curvature(self.x, self.d, tau, Some(f));
+                Ok(update::apply(self.x, self.d, prev_length, max_curvature))
+            }
+            Flow::AreaPreserving => {
+                assemble::assemble(self.x, tau, self.diag, self.rhs);
+                solve::solve(self.diag, self.rhs, self.sinv, self.z, self.d)?;
+                scratch.w.resize(n, [T::zero(); 2]);
+                scratch.dw.resize(n, [T::zero(); 2]);
+                let kbar = conserve::conserve(
+                    self.x,
+                    self.diag,
+                    self.sinv,
+                    self.z,
+                    self.d,
+                    &mut scratch.w[..n],
+                    &mut scratch.dw[..n],
+                )?;
+                let max_curvature = update::max_curvature(self.x, self.d, tau, Some(kbar));
+                Ok(update::apply(self.x, self.d, prev_length, max_curvature))
+            }
+            Flow::CurveDiffusion => {
+                diffusion::step(self.x, tau, prev_length, &mut scratch.diffusion)
+            }
+        }
+    }
+
     /// Advances the curve until it has completed `stop` steps or is frozen, one time step
-    /// of `seq` after another (the loop of the reference engine).
+    /// of `seq` after another (the loop of the reference engine); a curve of another flow
+    /// than mean curvature flow is stepped by [`Self::play_flow`] whatever `seq`.
     pub fn advance(
         &mut self,
         seq: Sequence,
@@ -194,6 +240,18 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
         stop: u64,
         limits: &Limits,
     ) {
+        if !params.flow.is_mcf() {
+            let mut scratch = FlowScratch::default();
+            while state.takes_step(params, stop) {
+                let (tau, prev) = (T::of(params.tau), T::of(state.length));
+                match self.play_flow(params.flow, tau, prev, &mut scratch) {
+                    Ok(d) => state.record(&d, self.x.len(), params, limits),
+                    Err(_) => state.fail_solve(),
+                }
+            }
+            state.finish_at_end(params.steps);
+            return;
+        }
         while state.takes_step(params, stop) {
             for k in seq.kernels() {
                 self.run_kernel_on(k, params, state, stop, limits);
@@ -201,6 +259,16 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
         }
         state.finish_at_end(params.steps);
     }
+}
+
+/// The scratch of the flows beyond mean curvature flow, besides a curve's [`Buffers`]:
+/// the second right-hand side of the area-preserving flow and its solution, the 3x3-block
+/// elimination of curve diffusion.
+#[derive(Clone, Debug, Default)]
+pub struct FlowScratch<T> {
+    pub w: Vec<[T; 2]>,
+    pub dw: Vec<[T; 2]>,
+    pub diffusion: diffusion::Scratch<T>,
 }
 
 /// A whole batch on the host, laid out like the GPU's buffers (flat node arrays in curve

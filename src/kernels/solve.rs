@@ -153,6 +153,35 @@ impl<T: Real> Sweep<T> {
             }
         }
         let inv = pivot_inverse(dj, j, self.p_prev)?;
+        self.absorb(inv, g, c);
+        Some(([inv[0], inv[1], inv[2], aj], g, c))
+    }
+
+    /// Eliminates node `j` again for another right-hand side `bj`, with the pivot
+    /// `sinv_j = (S_j^{-1}, a_j)` and coupling `c_j` that [`Self::eliminate`] stored
+    /// (`c_j` does not depend on the right-hand side): the same operations as
+    /// [`Self::eliminate`], so the same bits, without forming or inverting `S_j`.
+    /// Returns `g_j`.
+    #[inline]
+    pub fn eliminate_factored(
+        &mut self,
+        j: usize,
+        sinv_j: [T; 4],
+        cj: [T; 4],
+        bj: [T; 2],
+    ) -> [T; 2] {
+        let aj = sinv_j[3];
+        let mut g = bj;
+        if j > 1 {
+            g = [g[0] + aj * self.pg[0], g[1] + aj * self.pg[1]];
+        }
+        self.absorb([sinv_j[0], sinv_j[1], sinv_j[2]], g, cj);
+        g
+    }
+
+    /// Takes node `j`'s `S_j^{-1}`, `g_j` and `c_j` into the running sums.
+    #[inline]
+    fn absorb(&mut self, inv: [T; 3], g: [T; 2], c: [T; 4]) {
         self.p_prev = inv;
         let pc = sym_mul_mat(inv, c);
         self.pg = sym_mul(inv, g);
@@ -163,7 +192,6 @@ impl<T: Real> Sweep<T> {
         self.m[2] += c[1] * pc[1] + c[3] * pc[3];
         self.q[0] += pc[0] * g[0] + pc[2] * g[1];
         self.q[1] += pc[1] * g[0] + pc[3] * g[1];
-        Some(([inv[0], inv[1], inv[2], aj], g, c))
     }
 
     /// `d_0` from the 2x2 Schur complement of node 0 with entries `diag0`, `rhs0`.
@@ -301,6 +329,31 @@ pub fn solve<T: Real>(
     d[0] = d0;
 
     // Back substitution: d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1}).
+    for j in (1..n).rev() {
+        let (an, dn) = (diag[(j + 1) % n][3], d[(j + 1) % n]);
+        d[j] = back_substitute(sinv[j], d[j], z[j], d0, j < n - 1, an, dn);
+    }
+    Ok(())
+}
+
+/// Solves the system of the last [`solve`] again for another right-hand side `rhs`,
+/// through the factorisation it left in `sinv` and `z` (the area-preserving flow's second
+/// right-hand side, SPEC §7): a forward sweep and a back substitution, no pivot formed.
+/// Bit for bit what [`solve`] gives for `rhs`.
+pub fn solve_factored<T: Real>(
+    diag: &[[T; 4]],
+    sinv: &[[T; 4]],
+    z: &[[T; 4]],
+    rhs: &[[T; 2]],
+    d: &mut [[T; 2]],
+) -> Result<(), SolveFailure> {
+    let n = diag.len();
+    let mut sweep = Sweep::default();
+    for j in 1..n {
+        d[j] = sweep.eliminate_factored(j, sinv[j], z[j], rhs[j]);
+    }
+    let d0 = sweep.schur(diag[0], rhs[0])?;
+    d[0] = d0;
     for j in (1..n).rev() {
         let (an, dn) = (diag[(j + 1) % n][3], d[(j + 1) % n]);
         d[j] = back_substitute(sinv[j], d[j], z[j], d0, j < n - 1, an, dn);

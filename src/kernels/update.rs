@@ -43,24 +43,55 @@ pub fn update<T: Real, X: Position<T>>(
     tau: T,
     prev_length: T,
 ) -> StepDiagnostics<T> {
+    let max_curvature = max_curvature(x, d, tau, None);
+    apply(x, d, prev_length, max_curvature)
+}
+
+/// `max_j |kappa_j|` with `kappa_j = offset - (d_j . w_j) / (tau l_j)` on the old polygon
+/// `x` (`offset`: `F` of the forced flow, `kbar` of the area-preserving one; `None` for
+/// mean curvature flow, where the sum is not formed at all so that its bits stay those of
+/// [`add_curvature`]).
+pub fn max_curvature<T: Real, X: Position<T>>(
+    x: &[X],
+    d: &[[T; 2]],
+    tau: T,
+    offset: Option<T>,
+) -> T {
     let n = x.len();
-    // Curvature on the old polygon.
-    let mut max_curvature = T::zero();
+    let mut max = T::zero();
     for j in 0..n {
         let prev = x[(j + n - 1) % n];
         let next = x[(j + 1) % n];
         let here = x[j];
         let len_here = X::edge_length(prev, here);
         let len_next = X::edge_length(here, next);
-        add_curvature(
-            &mut max_curvature,
-            X::diff(prev, next),
-            len_here,
-            len_next,
-            d[j],
-            tau,
-        );
+        match offset {
+            None => add_curvature(&mut max, X::diff(prev, next), len_here, len_next, d[j], tau),
+            Some(f) => {
+                let half = T::of(0.5);
+                let wn = X::diff(prev, next);
+                let w = [half * wn[1], -half * wn[0]];
+                let l = half * (len_here + len_next);
+                let kappa = f - (d[j][0] * w[0] + d[j][1] * w[1]) / (tau * l);
+                if kappa.abs() > max || kappa.is_nan() {
+                    max = kappa.abs();
+                }
+            }
+        }
     }
+    max
+}
+
+/// `X_j += d_j`, then area, length and the extreme edges of the new polygon, with the
+/// step's `max_curvature` (the second half of [`update`]; the curve-diffusion step, whose
+/// curvature is an unknown of its system, calls it directly).
+pub fn apply<T: Real, X: Position<T>>(
+    x: &mut [X],
+    d: &[[T; 2]],
+    prev_length: T,
+    max_curvature: T,
+) -> StepDiagnostics<T> {
+    let n = x.len();
     for j in 0..n {
         x[j] = x[j].moved(d[j]);
     }

@@ -347,6 +347,7 @@ fn status_const_name(s: Status) -> &'static str {
         Status::EdgeCollapse => "EDGE_COLLAPSE",
         Status::Singular => "SINGULAR",
         Status::Interrupted => "INTERRUPTED",
+        Status::SelfIntersection => "SELF_INTERSECTION",
     }
 }
 

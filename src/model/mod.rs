@@ -8,6 +8,8 @@
 //! - [`polygon_file`]: the CSV polygon file and its rules;
 //! - [`status`]: where a curve stands (codes shared with the WGSL kernels);
 //! - [`record`]: what a step reports and the status rules ([`record::classify`]);
+//! - [`flow`]: which flow a curve follows (mean curvature, forced, area-preserving,
+//!   curve diffusion; SPEC §7);
 //! - [`state`]: per-curve time step, state and the [`state::Ensemble`];
 //! - [`diagnostics`]: area, length, mesh ratio, curvature, manifold distance;
 //! - [`error`]: the library's typed errors.
@@ -17,6 +19,7 @@
 pub mod curve;
 pub mod diagnostics;
 pub mod error;
+pub mod flow;
 pub mod input_file;
 pub mod polygon_file;
 pub mod real;

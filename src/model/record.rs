@@ -68,12 +68,16 @@ pub fn measure<T: Real>(x: &[[T; 2]], max_curvature: T) -> StepDiagnostics<T> {
 }
 
 /// The status of a curve after a step: `None` while it keeps running.
+/// `can_vanish`: whether the curve's flow can make it vanish (`Flow::can_vanish`); for the
+/// area-preserving flows `extinct` is not an outcome, and a collapsing curve ends as a
+/// failure instead.
 pub fn classify<T: Real>(
     diag: &StepDiagnostics<T>,
     nodes: usize,
     area0: T,
     tau: T,
     limits: &Limits,
+    can_vanish: bool,
 ) -> Option<Status> {
     let finite = diag.area.is_finite()
         && diag.length.is_finite()
@@ -85,7 +89,7 @@ pub fn classify<T: Real>(
     }
     let extinct_below =
         (T::of(limits.extinction_area_fraction) * area0).max(T::of(4.0) * T::PI() * tau);
-    if diag.area < extinct_below {
+    if can_vanish && diag.area < extinct_below {
         return Some(Status::Extinct);
     }
     let mean_edge = diag.length / T::of(nodes as f64);

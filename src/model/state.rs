@@ -8,17 +8,21 @@
 
 use crate::model::curve::Batch;
 use crate::model::error::{Error, InvalidTau, Result};
+use crate::model::flow::Flow;
 use crate::model::real::Real;
 use crate::model::record::{Limits, StepDiagnostics, classify, measure};
 use crate::model::status::Status;
 
-/// Time step and length of the run of one curve.
+/// Time step, length and flow of the run of one curve.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CurveParams {
     pub tau: f64,
     /// Number of steps to the end time: `ceil(t_end / tau)` (to within 1e-9 steps), at
     /// least 1 and at most [`MAX_STEPS`].
     pub steps: u64,
+    /// The flow the curve follows (mean curvature flow unless a sweep says otherwise).
+    #[serde(default, skip_serializing_if = "Flow::is_mcf")]
+    pub flow: Flow,
 }
 
 /// The most steps one curve may take: the GPU backend counts steps in 32 bits, and every
@@ -43,7 +47,13 @@ impl CurveParams {
         Ok(CurveParams {
             tau,
             steps: steps as u64,
+            flow: Flow::Mcf,
         })
+    }
+
+    /// The same step and end, for a curve of `flow`.
+    pub fn with_flow(self, flow: Flow) -> Self {
+        CurveParams { flow, ..self }
     }
 
     pub fn t_end(&self) -> f64 {
@@ -129,7 +139,9 @@ impl CurveState {
         if ratio > self.max_mesh_ratio {
             self.max_mesh_ratio = ratio;
         }
-        let status = classify(d, nodes, T::of(self.area0), T::of(params.tau), limits);
+        let area0 = T::of(self.area0);
+        let can_vanish = params.flow.can_vanish();
+        let status = classify(d, nodes, area0, T::of(params.tau), limits, can_vanish);
         if let Some(s) = status {
             self.freeze(s);
         } else if self.step >= params.steps {
@@ -141,6 +153,12 @@ impl CurveState {
     pub fn fail_solve(&mut self) {
         self.status = Status::Singular;
         self.status_step = self.step + 1;
+    }
+
+    /// Marks a curve found self-intersecting at an output time (curve diffusion, whose
+    /// curves may pinch; `diagnostics::self_intersection`), as of its current step.
+    pub fn fail_self_intersection(&mut self) {
+        self.freeze(Status::SelfIntersection);
     }
 
     /// Whether the curve takes another step towards `stop` (completed steps): it is running

@@ -21,10 +21,13 @@ pub enum Status {
     Singular = 5,
     /// The run was stopped before the curve reached its end time.
     Interrupted = 6,
+    /// The polygon intersected itself at an output time (checked for curve diffusion,
+    /// which does not keep curves embedded).
+    SelfIntersection = 7,
 }
 
 impl Status {
-    pub const ALL: [Status; 7] = [
+    pub const ALL: [Status; 8] = [
         Status::Running,
         Status::Done,
         Status::Extinct,
@@ -32,6 +35,7 @@ impl Status {
         Status::EdgeCollapse,
         Status::Singular,
         Status::Interrupted,
+        Status::SelfIntersection,
     ];
 
     pub fn code(self) -> u32 {
@@ -46,7 +50,7 @@ impl Status {
     pub fn is_failure(self) -> bool {
         matches!(
             self,
-            Status::NonFinite | Status::EdgeCollapse | Status::Singular
+            Status::NonFinite | Status::EdgeCollapse | Status::Singular | Status::SelfIntersection
         )
     }
 
@@ -60,6 +64,7 @@ impl Status {
             Status::EdgeCollapse => "failed: edge collapsed",
             Status::Singular => "failed: singular system",
             Status::Interrupted => "interrupted",
+            Status::SelfIntersection => "failed: self-intersection",
         }
     }
 

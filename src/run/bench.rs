@@ -199,7 +199,14 @@ pub fn ensemble(curves: usize, nodes: usize, tau: f64, steps: u64) -> Result<Ens
     }
     Ok(Ensemble {
         batch,
-        params: vec![CurveParams { tau, steps }; curves],
+        params: vec![
+            CurveParams {
+                tau,
+                steps,
+                flow: crate::model::flow::Flow::Mcf,
+            };
+            curves
+        ],
         states,
     })
 }

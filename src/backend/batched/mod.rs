@@ -30,6 +30,8 @@ use std::sync::Mutex;
 use rayon::prelude::*;
 
 use crate::backend::Engine;
+use crate::kernels::scheme::Workspace;
+use crate::kernels::sequence::Sequence;
 use crate::model::curve::Batch;
 use crate::model::error::{CurveProblem, Error, Result};
 use crate::model::real::Real;
@@ -114,6 +116,16 @@ pub struct BatchedEngine<T, const W: usize> {
     params: Vec<CurveParams>,
     offsets: Vec<u32>,
     limits: Limits,
+    /// The curves of flows other than mean curvature flow (SPEC §7), each stepped on its
+    /// own through the kernel ports (`Buffers::play_flow`), in parallel over curves: the
+    /// SIMD step is mean curvature flow's only, for now.
+    others: Vec<Single<T>>,
+}
+
+/// One curve outside the SIMD chunks: its index and positions.
+struct Single<T> {
+    curve: u32,
+    x: Vec<[T; 2]>,
 }
 
 impl<T: Real, const W: usize> Default for BatchedEngine<T, W> {
@@ -144,6 +156,7 @@ impl<T: Real, const W: usize> BatchedEngine<T, W> {
             params: Vec::new(),
             offsets: vec![0],
             limits: Limits::default(),
+            others: Vec::new(),
         })
     }
 
@@ -182,7 +195,21 @@ impl<T: Real, const W: usize> Engine for BatchedEngine<T, W> {
                 });
             }
         }
-        let order = chunk_order(offsets, &ens.params);
+        let (mut order, others): (Vec<u32>, Vec<u32>) = chunk_order(offsets, &ens.params)
+            .into_iter()
+            .partition(|&i| ens.params[i as usize].flow.is_mcf());
+        self.others = others
+            .into_iter()
+            .map(|i| Single {
+                curve: i,
+                x: batch
+                    .curve(i as usize)
+                    .iter()
+                    .map(|p| [T::of(p[0]), T::of(p[1])])
+                    .collect(),
+            })
+            .collect();
+        let order = std::mem::take(&mut order);
         let mut chunks = Vec::with_capacity(order.len().div_ceil(W));
         let mut k = 0;
         while k < order.len() {
@@ -237,10 +264,38 @@ impl<T: Real, const W: usize> Engine for BatchedEngine<T, W> {
                 }
             }
         }
+        let params = &self.params;
+        let mut singles: Vec<(&mut Single<T>, CurveState)> = self
+            .others
+            .iter_mut()
+            .map(|o| {
+                let st = states[o.curve as usize];
+                (o, st)
+            })
+            .collect();
+        singles.par_iter_mut().for_each(|(one, state)| {
+            let i = one.curve as usize;
+            let mut ws = Workspace::<T>::new(one.x.len());
+            ws.buffers(&mut one.x[..]).advance(
+                Sequence::Unfused,
+                &params[i],
+                state,
+                stop[i],
+                &limits,
+            );
+        });
+        for (one, state) in singles {
+            states[one.curve as usize] = state;
+        }
         Ok(())
     }
 
     fn positions(&mut self, batch: &mut Batch<f64>) -> Result<()> {
+        for one in &self.others {
+            for (dst, p) in batch.curve_mut(one.curve as usize).iter_mut().zip(&one.x) {
+                *dst = [p[0].f64(), p[1].f64()];
+            }
+        }
         for c in &self.chunks {
             for (l, curve) in c.curves.iter().enumerate() {
                 let Some(i) = *curve else { continue };

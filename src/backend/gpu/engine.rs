@@ -744,6 +744,15 @@ impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
                     problem: CurveProblem::TooFewNodes { nodes },
                 });
             }
+            let flow = ens.params[i].flow;
+            if !flow.is_mcf() {
+                return Err(Error::Unsupported(format!(
+                    "curve {i} follows the {} flow, which has no WGSL kernel yet; the gpu \
+                     backend runs mean curvature flow only (run it with --backend cpu or \
+                     --backend reference)",
+                    flow.name()
+                )));
+            }
             if nodes > self.max_chunk_nodes {
                 return Err(Error::Unsupported(format!(
                     "curve {i} has {nodes} nodes; one curve on {} may have at most {}",
