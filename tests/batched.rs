@@ -418,22 +418,34 @@ fn bench_machinery_smoke() {
         eprintln!("{}", bench::table_row(&row));
         rows += 1;
     });
-    assert_eq!(rows, 3 * 2 * 2, "one row per point");
-    for backend in [Backend::Reference, Backend::Cpu] {
-        for precision in [Precision::F32, Precision::F64] {
-            for curves in [1, 20] {
-                let r = report
-                    .records
-                    .iter()
-                    .find(|r| {
-                        r.backend == backend && r.precision == precision && r.curves == curves
-                    })
-                    .unwrap_or_else(|| panic!("{backend} {precision} B = {curves} missing"));
-                assert!(r.node_steps_per_s.is_finite() && r.node_steps_per_s > 0.0);
-                assert_eq!(r.repeat_s.len(), 2);
-                let ratio = r.ratio_vs_reference.unwrap();
-                if backend == Backend::Reference {
-                    assert_eq!(ratio, 1.0);
+    assert_eq!(rows, 4 * 3 * 2 * 2, "one row per flow and point");
+    for flow in bench::BENCH_FLOWS {
+        for backend in [Backend::Reference, Backend::Cpu] {
+            for precision in [Precision::F32, Precision::F64] {
+                for curves in [1, 20] {
+                    let r = report
+                        .records
+                        .iter()
+                        .find(|r| {
+                            r.flow == flow.name()
+                                && r.backend == backend
+                                && r.precision == precision
+                                && r.curves == curves
+                        })
+                        .unwrap_or_else(|| {
+                            panic!("{flow} {backend} {precision} B = {curves} missing")
+                        });
+                    assert!(r.node_steps_per_s.is_finite() && r.node_steps_per_s > 0.0);
+                    assert_eq!(r.repeat_s.len(), 2);
+                    assert_eq!(r.forcing, flow.forcing());
+                    let ratio = r.ratio_vs_reference.unwrap();
+                    if backend == Backend::Reference {
+                        assert_eq!(ratio, 1.0);
+                    }
+                    let vs_mcf = r.ratio_vs_mcf.unwrap();
+                    if flow.is_mcf() {
+                        assert_eq!(vs_mcf, 1.0);
+                    }
                 }
             }
         }
@@ -449,10 +461,12 @@ fn bench_machinery_smoke() {
             .iter()
             .filter(|s| s.backend == Backend::Gpu && !s.reason.is_empty())
             .count();
-    assert_eq!(gpu_rows, 4);
+    assert_eq!(gpu_rows, 4 * 4);
     let json: serde_json::Value = serde_json::to_value(&report).unwrap();
     let rec = &json["records"][0];
     for key in [
+        "flow",
+        "ratio_vs_mcf",
         "backend",
         "precision",
         "curves",
@@ -476,7 +490,7 @@ fn bench_machinery_smoke() {
             "--curves",
             "3",
         ])
-        .args(["--nodes", "5", "--json"])
+        .args(["--nodes", "5", "--flow", "mcf,curve_diffusion", "--json"])
         .arg(&path)
         .output()
         .unwrap();
@@ -498,6 +512,20 @@ fn bench_machinery_smoke() {
             .any(|r| r["backend"] == "cpu" && r["precision"] == "f64")
     );
     assert!(recs.iter().all(|r| r["curves"] == 3 && r["nodes"] == 5));
+    for flow in ["mcf", "curve_diffusion"] {
+        assert!(
+            recs.iter()
+                .any(|r| r["flow"] == flow && r["backend"] == "cpu"),
+            "{flow}"
+        );
+    }
+    let bad = std::process::Command::new(env!("CARGO_BIN_EXE_bgn"))
+        .args(["bench", "--quick", "--flow", "willmore"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert_eq!(bad.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("unknown flow `willmore`"), "{stderr}");
 }
 
 /// A curve with fewer than 3 nodes (only possible through `push_unchecked`) is a typed

@@ -5,6 +5,7 @@
 //! a loud skip, as `tests/gpu.rs` does.
 
 use bgn_ensemble::backend::gpu::GpuContext;
+use bgn_ensemble::model::flow::Flow;
 use bgn_ensemble::run::bench::{self, BenchConfig};
 use bgn_ensemble::{Backend, Precision};
 
@@ -53,6 +54,7 @@ fn profiled_bench_times_each_kernel_within_the_wall_time() {
         repeat_s: 0.01,
         repeats: 3,
         profile: true,
+        flows: vec![Flow::Mcf],
         ..BenchConfig::quick()
     };
     let report = bench::run(&cfg, &mut |row| eprintln!("{}", bench::table_row(&row)));
@@ -131,6 +133,7 @@ fn unprofiled_bench_has_no_profile() {
         nodes: vec![16],
         repeat_s: 0.005,
         repeats: 2,
+        flows: vec![Flow::Mcf],
         ..BenchConfig::quick()
     };
     let report = bench::run(&cfg, &mut |_| {});

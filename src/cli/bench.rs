@@ -4,6 +4,7 @@
 use std::process::ExitCode;
 
 use anyhow::Context;
+use bgn_ensemble::model::flow::Flow;
 use bgn_ensemble::model::real::Positions;
 use bgn_ensemble::run::bench::{self, BenchConfig};
 use bgn_ensemble::run::limits::MAX_CURVES;
@@ -40,6 +41,13 @@ pub struct BenchArgs {
     /// the CPU]. A backend without it skips those points with the reason.
     #[arg(long, value_enum)]
     positions: Option<Positions>,
+    /// Only these flows (comma-separated: mcf, forced, area_preserving, curve_diffusion)
+    /// [default: all four]; JSON: `flow` and `ratio_vs_mcf` in each record.
+    #[arg(long, value_delimiter = ',', value_name = "FLOW")]
+    flow: Vec<String>,
+    /// `F` of the forced flow's points.
+    #[arg(long, value_name = "F", default_value_t = 1.0)]
+    forcing: f64,
     /// Skip points with more nodes than this in all (default: 2^24 with --quick, 2^26
     /// otherwise).
     #[arg(long, value_name = "NODES")]
@@ -57,6 +65,16 @@ pub fn main(args: BenchArgs) -> anyhow::Result<ExitCode> {
     };
     if !args.backend.is_empty() {
         cfg.backends = args.backend;
+    }
+    if !args.flow.is_empty() {
+        cfg.flows = args
+            .flow
+            .iter()
+            .map(|name| {
+                let forcing = (name == "forced").then_some(args.forcing);
+                Flow::from_name(name, forcing).map_err(|e| anyhow::anyhow!("--flow: {e}"))
+            })
+            .collect::<anyhow::Result<_>>()?;
     }
     if !args.precision.is_empty() {
         cfg.precisions = args.precision;

@@ -25,10 +25,11 @@
 
 use std::time::{Duration, Instant};
 
-use crate::backend::solver::{Flow, RunConfig, Solver, default_positions};
+use crate::backend::solver::{self, RunConfig, Solver, default_positions};
 use crate::backend::{Backend, KernelTimes};
 use crate::model::curve::Batch;
 use crate::model::error::{Error, Result};
+use crate::model::flow::Flow;
 use crate::model::real::{Positions, Precision};
 use crate::model::shapes::Shape;
 use crate::model::state::{CurveParams, CurveState, Ensemble};
@@ -57,7 +58,19 @@ pub struct BenchConfig {
     /// plain elsewhere). A backend without the asked representation skips its points
     /// with the reason.
     pub positions: Option<Positions>,
+    /// The flows measured (SPEC §7), each at every point: [`BENCH_FLOWS`] by default.
+    pub flows: Vec<Flow>,
 }
+
+/// The flows of the default grid: mean curvature flow, forced flow with `F = 1` (a flower
+/// and an ellipse about the size of the unit circle, which that forcing nearly holds), the
+/// area-preserving flow and curve diffusion.
+pub const BENCH_FLOWS: [Flow; 4] = [
+    Flow::Mcf,
+    Flow::Forced { forcing: 1.0 },
+    Flow::AreaPreserving,
+    Flow::CurveDiffusion,
+];
 
 impl BenchConfig {
     /// The full benchmark grid (B = 1 .. 65536, plus the target point B = 4096;
@@ -74,6 +87,7 @@ impl BenchConfig {
             max_total_nodes: 1 << 26,
             profile: false,
             positions: None,
+            flows: BENCH_FLOWS.to_vec(),
         }
     }
 
@@ -92,6 +106,11 @@ impl BenchConfig {
 /// One measured point (a `records` entry of the JSON).
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Record {
+    /// The flow stepped (`mcf`, `forced`, `area_preserving`, `curve_diffusion`).
+    pub flow: &'static str,
+    /// `F` of the forced flow (absent for the others).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub forcing: Option<f64>,
     pub backend: Backend,
     pub precision: Precision,
     /// How positions were stored (`Solver::positions`).
@@ -102,8 +121,12 @@ pub struct Record {
     /// Node-steps per CPU-second of the process (all threads), over all repeats (absent
     /// where they took under 50 ms in all: CPU time is accounted at scheduler ticks).
     pub node_steps_per_cpu_s: Option<f64>,
-    /// This rate over the reference's at the same precision, B and J in the same run.
+    /// This rate over the reference's at the same flow, precision, B and J in the same run.
     pub ratio_vs_reference: Option<f64>,
+    /// This rate over mean curvature flow's on the same backend, precision, B and J in the
+    /// same run: what a node-step of this flow costs against one of the paper's scheme is
+    /// its inverse.
+    pub ratio_vs_mcf: Option<f64>,
     /// Median wall time of one repeat, and all of them.
     pub median_s: f64,
     pub repeat_s: Vec<f64>,
@@ -135,6 +158,7 @@ pub struct KernelProfile {
 /// A point that was not measured, and why.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct Skipped {
+    pub flow: &'static str,
     pub backend: Backend,
     pub precision: Precision,
     pub positions: Positions,
@@ -181,7 +205,7 @@ pub fn machine() -> String {
 
 /// `curves` benchmark curves of `nodes` nodes: the paper's flower and ellipse, alternating,
 /// each validated once; every curve runs with step `tau` for `steps` steps.
-pub fn ensemble(curves: usize, nodes: usize, tau: f64, steps: u64) -> Result<Ensemble> {
+pub fn ensemble(curves: usize, nodes: usize, tau: f64, steps: u64, flow: Flow) -> Result<Ensemble> {
     let shapes = [Shape::paper_flower(), Shape::paper_ellipse()];
     let mut protos = Vec::new();
     for s in &shapes {
@@ -199,14 +223,7 @@ pub fn ensemble(curves: usize, nodes: usize, tau: f64, steps: u64) -> Result<Ens
     }
     Ok(Ensemble {
         batch,
-        params: vec![
-            CurveParams {
-                tau,
-                steps,
-                flow: crate::model::flow::Flow::Mcf,
-            };
-            curves
-        ],
+        params: vec![CurveParams { tau, steps, flow }; curves],
         states,
     })
 }
@@ -295,7 +312,7 @@ pub fn time_steps(
         }
         let cpu_exit = process_cpu_time();
         last = Some((Instant::now(), cpu_exit, done));
-        Flow::Continue
+        solver::Flow::Continue
     })?;
     if let Some(status) = stopped_early {
         return Err(Error::Unsupported(format!(
@@ -405,6 +422,7 @@ fn measure(
     curves: usize,
     nodes: usize,
     rate: f64,
+    flow: Flow,
 ) -> Result<Record> {
     let work = curves as f64 * nodes as f64;
     let h = 1.0 / nodes as f64;
@@ -412,7 +430,7 @@ fn measure(
     let room = room(nodes);
     // Calibration: a warm-up step and about a quarter of a repeat.
     let c = ((0.25 * cfg.repeat_s * rate / work).round() as u64).clamp(1, room);
-    let mut ens = ensemble(curves, nodes, tau, 0)?;
+    let mut ens = ensemble(curves, nodes, tau, 0, flow)?;
     let cal = time_steps(solver, &mut ens, c, 1)?;
     drop(ens);
     let r = cal[0].node_steps as f64 / cal[0].wall.as_secs_f64().max(1e-9);
@@ -421,7 +439,7 @@ fn measure(
     let mut runs = Vec::with_capacity(cfg.repeats);
     while runs.len() < cfg.repeats {
         let k = per_run.min(cfg.repeats - runs.len());
-        let mut ens = ensemble(curves, nodes, tau, 0)?;
+        let mut ens = ensemble(curves, nodes, tau, 0, flow)?;
         runs.extend(time_steps(solver, &mut ens, steps, k)?);
     }
     let secs: Vec<f64> = runs.iter().map(|i| i.wall.as_secs_f64()).collect();
@@ -434,6 +452,8 @@ fn measure(
         .filter(|_| secs.iter().sum::<f64>() >= 0.05)
         .map(|c| total_steps as f64 / c.max(1e-12));
     Ok(Record {
+        flow: flow.name(),
+        forcing: flow.forcing(),
         backend: solver.backend(),
         precision: solver.precision(),
         positions: solver.positions(),
@@ -442,6 +462,7 @@ fn measure(
         node_steps_per_s: node_steps as f64 / med.max(1e-12),
         node_steps_per_cpu_s,
         ratio_vs_reference: None,
+        ratio_vs_mcf: None,
         median_s: med,
         repeat_s: secs,
         steps_per_repeat: steps,
@@ -474,7 +495,8 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
             let positions = cfg.positions.unwrap_or_else(|| {
                 default_positions(backend, precision).unwrap_or(Positions::plain(precision))
             });
-            let at = |curves, nodes, reason| Skipped {
+            let at = |flow: Flow, curves, nodes, reason| Skipped {
+                flow: flow.name(),
                 backend,
                 precision,
                 positions,
@@ -488,10 +510,12 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
                     if backend == Backend::Gpu {
                         adapter = format!("unavailable: {e}");
                     }
-                    for &curves in &cfg.curves {
-                        for &nodes in &cfg.nodes {
-                            let reason = format!("backend unavailable: {e}");
-                            skip(at(curves, nodes, reason), progress);
+                    for &flow in &cfg.flows {
+                        for &curves in &cfg.curves {
+                            for &nodes in &cfg.nodes {
+                                let reason = format!("backend unavailable: {e}");
+                                skip(at(flow, curves, nodes, reason), progress);
+                            }
                         }
                     }
                     continue;
@@ -508,59 +532,63 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
                     profile_unavailable = Some(why);
                 }
             }
-            let mut rate = guess(backend);
-            for &nodes in &cfg.nodes {
-                for &curves in &cfg.curves {
-                    // Saturating: any product over the limit is skipped, none wraps.
-                    let work = curves.saturating_mul(nodes);
-                    let step_s = work as f64 / rate;
-                    let repeat_s = step_s * MIN_STEPS.min(room(nodes)) as f64;
-                    let reason = if work > cfg.max_total_nodes {
-                        Some(format!(
-                            "{work} nodes exceed this mode's {} node limit",
-                            cfg.max_total_nodes
-                        ))
-                    } else if repeat_s > cfg.max_repeat_s {
-                        Some(format!(
-                            "a repeat would take ~{repeat_s:.1} s (> {} s time box)",
-                            cfg.max_repeat_s
-                        ))
-                    } else {
-                        None
-                    };
-                    if let Some(reason) = reason {
-                        skip(at(curves, nodes, reason), progress);
-                        continue;
-                    }
-                    match measure(&mut solver, cfg, curves, nodes, rate) {
-                        Ok(mut rec) => {
-                            rate = rec.node_steps_per_s;
-                            if backend == Backend::Reference {
-                                rec.ratio_vs_reference = Some(1.0);
-                            } else if let Some(r) = records.iter().find(|r| {
-                                r.backend == Backend::Reference
-                                    && r.precision == precision
-                                    && r.positions == positions
-                                    && r.curves == curves
-                                    && r.nodes == nodes
-                            }) {
-                                rec.ratio_vs_reference =
-                                    Some(rec.node_steps_per_s / r.node_steps_per_s);
-                            }
-                            progress(Row::Measured(&rec));
-                            records.push(rec);
+            for &flow in &cfg.flows {
+                let mut rate = guess(backend);
+                for &nodes in &cfg.nodes {
+                    for &curves in &cfg.curves {
+                        // Saturating: any product over the limit is skipped, none wraps.
+                        let work = curves.saturating_mul(nodes);
+                        let step_s = work as f64 / rate;
+                        let repeat_s = step_s * MIN_STEPS.min(room(nodes)) as f64;
+                        let reason = if work > cfg.max_total_nodes {
+                            Some(format!(
+                                "{work} nodes exceed this mode's {} node limit",
+                                cfg.max_total_nodes
+                            ))
+                        } else if repeat_s > cfg.max_repeat_s {
+                            Some(format!(
+                                "a repeat would take ~{repeat_s:.1} s (> {} s time box)",
+                                cfg.max_repeat_s
+                            ))
+                        } else {
+                            None
+                        };
+                        if let Some(reason) = reason {
+                            skip(at(flow, curves, nodes, reason), progress);
+                            continue;
                         }
-                        Err(e) => skip(
-                            Skipped {
-                                backend,
-                                precision,
-                                positions,
-                                curves,
-                                nodes,
-                                reason: format!("failed: {e}"),
-                            },
-                            progress,
-                        ),
+                        match measure(&mut solver, cfg, curves, nodes, rate, flow) {
+                            Ok(mut rec) => {
+                                rate = rec.node_steps_per_s;
+                                let same = |r: &&Record| {
+                                    r.precision == precision
+                                        && r.positions == positions
+                                        && r.curves == curves
+                                        && r.nodes == nodes
+                                };
+                                if backend == Backend::Reference {
+                                    rec.ratio_vs_reference = Some(1.0);
+                                } else if let Some(r) = records.iter().find(|r| {
+                                    same(r) && r.backend == Backend::Reference && r.flow == rec.flow
+                                }) {
+                                    rec.ratio_vs_reference =
+                                        Some(rec.node_steps_per_s / r.node_steps_per_s);
+                                }
+                                if flow.is_mcf() {
+                                    rec.ratio_vs_mcf = Some(1.0);
+                                } else if let Some(r) = records.iter().find(|r| {
+                                    same(r) && r.backend == backend && r.flow == Flow::Mcf.name()
+                                }) {
+                                    rec.ratio_vs_mcf =
+                                        Some(rec.node_steps_per_s / r.node_steps_per_s);
+                                }
+                                progress(Row::Measured(&rec));
+                                records.push(rec);
+                            }
+                            Err(e) => {
+                                skip(at(flow, curves, nodes, format!("failed: {e}")), progress)
+                            }
+                        }
                     }
                 }
             }
@@ -580,13 +608,15 @@ pub fn run(cfg: &BenchConfig, progress: &mut dyn FnMut(Row)) -> BenchReport {
 /// The header of the table.
 pub fn table_header() -> String {
     format!(
-        "{:<10} {:<7} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  {}",
+        "{:<15} {:<10} {:<7} {:>6} {:>5} {:>12} {:>9} {:>8} {:>10} {:>7} {:>9}  {}",
+        "flow",
         "backend",
         "prec",
         "B",
         "J",
         "M nodestep/s",
         "vs ref",
+        "vs mcf",
         "M/CPU-s",
         "steps",
         "median s",
@@ -612,11 +642,13 @@ pub fn table_row(row: &Row) -> String {
         }
         Row::Note(n) => n.to_string(),
         Row::Skipped(s) => format!(
-            "{:<10} {:<7} {:>6} {:>5} {:>12} {:>9} {:>10} {:>7} {:>9}  skipped: {}",
+            "{:<15} {:<10} {:<7} {:>6} {:>5} {:>12} {:>9} {:>8} {:>10} {:>7} {:>9}  skipped: {}",
+            s.flow,
             s.backend.name(),
             precision_label(s.precision, s.positions),
             s.curves,
             s.nodes,
+            "-",
             "-",
             "-",
             "-",
@@ -629,13 +661,16 @@ pub fn table_row(row: &Row) -> String {
 
 fn measured_row(r: &Record) -> String {
     format!(
-        "{:<10} {:<7} {:>6} {:>5} {:>12.2} {:>9} {:>10} {:>7} {:>9.4}  {}",
+        "{:<15} {:<10} {:<7} {:>6} {:>5} {:>12.2} {:>9} {:>8} {:>10} {:>7} {:>9.4}  {}",
+        r.flow,
         r.backend.name(),
         precision_label(r.precision, r.positions),
         r.curves,
         r.nodes,
         r.node_steps_per_s / 1e6,
         r.ratio_vs_reference
+            .map_or("-".to_string(), |x| format!("{x:.2}x")),
+        r.ratio_vs_mcf
             .map_or("-".to_string(), |x| format!("{x:.2}x")),
         r.node_steps_per_cpu_s
             .map_or("-".to_string(), |x| format!("{:.2}", x / 1e6)),

@@ -309,8 +309,12 @@ impl<T: Real, const W: usize> Engine for BatchedEngine<T, W> {
     }
 
     fn device(&self) -> String {
+        let others = match self.others.len() {
+            0 => String::new(),
+            n => format!("; {n} curves of other flows than mcf on the scalar kernel ports"),
+        };
         format!(
-            "cpu batched ({}, {} lanes, {} threads)",
+            "cpu batched ({}, {} lanes, {} threads{others})",
             self.isa.name(),
             W,
             rayon::current_num_threads()
