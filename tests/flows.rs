@@ -496,11 +496,11 @@ fn second_right_hand_side_through_the_stored_factorisation_equals_a_fresh_solve(
     }
 }
 
-/// The fast CPU backend steps the new flows exactly as the reference does (the same ports,
-/// the same operations), in one ensemble with mean curvature flow curves, and its mean
-/// curvature flow curves are exactly those of a run without the others.
+/// The fast CPU backend steps the new flows as the reference does, in one ensemble with
+/// mean curvature flow curves (forced lanes share their chunks), and its mean curvature
+/// flow curves are exactly those of a run without the others.
 #[test]
-fn mixed_flows_agree_between_the_cpu_backends_bit_for_bit() {
+fn mixed_flows_agree_between_the_cpu_backends() {
     let shapes = [
         Shape::paper_flower(),
         Shape::Ellipse { a: 1.5, b: 1.0 },
@@ -540,12 +540,35 @@ fn mixed_flows_agree_between_the_cpu_backends_bit_for_bit() {
             .unwrap();
         runs.push(ens);
     }
-    let others: Vec<usize> = (0..params.len())
-        .filter(|&i| !params[i].flow.is_mcf())
-        .collect();
-    for &i in &others {
-        assert_eq!(runs[0].states[i], runs[1].states[i], "curve {i}");
-        assert_eq!(runs[0].batch.curve(i), runs[1].batch.curve(i), "curve {i}");
+    // Curve diffusion runs on the same scalar ports on both: bit for bit. Forced and
+    // area-preserving curves take the SIMD step, whose edge lengths are `sqrt(dx^2 + dy^2)`
+    // instead of `hypot` (backend::batched::step): the same to rounding, amplified by the
+    // solves' conditioning over 25-100 steps: measured below 2e-15 (`FLOWS_TRACE=1`), 1e-12
+    // allowed.
+    for i in 0..params.len() {
+        let (a, b) = (runs[0].batch.curve(i), runs[1].batch.curve(i));
+        match params[i].flow {
+            Flow::CurveDiffusion => {
+                assert_eq!(runs[0].states[i], runs[1].states[i], "curve {i}");
+                assert_eq!(a, b, "curve {i}");
+            }
+            Flow::Forced { .. } | Flow::AreaPreserving => {
+                let diff = a
+                    .iter()
+                    .zip(b)
+                    .map(|(p, q)| (p[0] - q[0]).abs().max((p[1] - q[1]).abs()))
+                    .fold(0.0, f64::max);
+                if trace() {
+                    println!(
+                        "curve {i} ({}): reference and cpu differ by {diff:.2e}",
+                        params[i].flow
+                    );
+                }
+                assert!(diff < 1e-12, "curve {i} ({}): {diff:e}", params[i].flow);
+                assert_eq!(runs[0].states[i].step, runs[1].states[i].step);
+            }
+            Flow::Mcf => {}
+        }
     }
     for s in &runs[1].states {
         assert_eq!(s.status, bgn_ensemble::Status::Done, "{s:?}");

@@ -34,6 +34,7 @@ use crate::kernels::scheme::Workspace;
 use crate::kernels::sequence::Sequence;
 use crate::model::curve::Batch;
 use crate::model::error::{CurveProblem, Error, Result};
+use crate::model::flow::Flow;
 use crate::model::real::Real;
 use crate::model::record::{Limits, StepDiagnostics};
 use crate::model::state::{CurveParams, CurveState};
@@ -90,6 +91,10 @@ struct Chunk<T, const W: usize> {
     /// Curve index of each lane; `None` for padding.
     curves: [Option<u32>; W],
     tau: Row<T, W>,
+    /// The forced flow's `F` of its lanes.
+    force: step::Forcing<T, W>,
+    /// Every lane follows the area-preserving flow (a chunk holds those curves only).
+    area_preserving: bool,
     x: Vec<Row<T, W>>,
     y: Vec<Row<T, W>>,
 }
@@ -116,9 +121,10 @@ pub struct BatchedEngine<T, const W: usize> {
     params: Vec<CurveParams>,
     offsets: Vec<u32>,
     limits: Limits,
-    /// The curves of flows other than mean curvature flow (SPEC §7), each stepped on its
-    /// own through the kernel ports (`Buffers::play_flow`), in parallel over curves: the
-    /// SIMD step is mean curvature flow's only, for now.
+    /// The curve-diffusion curves (SPEC §7), each stepped on its own through the kernel
+    /// ports (`Buffers::play_flow`), in parallel over curves: the SIMD step has mean
+    /// curvature flow, forced flow (lanes of the same chunks) and the area-preserving flow
+    /// (chunks of their own), not yet the 3x3-block system.
     others: Vec<Single<T>>,
 }
 
@@ -173,12 +179,14 @@ impl<T: Real, const W: usize> BatchedEngine<T, W> {
     }
 }
 
-/// The curves in chunk order: grouped by node count, then by decreasing number of steps,
-/// then by index (a stable sort, so equal curves keep the caller's order).
+/// The curves in chunk order: grouped by node count and by whether they follow the
+/// area-preserving flow (its chunks take another step), then by decreasing number of
+/// steps, then by index (a stable sort, so equal curves keep the caller's order).
 fn chunk_order(offsets: &[u32], params: &[CurveParams]) -> Vec<u32> {
     let mut order: Vec<u32> = (0..params.len() as u32).collect();
     let nodes = |i: u32| offsets[i as usize + 1] - offsets[i as usize];
-    order.sort_by_key(|&i| (nodes(i), std::cmp::Reverse(params[i as usize].steps)));
+    let ap = |i: u32| params[i as usize].flow == Flow::AreaPreserving;
+    order.sort_by_key(|&i| (nodes(i), ap(i), std::cmp::Reverse(params[i as usize].steps)));
     order
 }
 
@@ -197,7 +205,7 @@ impl<T: Real, const W: usize> Engine for BatchedEngine<T, W> {
         }
         let (mut order, others): (Vec<u32>, Vec<u32>) = chunk_order(offsets, &ens.params)
             .into_iter()
-            .partition(|&i| ens.params[i as usize].flow.is_mcf());
+            .partition(|&i| ens.params[i as usize].flow != Flow::CurveDiffusion);
         self.others = others
             .into_iter()
             .map(|i| Single {
@@ -215,7 +223,13 @@ impl<T: Real, const W: usize> Engine for BatchedEngine<T, W> {
         while k < order.len() {
             let n = batch.nodes(order[k] as usize);
             let mut lanes = Vec::with_capacity(W);
-            while lanes.len() < W && k < order.len() && batch.nodes(order[k] as usize) == n {
+            let ap = |i: u32| ens.params[i as usize].flow == Flow::AreaPreserving;
+            let kind = ap(order[k]);
+            while lanes.len() < W
+                && k < order.len()
+                && batch.nodes(order[k] as usize) == n
+                && ap(order[k]) == kind
+            {
                 lanes.push(order[k]);
                 k += 1;
             }
@@ -311,7 +325,7 @@ impl<T: Real, const W: usize> Engine for BatchedEngine<T, W> {
     fn device(&self) -> String {
         let others = match self.others.len() {
             0 => String::new(),
-            n => format!("; {n} curves of other flows than mcf on the scalar kernel ports"),
+            n => format!("; {n} curve-diffusion curves on the scalar kernel ports"),
         };
         format!(
             "cpu batched ({}, {} lanes, {} threads{others})",
@@ -334,6 +348,10 @@ fn build_chunk<T: Real, const W: usize>(
     let mut c = Chunk {
         curves: [None; W],
         tau: [T::of(1.0 / (n * n) as f64); W],
+        force: step::Forcing::default(),
+        area_preserving: lanes
+            .first()
+            .is_some_and(|&i| params[i as usize].flow == Flow::AreaPreserving),
         x: vec![zero; n],
         y: vec![zero; n],
     };
@@ -342,6 +360,10 @@ fn build_chunk<T: Real, const W: usize>(
             Some(&i) => {
                 c.curves[l] = Some(i);
                 c.tau[l] = T::of(params[i as usize].tau);
+                if let Some(f) = params[i as usize].flow.forcing() {
+                    c.force.f[l] = T::of(f);
+                    c.force.on[l] = true;
+                }
                 for (j, p) in batch.curve(i as usize).iter().enumerate() {
                     c.x[j][l] = T::of(p[0]);
                     c.y[j][l] = T::of(p[1]);
@@ -424,7 +446,12 @@ fn advance_impl<T: Real, const W: usize>(
         step::prepare(&chunk.x, &chunk.y, scratch);
     }
     while active.contains(&true) {
-        let out = step::step(&mut chunk.x, &mut chunk.y, scratch, &chunk.tau, &active);
+        let (x, y, tau, force) = (&mut chunk.x, &mut chunk.y, &chunk.tau, &chunk.force);
+        let out = if chunk.area_preserving {
+            step::step::<T, W, true>(x, y, scratch, tau, force, &active)
+        } else {
+            step::step::<T, W, false>(x, y, scratch, tau, force, &active)
+        };
         for l in 0..W {
             if !active[l] {
                 continue;

@@ -46,6 +46,8 @@ pub struct Scratch<T, const W: usize> {
     g: Vec<[Row<T, W>; 2]>,
     /// The coupling columns `C_j`, then `Z_j` (row-major 2x2).
     z: Vec<[Row<T, W>; 4]>,
+    /// The area-preserving flow's second right-hand side: `g_j` of `w`, then `y_j` of it.
+    gw: Vec<[Row<T, W>; 2]>,
 }
 
 impl<T: Real, const W: usize> Default for Scratch<T, W> {
@@ -57,6 +59,7 @@ impl<T: Real, const W: usize> Default for Scratch<T, W> {
             sinv: Vec::new(),
             g: Vec::new(),
             z: Vec::new(),
+            gw: Vec::new(),
         }
     }
 }
@@ -72,6 +75,7 @@ impl<T: Real, const W: usize> Scratch<T, W> {
             self.sinv.resize(n, [z; 3]);
             self.g.resize(n, [z; 2]);
             self.z.resize(n, [z; 4]);
+            self.gw.resize(n, [z; 2]);
         }
     }
 }
@@ -119,7 +123,8 @@ pub fn prepare<T: Real, const W: usize>(x: &[Row<T, W>], y: &[Row<T, W>], s: &mu
 }
 
 /// `kernels::assemble::assemble_node` for lane `l` of node `j` (previous `jp`, next `jn`):
-/// `([D_xx, D_xy, D_yy], rhs, 1/(tau l_j))`.
+/// `([D_xx, D_xy, D_yy], rhs, 1/(tau l_j), w_j)`; the forced flow's `rhs + F w_j`
+/// (`kernels::assemble::assemble_edges_forced`) where `force.on[l]`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments, clippy::type_complexity)]
 fn assemble_lane<T: Real, const W: usize>(
@@ -132,7 +137,8 @@ fn assemble_lane<T: Real, const W: usize>(
     j: usize,
     jn: usize,
     l: usize,
-) -> ([T; 3], [T; 2], T) {
+    force: &Forcing<T, W>,
+) -> ([T; 3], [T; 2], T, [T; 2]) {
     let half = T::of(0.5);
     // Edges h_j = X_j - X_{j-1}, h_{j+1} = X_{j+1} - X_j.
     let h0 = [x[j][l] - x[jp][l], y[j][l] - y[jp][l]];
@@ -149,7 +155,27 @@ fn assemble_lane<T: Real, const W: usize>(
         m * w[1] * w[1] + a0 + a1,
     ];
     let rhs = [h1[0] * a1 - h0[0] * a0, h1[1] * a1 - h0[1] * a0];
-    (diag, rhs, m)
+    let f = force.f[l];
+    let forced = [rhs[0] + f * w[0], rhs[1] + f * w[1]];
+    let rhs = if force.on[l] { forced } else { rhs };
+    (diag, rhs, m, w)
+}
+
+/// The per-lane constant `F` of the forced flow (`on`: the lane's curve follows it; the
+/// others never form `F w_j`, so mean curvature flow keeps its bits).
+#[derive(Clone, Copy, Debug)]
+pub struct Forcing<T, const W: usize> {
+    pub f: Row<T, W>,
+    pub on: [bool; W],
+}
+
+impl<T: Real, const W: usize> Default for Forcing<T, W> {
+    fn default() -> Self {
+        Forcing {
+            f: [T::zero(); W],
+            on: [false; W],
+        }
+    }
 }
 
 /// Scratch rows, sliced to the chunk's `n` nodes.
@@ -160,6 +186,7 @@ struct Rows<'a, T, const W: usize> {
     sinv: &'a mut [[Row<T, W>; 3]],
     g: &'a mut [[Row<T, W>; 2]],
     z: &'a mut [[Row<T, W>; 4]],
+    gw: &'a mut [[Row<T, W>; 2]],
 }
 
 /// Forward sweep at node `j` (kernels::solve): `S_j = D_j - a_j^2 S_{j-1}^{-1}`,
@@ -167,11 +194,12 @@ struct Rows<'a, T, const W: usize> {
 /// at `j = 1` (`FIRST`, no elimination) and `a_0 I` at `j = n-1` (`LAST`).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
+fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool, const AP: bool>(
     x: &[Row<T, W>],
     y: &[Row<T, W>],
     r: &mut Rows<'_, T, W>,
     tau: &Row<T, W>,
+    force: &Forcing<T, W>,
     bad: &mut [bool; W],
     j: usize,
     jn: usize,
@@ -182,11 +210,18 @@ fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
     } else {
         (r.sinv[j - 1], r.g[j - 1], r.z[j - 1])
     };
+    let gwp = if FIRST || !AP {
+        [[zero; W]; 2]
+    } else {
+        r.gw[j - 1]
+    };
     let (mut so, mut go, mut zo, mut mo) =
         ([[zero; W]; 3], [[zero; W]; 2], [[zero; W]; 4], [zero; W]);
+    let mut gwo = [[zero; W]; 2];
     for l in 0..W {
-        let (d, rhs, m) = assemble_lane(x, y, r.len, r.a, tau[l], j - 1, j, jn, l);
+        let (d, rhs, m, w) = assemble_lane(x, y, r.len, r.a, tau[l], j - 1, j, jn, l, force);
         let (mut s, mut g, mut c) = (d, rhs, [zero; 4]);
+        let mut gw = w;
         if FIRST {
             c[0] = r.a[1][l];
             c[3] = r.a[1][l];
@@ -200,6 +235,13 @@ fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
                 g[0] + aj * (p[0] * g0 + p[1] * g1),
                 g[1] + aj * (p[1] * g0 + p[2] * g1),
             ];
+            if AP {
+                let (v0, v1) = (gwp[0][l], gwp[1][l]);
+                gw = [
+                    gw[0] + aj * (p[0] * v0 + p[1] * v1),
+                    gw[1] + aj * (p[1] * v0 + p[2] * v1),
+                ];
+            }
             let zq = [zp[0][l], zp[1][l], zp[2][l], zp[3][l]];
             c = [
                 aj * (p[0] * zq[0] + p[1] * zq[2]),
@@ -222,6 +264,8 @@ fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
         so[2][l] = s[0] * rd;
         go[0][l] = g[0];
         go[1][l] = g[1];
+        gwo[0][l] = gw[0];
+        gwo[1][l] = gw[1];
         for k in 0..4 {
             zo[k][l] = c[k];
         }
@@ -231,12 +275,18 @@ fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
     r.g[j] = go;
     r.z[j] = zo;
     r.m[j] = mo;
+    if AP {
+        r.gw[j] = gwo;
+    }
 }
 
 /// Back substitution at node `j`: `y_j = S_j^{-1} (g_j + a_{j+1} y_{j+1})`, the same for
 /// `Z_j`; at `j = n-1` (`LAST`) without the coupling term.
 #[inline(always)]
-fn back_node<T: Real, const W: usize, const LAST: bool>(r: &mut Rows<'_, T, W>, j: usize) {
+fn back_node<T: Real, const W: usize, const LAST: bool, const AP: bool>(
+    r: &mut Rows<'_, T, W>,
+    j: usize,
+) {
     let zero = T::zero();
     let p = r.sinv[j];
     let (mut gj, mut zj) = (r.g[j], r.z[j]);
@@ -245,6 +295,21 @@ fn back_node<T: Real, const W: usize, const LAST: bool>(r: &mut Rows<'_, T, W>, 
     } else {
         (r.g[j + 1], r.z[j + 1], r.a[j + 1])
     };
+    if AP {
+        let mut vj = r.gw[j];
+        let vn = if LAST { [[zero; W]; 2] } else { r.gw[j + 1] };
+        for l in 0..W {
+            let mut v = [vj[0][l], vj[1][l]];
+            if !LAST {
+                let a = an[l];
+                v = [v[0] + a * vn[0][l], v[1] + a * vn[1][l]];
+            }
+            let q = [p[0][l], p[1][l], p[2][l]];
+            vj[0][l] = q[0] * v[0] + q[1] * v[1];
+            vj[1][l] = q[1] * v[0] + q[2] * v[1];
+        }
+        r.gw[j] = vj;
+    }
     for l in 0..W {
         let (mut g, mut c) = (
             [gj[0][l], gj[1][l]],
@@ -289,11 +354,12 @@ struct Acc<T, const W: usize> {
 /// new polygon from `prev_new`. `prev_old` and `prev_new` are advanced to node `j`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn final_node<T: Real, const W: usize, const FIRST: bool>(
+fn final_node<T: Real, const W: usize, const FIRST: bool, const AP: bool>(
     x: &mut [Row<T, W>],
     y: &mut [Row<T, W>],
     r: &mut Rows<'_, T, W>,
     d0: &[Row<T, W>; 2],
+    second: &Second<T, W>,
     apply: &[bool; W],
     next_old: &[Row<T, W>; 2],
     prev_old: &mut [Row<T, W>; 2],
@@ -303,23 +369,29 @@ fn final_node<T: Real, const W: usize, const FIRST: bool>(
 ) {
     let half = T::of(0.5);
     let (g, z, m) = (r.g[j], r.z[j], r.m[j]);
+    let gw = if AP { r.gw[j] } else { g };
     let (mut xj, mut yj) = (x[j], y[j]);
     let (mut lj, mut aj) = (r.len[j], r.a[j]);
     for l in 0..W {
-        let d = if FIRST {
-            [d0[0][l], d0[1][l]]
-        } else {
-            [
-                g[0][l] + z[0][l] * d0[0][l] + z[1][l] * d0[1][l],
-                g[1][l] + z[2][l] * d0[0][l] + z[3][l] * d0[1][l],
-            ]
-        };
+        let mut d = increment::<T, W, FIRST>(&g, &z, d0, l);
+        if AP {
+            let dw = increment::<T, W, FIRST>(&gw, &z, &second.d0w, l);
+            let k = second.kbar[l];
+            d = [d[0] + k * dw[0], d[1] + k * dw[1]];
+        }
         let (hx, hy) = (xj[l], yj[l]);
         let w = [
             half * (next_old[1][l] - prev_old[1][l]),
             -half * (next_old[0][l] - prev_old[0][l]),
         ];
-        let kappa = -(d[0] * w[0] + d[1] * w[1]) * m[l];
+        let v = (d[0] * w[0] + d[1] * w[1]) * m[l];
+        // kappa_j = -(d_j . w_j)/(tau l_j), plus F or kbar for the other flows
+        // (kernels::update::max_curvature).
+        let kappa = if second.offset.on[l] {
+            second.offset.f[l] - v
+        } else {
+            -v
+        };
         acc.max_k[l] = acc.max_k[l].max(kappa.abs());
         acc.nan_k[l] |= kappa.is_nan();
         let nx = if apply[l] { hx + d[0] } else { hx };
@@ -350,15 +422,49 @@ fn final_node<T: Real, const W: usize, const FIRST: bool>(
     }
 }
 
+/// `d_j = y_j + Z_j d_0` of lane `l` from the back substitution's `y` (in `g`) and `Z`;
+/// `d_0` itself at node 0 (`FIRST`).
+#[inline(always)]
+fn increment<T: Real, const W: usize, const FIRST: bool>(
+    g: &[Row<T, W>; 2],
+    z: &[Row<T, W>; 4],
+    d0: &[Row<T, W>; 2],
+    l: usize,
+) -> [T; 2] {
+    if FIRST {
+        [d0[0][l], d0[1][l]]
+    } else {
+        [
+            g[0][l] + z[0][l] * d0[0][l] + z[1][l] * d0[1][l],
+            g[1][l] + z[2][l] * d0[0][l] + z[3][l] * d0[1][l],
+        ]
+    }
+}
+
+/// What the last sweep needs of the other flows: the area-preserving flow's `d_0` of its
+/// second right-hand side and `kbar` per lane, and the curvature's offset (`F` or `kbar`)
+/// where it applies.
+struct Second<T, const W: usize> {
+    d0w: [Row<T, W>; 2],
+    kbar: Row<T, W>,
+    offset: Forcing<T, W>,
+}
+
 /// One BGN step of the chunk `(x, y)` (node-major, lane = curve) with per-lane `tau`.
 /// Lanes with `active` false keep their polygon. [`prepare`] must have filled the edge
 /// lengths of the current polygon; they are updated to the new one.
 #[inline(always)]
-pub fn step<T: Real, const W: usize>(
+///
+/// `force` is the forced flow's `F` per lane (SPEC §7). With `AP` every lane follows the
+/// area-preserving flow: the second right-hand side `w` goes through the same forward
+/// sweep and back substitution (`kernels::conserve`), a pass over the nodes forms
+/// `kbar = -(w . d_b) / (w . d_w)`, and the last sweep applies `d_b + kbar d_w`.
+pub fn step<T: Real, const W: usize, const AP: bool>(
     x: &mut [Row<T, W>],
     y: &mut [Row<T, W>],
     s: &mut Scratch<T, W>,
     tau: &Row<T, W>,
+    force: &Forcing<T, W>,
     active: &[bool; W],
 ) -> StepOut<T, W> {
     let n = x.len();
@@ -371,6 +477,7 @@ pub fn step<T: Real, const W: usize>(
         sinv: &mut s.sinv[..n],
         g: &mut s.g[..n],
         z: &mut s.z[..n],
+        gw: &mut s.gw[..n],
     };
     let zero = T::zero();
 
@@ -378,27 +485,30 @@ pub fn step<T: Real, const W: usize>(
     let mut diag0 = [[zero; W]; 3];
     let mut rhs0 = [[zero; W]; 2];
     let mut m0 = [zero; W];
+    let mut w0 = [[zero; W]; 2];
     for l in 0..W {
-        let (d, b, m) = assemble_lane(x, y, r.len, r.a, tau[l], n - 1, 0, 1, l);
+        let (d, b, m, w) = assemble_lane(x, y, r.len, r.a, tau[l], n - 1, 0, 1, l, force);
         for k in 0..3 {
             diag0[k][l] = d[k];
         }
         rhs0[0][l] = b[0];
         rhs0[1][l] = b[1];
+        w0[0][l] = w[0];
+        w0[1][l] = w[1];
         m0[l] = m;
     }
     r.m[0] = m0;
 
     let mut bad = [false; W];
-    forward_node::<T, W, true, false>(x, y, &mut r, tau, &mut bad, 1, 2);
+    forward_node::<T, W, true, false, AP>(x, y, &mut r, tau, force, &mut bad, 1, 2);
     for j in 2..n - 1 {
-        forward_node::<T, W, false, false>(x, y, &mut r, tau, &mut bad, j, j + 1);
+        forward_node::<T, W, false, false, AP>(x, y, &mut r, tau, force, &mut bad, j, j + 1);
     }
-    forward_node::<T, W, false, true>(x, y, &mut r, tau, &mut bad, n - 1, 0);
+    forward_node::<T, W, false, true, AP>(x, y, &mut r, tau, force, &mut bad, n - 1, 0);
 
-    back_node::<T, W, true>(&mut r, n - 1);
+    back_node::<T, W, true, AP>(&mut r, n - 1);
     for j in (1..n - 1).rev() {
-        back_node::<T, W, false>(&mut r, j);
+        back_node::<T, W, false, AP>(&mut r, j);
     }
 
     // Row 0: (D_0 - a_1 Z_1 - a_0 Z_{n-1}) d_0 = b_0 + a_1 y_1 + a_0 y_{n-1}.
@@ -406,6 +516,12 @@ pub fn step<T: Real, const W: usize>(
     let (z1, zl, g1, gl, a0r, a1r) = (r.z[1], r.z[n - 1], r.g[1], r.g[n - 1], r.a[0], r.a[1]);
     let mut d0 = [[zero; W]; 2];
     let mut apply = [false; W];
+    let (gw1, gwl) = (r.gw[1], r.gw[n - 1]);
+    let mut second = Second {
+        d0w: [[zero; W]; 2],
+        kbar: [zero; W],
+        offset: *force,
+    };
     for l in 0..W {
         let (a0, a1) = (a0r[l], a1r[l]);
         let sc = [
@@ -424,6 +540,50 @@ pub fn step<T: Real, const W: usize>(
         bad[l] |= !(det > bound && finite(det));
         d0[0][l] = (sc[3] * rr[0] - sc[1] * rr[1]) / det;
         d0[1][l] = (sc[0] * rr[1] - sc[2] * rr[0]) / det;
+        if AP {
+            let rw = [
+                w0[0][l] + a1 * gw1[0][l] + a0 * gwl[0][l],
+                w0[1][l] + a1 * gw1[1][l] + a0 * gwl[1][l],
+            ];
+            second.d0w[0][l] = (sc[3] * rw[0] - sc[1] * rw[1]) / det;
+            second.d0w[1][l] = (sc[0] * rw[1] - sc[2] * rw[0]) / det;
+        }
+    }
+    if AP {
+        // kbar = -(w . d_b) / (w . d_w) over the nodes, w_j on the old polygon.
+        let half = T::of(0.5);
+        let (mut wb, mut ww) = ([zero; W], [zero; W]);
+        for j in 0..n {
+            let (jp, jn) = (
+                if j == 0 { n - 1 } else { j - 1 },
+                if j + 1 == n { 0 } else { j + 1 },
+            );
+            let (g, z, gw) = (r.g[j], r.z[j], r.gw[j]);
+            for l in 0..W {
+                let (db, dw) = if j == 0 {
+                    (
+                        increment::<T, W, true>(&g, &z, &d0, l),
+                        increment::<T, W, true>(&gw, &z, &second.d0w, l),
+                    )
+                } else {
+                    (
+                        increment::<T, W, false>(&g, &z, &d0, l),
+                        increment::<T, W, false>(&gw, &z, &second.d0w, l),
+                    )
+                };
+                let w = [half * (y[jn][l] - y[jp][l]), -half * (x[jn][l] - x[jp][l])];
+                wb[l] += w[0] * db[0] + w[1] * db[1];
+                ww[l] += w[0] * dw[0] + w[1] * dw[1];
+            }
+        }
+        for l in 0..W {
+            bad[l] |= !(ww[l] > zero && finite(ww[l]) && finite(wb[l]));
+            second.kbar[l] = -wb[l] / ww[l];
+            second.offset.f[l] = second.kbar[l];
+            second.offset.on[l] = true;
+        }
+    }
+    for l in 0..W {
         apply[l] = active[l] && !bad[l];
     }
 
@@ -445,11 +605,12 @@ pub fn step<T: Real, const W: usize>(
     macro_rules! node {
         ($first:literal, $j:expr, $next:expr) => {{
             let next = $next;
-            final_node::<T, W, $first>(
+            final_node::<T, W, $first, AP>(
                 x,
                 y,
                 &mut r,
                 &d0,
+                &second,
                 &apply,
                 &next,
                 &mut prev_old,
