@@ -6,6 +6,7 @@
 //! `BGN_BENCH_SMOKE=1` shrinks every size so CI can run the benches once as a smoke test:
 //! `BGN_BENCH_SMOKE=1 cargo bench --bench cpu -- --test`.
 
+use bgn_ensemble::model::flow::Flow;
 use std::time::Duration;
 
 use bgn_ensemble::run::bench;
@@ -32,7 +33,7 @@ fn timed_steps(solver: &mut Solver, curves: usize, nodes: usize, iters: u64) -> 
     let mut total = Duration::ZERO;
     while left > 0 {
         let steps = left.min(room);
-        let mut ens = bench::ensemble(curves, nodes, tau, 0).expect("benchmark curves");
+        let mut ens = bench::ensemble(curves, nodes, tau, 0, Flow::Mcf).expect("benchmark curves");
         let runs = bench::time_steps(solver, &mut ens, steps, 1).expect("benchmark run");
         total += runs[0].wall;
         left -= steps;
