@@ -22,7 +22,13 @@ fn main() -> anyhow::Result<()> {
     let nodes: usize = a[4].parse()?;
     let steps: u64 = a[5].parse()?;
     let tau = 1.0 / (nodes * nodes) as f64;
-    let mut ens = bench::ensemble(curves, nodes, tau, steps)?;
+    let mut ens = bench::ensemble(
+        curves,
+        nodes,
+        tau,
+        steps,
+        bgn_ensemble::model::flow::Flow::Mcf,
+    )?;
     let state = ens.batch.total_nodes() * 16
         + (curves + 1) * 4
         + curves * (std::mem::size_of::<CurveParams>() + std::mem::size_of::<CurveState>());

@@ -545,9 +545,9 @@ fn mixed_flows_agree_between_the_cpu_backends() {
     // instead of `hypot` (backend::batched::step): the same to rounding, amplified by the
     // solves' conditioning over 25-100 steps: measured below 2e-15 (`FLOWS_TRACE=1`), 1e-12
     // allowed.
-    for i in 0..params.len() {
+    for (i, p) in params.iter().enumerate() {
         let (a, b) = (runs[0].batch.curve(i), runs[1].batch.curve(i));
-        match params[i].flow {
+        match p.flow {
             Flow::CurveDiffusion => {
                 assert_eq!(runs[0].states[i], runs[1].states[i], "curve {i}");
                 assert_eq!(a, b, "curve {i}");
@@ -564,7 +564,7 @@ fn mixed_flows_agree_between_the_cpu_backends() {
                         params[i].flow
                     );
                 }
-                assert!(diff < 1e-12, "curve {i} ({}): {diff:e}", params[i].flow);
+                assert!(diff < 1e-12, "curve {i} ({}): {diff:e}", p.flow);
                 assert_eq!(runs[0].states[i].step, runs[1].states[i].step);
             }
             Flow::Mcf => {}
