@@ -62,46 +62,95 @@ impl Schema {
 
 use Kind::{Bool, F64, Text, U64};
 
+/// The columns of `summary` in a sweep that sets no `flow` (see [`SUMMARY`]).
+const SUMMARY_COLUMNS: [Column; 32] = [
+    dense("curve_id", U64),
+    dense("family", U64),
+    dense("shape", Text),
+    opt("radius", F64),
+    opt("centre_x", F64),
+    opt("centre_y", F64),
+    opt("a", F64),
+    opt("b", F64),
+    opt("petals", U64),
+    opt("amplitude", F64),
+    opt("seed", U64),
+    opt("modes", U64),
+    opt("path", Text),
+    opt("reverse", Bool),
+    dense("nodes", U64),
+    opt("tau", F64),
+    opt("steps", U64),
+    dense("status", Text),
+    opt("t", F64),
+    opt("area", F64),
+    opt("length", F64),
+    opt("mesh_ratio", F64),
+    opt("max_mesh_ratio", F64),
+    opt("area_law_error", F64),
+    opt("extinction_time_estimate", F64),
+    opt("a0_over_2pi", F64),
+    dense("name", Text),
+    opt("lambda", F64),
+    dense("t_end", F64),
+    opt("status_step", U64),
+    opt("area0", F64),
+    opt("max_curvature", F64),
+];
+
+/// The extra columns of `summary` in a sweep that sets `flow` (SPEC §7), after the others.
+const FLOW_COLUMNS: [Column; 3] = [
+    dense("flow", Text),
+    opt("forcing", F64),
+    opt("area_drift", F64),
+];
+
+/// [`SUMMARY_COLUMNS`] then [`FLOW_COLUMNS`].
+const SUMMARY_FLOWS_COLUMNS: [Column; 35] = {
+    let mut out = [dense("", U64); 35];
+    let mut i = 0;
+    while i < SUMMARY_COLUMNS.len() {
+        out[i] = SUMMARY_COLUMNS[i];
+        i += 1;
+    }
+    let mut k = 0;
+    while k < FLOW_COLUMNS.len() {
+        out[i + k] = FLOW_COLUMNS[k];
+        k += 1;
+    }
+    out
+};
+
 /// `summary`: one row per curve. The documented core columns in their order, then extras;
 /// shape parameters are empty where a shape has none, the state columns where a curve
-/// never ran.
+/// never ran. This is the summary of a sweep in which no family sets `flow` or `forcing`
+/// (every curve follows mean curvature flow): the schema it always had.
 pub static SUMMARY: Schema = Schema {
     name: "summary",
-    columns: &[
-        dense("curve_id", U64),
-        dense("family", U64),
-        dense("shape", Text),
-        opt("radius", F64),
-        opt("centre_x", F64),
-        opt("centre_y", F64),
-        opt("a", F64),
-        opt("b", F64),
-        opt("petals", U64),
-        opt("amplitude", F64),
-        opt("seed", U64),
-        opt("modes", U64),
-        opt("path", Text),
-        opt("reverse", Bool),
-        dense("nodes", U64),
-        opt("tau", F64),
-        opt("steps", U64),
-        dense("status", Text),
-        opt("t", F64),
-        opt("area", F64),
-        opt("length", F64),
-        opt("mesh_ratio", F64),
-        opt("max_mesh_ratio", F64),
-        opt("area_law_error", F64),
-        opt("extinction_time_estimate", F64),
-        opt("a0_over_2pi", F64),
-        dense("name", Text),
-        opt("lambda", F64),
-        dense("t_end", F64),
-        opt("status_step", U64),
-        opt("area0", F64),
-        opt("max_curvature", F64),
-    ],
+    columns: &SUMMARY_COLUMNS,
 };
+
+/// `summary` of a sweep in which some family sets `flow` or `forcing`: the columns of
+/// [`SUMMARY`], then `flow` (the curve's flow by name), `forcing` (the constant `F` of
+/// the forced flow, empty for the others) and `area_drift` (`A(t) - A(0)`, of the flows
+/// that keep the area: area_preserving and curve_diffusion). There `area_law_error`,
+/// `extinction_time_estimate` and `a0_over_2pi` (laws of mean curvature flow) are empty
+/// for curves of other flows.
+pub static SUMMARY_FLOWS: Schema = Schema {
+    name: "summary",
+    columns: &SUMMARY_FLOWS_COLUMNS,
+};
+
+/// The summary schema of a sweep: [`SUMMARY_FLOWS`] when some family sets `flow` or
+/// `forcing` (`flows`), else [`SUMMARY`].
+pub fn summary_schema(flows: bool) -> &'static Schema {
+    if flows { &SUMMARY_FLOWS } else { &SUMMARY }
+}
+
+/// Whether `schema` is a summary schema (either of them).
+pub fn is_summary(schema: &Schema) -> bool {
+    schema.name == "summary"
+}
 
 /// `timeseries`: every curve's diagnostics at `t = 0` and at each output time it was
 /// running before (its last row is where it stopped).

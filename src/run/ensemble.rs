@@ -73,6 +73,9 @@ pub struct Plan {
     pub base_dir: PathBuf,
     /// Indexed by `curve_id`.
     pub curves: Vec<Planned>,
+    /// The schema of its `summary` table: `SUMMARY`, or `SUMMARY_FLOWS` when some family
+    /// sets `flow` or `forcing` (see [`Sweep::sets_flow`]).
+    pub summary: &'static crate::run::columns::Schema,
     /// The polygons of the file curves, each file read once (smooth shapes are sampled
     /// again when their chunk is built, so a plan holds no positions).
     files: FilePolygons,
@@ -124,7 +127,9 @@ impl Plan {
                 let params = if nodes == 0 {
                     None
                 } else {
-                    CurveParams::new(spec.step.tau(nodes), spec.t_end).ok()
+                    CurveParams::new(spec.step.tau(nodes), spec.t_end)
+                        .ok()
+                        .map(|p| p.with_flow(spec.flow))
                 };
                 Planned {
                     spec,
@@ -141,6 +146,7 @@ impl Plan {
             (started.elapsed() - expanded).as_secs_f64()
         );
         Plan {
+            summary: crate::run::columns::summary_schema(sweep.sets_flow()),
             sweep,
             base_dir: base_dir.to_path_buf(),
             curves,

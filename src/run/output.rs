@@ -21,7 +21,8 @@ use crate::model::shapes::Shape;
 use crate::model::state::CurveState;
 use crate::model::status::Status;
 use crate::run::columns::{
-    Cell, Columns, FINAL_POLYGONS, SNAPSHOTS, STATE, SUMMARY, Schema, TABLES, TIMESERIES,
+    Cell, Columns, FINAL_POLYGONS, SNAPSHOTS, STATE, Schema, TABLES, TIMESERIES, is_summary,
+    summary_schema,
 };
 use crate::run::csv;
 use crate::run::ensemble::{
@@ -79,6 +80,8 @@ pub const REPORTED_FAILURES: usize = 5;
 struct Writers {
     format: Format,
     tables: Vec<(&'static Schema, TableWriter)>,
+    /// The summary's schema (`SUMMARY`, or `SUMMARY_FLOWS` for a sweep that sets `flow`).
+    summary: &'static Schema,
     sample: Option<Sample>,
     counts: BTreeMap<String, u64>,
     failures: Vec<(u64, String)>,
@@ -91,9 +94,11 @@ impl Writers {
         format: Format,
         outputs: Outputs,
         sweep_curves: usize,
+        summary: &'static Schema,
     ) -> Result<Writers, OutputError> {
         let mut tables = Vec::new();
         for schema in TABLES {
+            let schema = if is_summary(schema) { summary } else { schema };
             if selected(outputs, schema) {
                 let tmp = dir.temporary(&file_name(schema, format))?;
                 tables.push((schema, TableWriter::create(&tmp, schema, format)?));
@@ -102,6 +107,7 @@ impl Writers {
         Ok(Writers {
             format,
             tables,
+            summary,
             sample: outputs.plots.then(|| Sample::new(sweep_curves)),
             counts: BTreeMap::new(),
             failures: Vec::new(),
@@ -116,9 +122,9 @@ impl Writers {
     /// Writes a block to its table (if selected), counts the statuses of a summary block
     /// and feeds the plots' sample.
     fn write(&mut self, block: &Columns) -> Result<(), OutputError> {
-        if std::ptr::eq(block.schema, &SUMMARY) {
-            let col = SUMMARY.index("status").unwrap_or(0);
-            let id_col = SUMMARY.index("curve_id").unwrap_or(0);
+        if is_summary(block.schema) {
+            let col = block.schema.index("status").unwrap_or(0);
+            let id_col = block.schema.index("curve_id").unwrap_or(0);
             for r in 0..block.len() {
                 let Cell::Text(label) = block.cell(col, r) else {
                     continue;
@@ -184,12 +190,14 @@ fn summary_block<'a>(
     interrupted: bool,
 ) -> Columns {
     let two_pi = 2.0 * std::f64::consts::PI;
+    let schema = plan.summary;
+    let flows = !std::ptr::eq(schema, &crate::run::columns::SUMMARY);
     let col = |k: &str| {
-        SUMMARY
+        schema
             .index(k)
             .unwrap_or_else(|| unreachable!("column {k}"))
     };
-    let mut block = Columns::new(&SUMMARY, ids.len());
+    let mut block = Columns::new(schema, ids.len());
     for &i in ids {
         let c = &plan.curves[i];
         let spec = &c.spec;
@@ -198,7 +206,7 @@ fn summary_block<'a>(
             Ok(k) => format!("failed: {}", rejected[k].1),
             Err(_) => status_label(plan, i, s, interrupted),
         };
-        let mut cells = vec![Cell::Null; SUMMARY.columns.len()];
+        let mut cells = vec![Cell::Null; schema.columns.len()];
         cells[col("curve_id")] = Cell::U64(i as u64);
         cells[col("family")] = Cell::U64(spec.family as u64);
         cells[col("name")] = Cell::Text(&spec.name);
@@ -248,6 +256,13 @@ fn summary_block<'a>(
             cells[col("steps")] = Cell::U64(p.steps);
         }
         cells[col("status")] = Cell::Text(&status);
+        let flow = spec.flow;
+        if flows {
+            cells[col("flow")] = Cell::Text(flow.name());
+            if let Some(f) = flow.forcing() {
+                cells[col("forcing")] = Cell::F64(f);
+            }
+        }
         if let (Some(s), Some(p)) = (s, c.params) {
             let t = s.t(&p);
             cells[col("status_step")] = Cell::U64(s.status_step);
@@ -258,9 +273,15 @@ fn summary_block<'a>(
             cells[col("mesh_ratio")] = Cell::F64(s.mesh_ratio());
             cells[col("max_mesh_ratio")] = Cell::F64(s.max_mesh_ratio);
             cells[col("max_curvature")] = Cell::F64(s.max_curvature);
-            // SPEC §3: dA/dt = -2 pi exactly for the smooth flow.
-            cells[col("area_law_error")] = Cell::F64(s.area - (s.area0 - two_pi * t));
-            if s.status == Status::Extinct {
+            if flow.is_mcf() {
+                // SPEC §3: dA/dt = -2 pi exactly for the smooth flow.
+                cells[col("area_law_error")] = Cell::F64(s.area - (s.area0 - two_pi * t));
+            }
+            if flows && flow.keeps_area() {
+                // SPEC §7: the area-preserving flows keep A(t) = A(0).
+                cells[col("area_drift")] = Cell::F64(s.area - s.area0);
+            }
+            if s.status == Status::Extinct && flow.is_mcf() {
                 // The flow removes area at rate 2 pi: what is left vanishes A / 2 pi later.
                 cells[col("extinction_time_estimate")] = Cell::F64(t + s.area / two_pi);
                 cells[col("a0_over_2pi")] = Cell::F64(s.area0 / two_pi);
@@ -515,8 +536,8 @@ fn copy_finished(
     first: usize,
 ) -> Result<(), OutputError> {
     // Snapshots first, as a chunk is written (the plots' sample).
-    for schema in [&SNAPSHOTS, &SUMMARY, &TIMESERIES, &FINAL_POLYGONS] {
-        if !std::ptr::eq(schema, &SUMMARY) && !w.writes(schema) {
+    for schema in [&SNAPSHOTS, w.summary, &TIMESERIES, &FINAL_POLYGONS] {
+        if !is_summary(schema) && !w.writes(schema) {
             continue;
         }
         let path = dir.join(file_name(schema, format));
@@ -693,7 +714,7 @@ pub fn run(
     started: std::time::Instant,
     observe: &mut dyn FnMut(&Progress) -> Flow,
 ) -> Result<Finished, RunError> {
-    let mut w = Writers::create(dir, info.format, info.outputs, plan.len())?;
+    let mut w = Writers::create(dir, info.format, info.outputs, plan.len(), plan.summary)?;
     let (earlier, saved) = match resume {
         Some((m, s)) => (Some(m), Some(s)),
         None => (None, None),
@@ -969,7 +990,7 @@ fn merge_table(
         .iter()
         .map(|p| Cursor::open(p, schema, format))
         .collect::<Result<_, _>>()?;
-    let summary = std::ptr::eq(schema, &SUMMARY);
+    let summary = is_summary(schema);
     let mut curves_seen = vec![0u64; dirs.len()];
     let mut out = Columns::new(schema, BLOCK);
     let mut group = Columns::new(schema, 0);
@@ -1130,13 +1151,15 @@ pub fn merge(dirs: &[PathBuf], out: &mut OutDir) -> Result<Vec<PathBuf>, OutputE
             .map_err(|e| format_err(&dirs[0].join(MANIFEST), e))?,
         None => Outputs::default(),
     };
-    let mut w = Writers::create(out, format, outputs, first.sweep_curves as usize)?;
+    // Shards of one sweep (checked above): the sweep says which summary schema they have.
+    let summary = summary_schema(first.sweep.sets_flow());
+    let mut w = Writers::create(out, format, outputs, first.sweep_curves as usize, summary)?;
     let mut facts = BTreeMap::new();
     // Snapshots first, as a run writes its chunks (the plots' sample learns the snapshot
     // curves before their summary rows); their curves are checked against the summaries
     // once those are read. Then the summary, against which the other tables are checked.
     let mut snapshot_curves = Vec::new();
-    for schema in [&SNAPSHOTS, &SUMMARY, &TIMESERIES, &FINAL_POLYGONS] {
+    for schema in [&SNAPSHOTS, summary, &TIMESERIES, &FINAL_POLYGONS] {
         if !selected(outputs, schema) {
             continue;
         }
@@ -1148,7 +1171,7 @@ pub fn merge(dirs: &[PathBuf], out: &mut OutDir) -> Result<Vec<PathBuf>, OutputE
             &mut snapshot_curves,
             &mut w,
         )?;
-        if std::ptr::eq(schema, &SUMMARY) {
+        if is_summary(schema) {
             for &(id, k) in &snapshot_curves {
                 if facts.get(&id).is_none_or(|f| f.shard != k) {
                     let p = dirs[k].join(file_name(&SNAPSHOTS, format));

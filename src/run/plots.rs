@@ -76,6 +76,9 @@ struct Curve {
     label: String,
     extinct: bool,
     area0: f64,
+    /// Follows mean curvature flow (its summary row has no `flow`, or `mcf`): only such
+    /// curves have the area law `A(0) - 2 pi t`.
+    mcf: bool,
     /// `(t, area, mesh_ratio)` at the output times.
     series: Vec<(f64, f64, f64)>,
     snapshots: Vec<(f64, Vec<(f64, f64)>)>,
@@ -437,7 +440,7 @@ type Draw = fn(&Sample, &mut String) -> PlotResult<()>;
 
 /// Shape parameters shown in a curve's label: (short name, column of `summary`); an
 /// empty short name shows the bare value.
-const LABEL_PARAMS: [(&str, &str); 8] = [
+const LABEL_PARAMS: [(&str, &str); 10] = [
     ("R", "radius"),
     ("a", "a"),
     ("b", "b"),
@@ -446,6 +449,8 @@ const LABEL_PARAMS: [(&str, &str); 8] = [
     ("seed", "seed"),
     ("modes", "modes"),
     ("", "path"),
+    ("", "flow"),
+    ("F", "forcing"),
 ];
 
 /// At most about this many curves are drawn per plot (an SVG of millions of lines helps
@@ -533,6 +538,7 @@ impl Sample {
                 label: String::new(),
                 extinct: false,
                 area0: f64::NAN,
+                mcf: true,
                 series: Vec::new(),
                 snapshots: Vec::new(),
             });
@@ -545,6 +551,7 @@ impl Sample {
             c.label = label;
             c.extinct = status == "extinct";
             c.area0 = float("area0", r);
+            c.mcf = !matches!(b.get("flow", r), Cell::Text(f) if f != "mcf");
         }
     }
 
@@ -594,6 +601,7 @@ impl Sample {
                 label: format!("#{id}"),
                 extinct: false,
                 area0: f64::NAN,
+                mcf: true,
                 series: Vec::new(),
                 snapshots: Vec::new(),
             });
@@ -989,10 +997,28 @@ fn area(sample: &Sample, svg: &mut String) -> PlotResult<()> {
 
 fn area_law_error(sample: &Sample, svg: &mut String) -> PlotResult<()> {
     let curves = &sample.curves;
+    // The law is that of mean curvature flow: curves of other flows are left out.
+    let other_flows = curves
+        .values()
+        .filter(|c| c.series.len() > 1 && !c.mcf)
+        .count();
     let (ran, thinned) = sample.thin(
-        curves.values().filter(|c| c.series.len() > 1).collect(),
+        curves
+            .values()
+            .filter(|c| c.series.len() > 1 && c.mcf)
+            .collect(),
         sample.ran_twice,
     );
+    if ran.is_empty() && other_flows > 0 {
+        return empty_note(
+            svg,
+            "Area-law error",
+            &format!(
+                "nothing to draw ({other_flows} curves of other flows than mean curvature flow \
+                 left out: the law A(0) − 2π t is that flow's)"
+            ),
+        );
+    }
     // `A(0) - 2 pi t` and the `J^2` scaling may overflow: such points are not finite and
     // are skipped, and a curve with none left is left out (see `fit`).
     let err = |c: &Curve, s: &Row| s.1 - (c.area0 - 2.0 * PI * s.0);
@@ -1006,7 +1032,13 @@ fn area_law_error(sample: &Sample, svg: &mut String) -> PlotResult<()> {
     let point = |k: usize| move |c: &Curve, s: &Row| (s.0, err(c, s) * scale(k, c));
     let (raw, note_a) = fit(&ran, point(0));
     let (kept, note_b) = fit(&raw, point(1));
-    let note = join(&note_a, &note_b);
+    let mut note = join(&note_a, &note_b);
+    if other_flows > 0 {
+        note = join(
+            &note,
+            &format!("{other_flows} curves of other flows left out: the law is that of mcf"),
+        );
+    }
     if kept.is_empty() {
         return empty_note(
             svg,

@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use toml::Spanned;
 use toml::de::{DeTable, DeValue};
 
+use crate::model::flow::{FLOW_NAMES, Flow};
 use crate::model::shapes::Shape;
 
 /// The built-in default sweep (`bgn run` without a file, printed by `bgn example-sweep`).
@@ -330,6 +331,8 @@ pub struct CurveSpec {
     pub shape: ShapeSpec,
     pub step: StepRule,
     pub t_end: f64,
+    /// The flow it follows (`flow`, `forcing`; mean curvature flow by default).
+    pub flow: Flow,
 }
 
 /// The kind of values a key takes.
@@ -515,6 +518,20 @@ fn shape_ok(v: &Value) -> Result<(), String> {
     }
 }
 
+/// The name of a flow (SPEC §7): one of [`FLOW_NAMES`].
+fn flow_ok(v: &Value) -> Result<(), String> {
+    let name = text_of(v)?;
+    if FLOW_NAMES.contains(&name) {
+        return Ok(());
+    }
+    // The name as the message shows it: escaped and cut short (it is user input).
+    let mut shown: String = name.escape_debug().take(40).collect();
+    if name.escape_debug().nth(40).is_some() {
+        shown.push_str("...");
+    }
+    Flow::from_name(&shown, None).map(|_| ())
+}
+
 /// The text of a string value (the kind is checked before, so the error does not occur).
 fn text_of(v: &Value) -> Result<&str, String> {
     v.text()
@@ -575,6 +592,8 @@ const COMMON: &[KeySpec] = &[
     key("t_end", Kind::Float, true, None, positive),
     key("lambda", Kind::Float, true, None, positive),
     key("tau", Kind::Float, true, None, positive),
+    key("flow", Kind::Str, true, None, flow_ok),
+    key("forcing", Kind::Float, true, None, finite),
 ];
 
 const NODES: KeySpec = key("nodes", Kind::Int, true, Some(Dflt::I(128)), nodes_ok);
@@ -1492,6 +1511,16 @@ impl Sweep {
         t_max
     }
 
+    /// Whether some family sets `flow` or `forcing` (its tables then have the flow
+    /// columns: `columns::SUMMARY_FLOWS`).
+    pub fn sets_flow(&self) -> bool {
+        self.families.iter().any(|f| {
+            f.params
+                .iter()
+                .any(|p| matches!(p.key.as_str(), "flow" | "forcing"))
+        })
+    }
+
     /// Number of curves.
     pub fn len(&self) -> usize {
         self.families.iter().map(|f| f.len).sum()
@@ -1640,6 +1669,15 @@ pub struct SweepRecord {
     pub total_curves: u64,
 }
 
+impl SweepRecord {
+    /// Whether some family sets `flow` or `forcing` (as [`Sweep::sets_flow`]).
+    pub fn sets_flow(&self) -> bool {
+        self.curves
+            .iter()
+            .any(|f| f.params.contains_key("flow") || f.params.contains_key("forcing"))
+    }
+}
+
 /// One `[[curves]]` family as run: its shape, name, size and every key's values. Written
 /// with all its keys in alphabetical order, as the manifest always had them.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -1730,9 +1768,22 @@ fn curve(
     };
     let tag = Value::Str(fam.shape.clone());
     let is_step = |k: &str| matches!(k, "lambda" | "tau" | "t_end");
-    let shape: ShapeKeys =
-        from_pairs(std::iter::once(("shape", &tag)).chain(picked().filter(|(k, _)| !is_step(k))))?;
+    let is_flow = |k: &str| matches!(k, "flow" | "forcing");
+    let shape: ShapeKeys = from_pairs(
+        std::iter::once(("shape", &tag))
+            .chain(picked().filter(|(k, _)| !is_step(k) && !is_flow(k))),
+    )?;
     let step: StepKeys = from_pairs(picked().filter(|(k, _)| is_step(k)))?;
+    let mut flow_name = "mcf";
+    let mut forcing = None;
+    for (k, v) in picked() {
+        match (k, v) {
+            ("flow", Value::Str(name)) => flow_name = name,
+            ("forcing", v) => forcing = v.number(),
+            _ => {}
+        }
+    }
+    let flow = Flow::from_name(flow_name, forcing).map_err(serde::de::Error::custom)?;
     Ok(CurveSpec {
         family: fam.index,
         name: fam.name.clone(),
@@ -1743,10 +1794,43 @@ fn curve(
             (None, None) => step_rule,
         },
         t_end: step.t_end.unwrap_or(t_end),
+        flow,
     })
 }
 
 impl Ctx<'_> {
+    /// Checks that every `flow` of a family goes with its `forcing` ([`Flow::from_name`]:
+    /// the forced flow needs `forcing`, the others refuse it), the error at the key that
+    /// is wrong: `flow` where `forcing` is missing, `forcing` where it does not apply.
+    fn flow_and_forcing(
+        &self,
+        fpath: &str,
+        params: &[Param],
+        flow_at: Option<Range<usize>>,
+        forcing_at: Option<Range<usize>>,
+    ) -> Result<(), SweepError> {
+        let get = |k: &str| params.iter().find(|p| p.key == k);
+        let forcing = get("forcing")
+            .and_then(|p| p.values.first())
+            .and_then(Value::number);
+        let flows: Vec<&str> = match get("flow") {
+            Some(p) => p.values.iter().filter_map(Value::text).collect(),
+            None => vec!["mcf"],
+        };
+        for name in flows {
+            if let Err(m) = Flow::from_name(name, forcing) {
+                let (key, span) = match (&forcing_at, &flow_at) {
+                    (Some(at), _) if forcing.is_some() && name != "forced" => ("forcing", at),
+                    (_, Some(at)) => ("flow", at),
+                    (Some(at), None) => ("forcing", at),
+                    (None, None) => ("flow", &(0..0)),
+                };
+                return Err(self.err(&format!("{fpath}.{key}"), span, m));
+            }
+        }
+        Ok(())
+    }
+
     /// `outputs = [names]`: a list of [`Outputs::NAMES`] that includes `summary`.
     fn outputs(&self, v: &Spanned<DeValue>, spec: &KeySpec) -> Result<Outputs, SweepError> {
         let span = v.span();
@@ -1796,6 +1880,9 @@ impl Ctx<'_> {
         let mut params: Vec<Param> = Vec::new();
         let mut name = shape.clone();
         let mut step_key: Option<(&str, Range<usize>)> = None;
+        // Where `flow` and `forcing` are written (their values' spans).
+        let mut flow_at: Option<Range<usize>> = None;
+        let mut forcing_at: Option<Range<usize>> = None;
         for (k, v) in &entries {
             let kname: &str = k.get_ref().as_ref();
             let path = format!("{fpath}.{kname}");
@@ -1836,6 +1923,8 @@ impl Ctx<'_> {
                     }
                     step_key = Some((if kname == "lambda" { "lambda" } else { "tau" }, k.span()));
                 }
+                "flow" => flow_at = Some(v.span()),
+                "forcing" => forcing_at = Some(v.span()),
                 _ => {}
             }
             let (values, written) = self.values(&path, v, spec)?;
@@ -1866,6 +1955,7 @@ impl Ctx<'_> {
                 }
             }
         }
+        self.flow_and_forcing(&fpath, &params, flow_at, forcing_at)?;
         let len = params
             .iter()
             .map(|p| p.values.len())
