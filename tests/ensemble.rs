@@ -1638,3 +1638,231 @@ fn gpu_and_cpu_backends_give_the_same_summary() {
         );
     }
 }
+
+// ---------------------------------------------------------------------------------------
+// Flows (SPEC §7) in a sweep
+
+/// Curves of all four flows in one sweep (24 curves, a few hundred thousand node-steps).
+const MIXED_FLOWS: &str = r#"
+t_end = 0.01
+lambda = 0.5
+output_every = 0.001
+
+[[curves]]
+name = "three flows"
+shape = "flower"
+petals = [3, 5]
+amplitude = 0.1
+nodes = [32, 64]
+flow = ["mcf", "area_preserving", "curve_diffusion"]
+
+[[curves]]
+name = "forced"
+shape = "circle"
+radius = 1.0
+nodes = [32, 64]
+flow = "forced"
+forcing = [0.5, 1.0, 2.0]
+
+[[curves]]
+shape = "ellipse"
+nodes = 32
+"#;
+
+/// The header of `summary.csv` of every sweep that sets no `flow` (as it always was).
+const OLD_SUMMARY_HEADER: &str = "curve_id,family,shape,radius,centre_x,centre_y,a,b,petals,\
+amplitude,seed,modes,path,reverse,nodes,tau,steps,status,t,area,length,mesh_ratio,\
+max_mesh_ratio,area_law_error,extinction_time_estimate,a0_over_2pi,name,lambda,t_end,\
+status_step,area0,max_curvature";
+
+#[test]
+fn a_sweep_without_flow_keeps_the_summary_schema() {
+    use bgn_ensemble::run::columns::{SUMMARY, SUMMARY_FLOWS};
+    assert_eq!(SUMMARY.names().join(","), OLD_SUMMARY_HEADER);
+    // The flow columns come after every other one.
+    assert_eq!(
+        SUMMARY_FLOWS.names().join(","),
+        format!("{OLD_SUMMARY_HEADER},flow,forcing,area_drift")
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let plan = plan_of(
+        "t_end = 0.01\n[[curves]]\nshape = \"flower\"\nnodes = 32\n",
+        dir.path(),
+    );
+    assert!(std::ptr::eq(plan.summary, &SUMMARY));
+    run_into(&mut cpu(), &plan, dir.path(), Shard::WHOLE, None, false);
+    let text = read(dir.path(), "summary.csv");
+    assert_eq!(text.lines().next().unwrap(), OLD_SUMMARY_HEADER);
+    let m = read(dir.path(), "manifest.json");
+    assert!(!m.contains("\"flow\"") && !m.contains("\"forcing\""), "{m}");
+}
+
+#[test]
+fn curves_of_every_flow_run_in_one_sweep() {
+    use bgn_ensemble::run::columns::SUMMARY_FLOWS;
+    let dir = tempfile::tempdir().unwrap();
+    let plan = plan_of(MIXED_FLOWS, dir.path());
+    assert!(std::ptr::eq(plan.summary, &SUMMARY_FLOWS));
+    run_into(&mut cpu(), &plan, dir.path(), Shard::WHOLE, None, false);
+    let text = read(dir.path(), "summary.csv");
+    assert_eq!(
+        text.lines().next().unwrap(),
+        SUMMARY_FLOWS.names().join(",")
+    );
+    let rows = table(dir.path(), "summary.csv");
+    assert_eq!(rows.len(), 12 + 6 + 1);
+    let count = |flow: &str| rows.iter().filter(|r| r["flow"] == flow).count();
+    assert_eq!(
+        [
+            count("mcf"),
+            count("forced"),
+            count("area_preserving"),
+            count("curve_diffusion")
+        ],
+        [4 + 1, 6, 4, 4]
+    );
+    for r in &rows {
+        let id = &r["curve_id"];
+        assert_eq!(r["status"], "done", "curve {id}: {r:?}");
+        let flow = r["flow"].as_str();
+        // `forcing` only for the forced flow.
+        assert_eq!(r["forcing"].is_empty(), flow != "forced", "curve {id}");
+        // The law of mean curvature flow only for its curves; the area drift only for the
+        // flows that keep the area, and small there.
+        assert_eq!(r["area_law_error"].is_empty(), flow != "mcf", "curve {id}");
+        let keeps = matches!(flow, "area_preserving" | "curve_diffusion");
+        assert_eq!(r["area_drift"].is_empty(), !keeps, "curve {id}");
+        if keeps {
+            let drift = f(r, "area_drift");
+            assert_eq!(drift, f(r, "area") - f(r, "area0"), "curve {id}");
+            assert!(drift.abs() < 5e-3 * f(r, "area0"), "curve {id}: drift {drift}");
+        }
+        if flow == "mcf" {
+            // The area shrinks at about 2 pi.
+            let rate = (f(r, "area0") - f(r, "area")) / f(r, "t");
+            assert!((rate - 2.0 * PI).abs() < 0.05 * 2.0 * PI, "curve {id}: {rate}");
+        }
+        if flow == "forced" {
+            // A circle obeys R' = F - 1/R: R from the area against the ODE (Heun steps).
+            let force = f(r, "forcing");
+            let (t, mut radius) = (f(r, "t"), 1.0f64);
+            let n = 1000;
+            let h = t / n as f64;
+            let rhs = |r: f64| force - 1.0 / r;
+            for _ in 0..n {
+                let k1 = rhs(radius);
+                let k2 = rhs(radius + h * k1);
+                radius += 0.5 * h * (k1 + k2);
+            }
+            let from_area = (f(r, "area") / f(r, "area0")).sqrt();
+            assert!(
+                (from_area - radius).abs() < 2e-3,
+                "curve {id}: F = {force}, R = {from_area}, the ODE {radius}"
+            );
+        }
+    }
+    // The forcing is swept in order.
+    let forcings: Vec<f64> = rows
+        .iter()
+        .filter(|r| r["flow"] == "forced")
+        .map(|r| f(r, "forcing"))
+        .collect();
+    assert_eq!(forcings, [0.5, 1.0, 2.0, 0.5, 1.0, 2.0]);
+    // The area-law plot draws the mcf curves only and says so.
+    let svg = read(dir.path(), "plots/area_law_error.svg");
+    assert!(svg.contains("curves of other flows left out"), "{svg}");
+    // The manifest keeps the keys as written.
+    let m = manifest(dir.path());
+    assert_eq!(m["sweep"]["curves"][1]["flow"], "forced");
+    assert_eq!(
+        m["sweep"]["curves"][1]["forcing"],
+        serde_json::json!([0.5, 1.0, 2.0])
+    );
+}
+
+#[test]
+fn a_mixed_flow_sweep_resumes_and_merges_to_the_same_bytes() {
+    let whole = tempfile::tempdir().unwrap();
+    let plan = plan_of(MIXED_FLOWS, whole.path());
+    run_into(&mut cpu(), &plan, whole.path(), Shard::WHOLE, None, false);
+    // Interrupted twice (in small chunks, so that some stops fall between chunks) and
+    // resumed.
+    let chunk = ChunkSize {
+        nodes: 200,
+        ..ChunkSize::default()
+    };
+    let parts = tempfile::tempdir().unwrap();
+    let mut resume = false;
+    let mut stops = 0;
+    loop {
+        let o = run_chunked(
+            &mut cpu(),
+            &plan,
+            parts.path(),
+            Shard::WHOLE,
+            Some(4),
+            resume,
+            chunk,
+        );
+        if o.interrupted_at.is_none() {
+            break;
+        }
+        stops += 1;
+        resume = true;
+        assert!(stops < 200, "no progress");
+    }
+    assert!(stops > 2, "{stops} stops");
+    for name in CSVS
+        .iter()
+        .chain(&["plots/area.svg", "plots/area_law_error.svg"])
+    {
+        assert!(
+            read(whole.path(), name) == read(parts.path(), name),
+            "{name} differs after interrupt and resume"
+        );
+    }
+    // Shards merged.
+    let dirs: Vec<tempfile::TempDir> = (0..2).map(|_| tempfile::tempdir().unwrap()).collect();
+    for (k, d) in dirs.iter().enumerate() {
+        let shard = Shard {
+            index: k + 1,
+            count: 2,
+        };
+        run_into(&mut cpu(), &plan, d.path(), shard, None, false);
+    }
+    let merged = tempfile::tempdir().unwrap();
+    let paths: Vec<PathBuf> = dirs.iter().map(|d| d.path().to_path_buf()).collect();
+    output::merge(&paths, &mut OutDir::lock(merged.path(), "test").unwrap()).unwrap();
+    for name in CSVS
+        .iter()
+        .chain(&["plots/area.svg", "plots/area_law_error.svg"])
+    {
+        assert!(
+            read(whole.path(), name) == read(merged.path(), name),
+            "{name} of the merged shards differs from the whole run"
+        );
+    }
+}
+
+#[test]
+fn a_mixed_flow_sweep_in_parquet_holds_the_csv_values() {
+    use bgn_ensemble::run::columns::SUMMARY_FLOWS;
+    let csv = tempfile::tempdir().unwrap();
+    let pq = tempfile::tempdir().unwrap();
+    run_into(
+        &mut cpu(),
+        &plan_of(MIXED_FLOWS, csv.path()),
+        csv.path(),
+        Shard::WHOLE,
+        None,
+        false,
+    );
+    let text = format!("format = \"parquet\"\n{MIXED_FLOWS}");
+    let plan = plan_of(&text, pq.path());
+    run_into(&mut cpu(), &plan, pq.path(), Shard::WHOLE, Some(5), false);
+    run_into(&mut cpu(), &plan, pq.path(), Shard::WHOLE, None, true);
+    assert_eq!(
+        lines_of(csv.path(), &SUMMARY_FLOWS, Format::Csv),
+        lines_of(pq.path(), &SUMMARY_FLOWS, Format::Parquet)
+    );
+}

@@ -2302,4 +2302,138 @@ mod tests {
         let old: serde_json::Value = serde_json::from_str(old).unwrap();
         assert_eq!(again, old);
     }
+
+    /// A sweep of one circle family with `keys` (one per line), and where it fails.
+    fn family_with(keys: &str) -> String {
+        format!("t_end = 0.1\n[[curves]]\nshape = \"circle\"\n{keys}\n")
+    }
+
+    /// `keys` fail at `key`, on line `line` (of the family text) at the column of `at`.
+    #[track_caller]
+    fn family_fails(keys: &str, key: &str, line: usize, at: &str, message: &str) {
+        let text = family_with(keys);
+        let e = Sweep::parse(&text).unwrap_err();
+        let shown = e.to_string();
+        assert_eq!(e.key, key, "{shown}");
+        assert_eq!(e.line, line, "{shown}");
+        let line_text = text.lines().nth(line - 1).unwrap();
+        assert_eq!(e.column, line_text.find(at).unwrap() + 1, "{shown}");
+        assert!(e.message.contains(message), "{shown}");
+    }
+
+    #[test]
+    fn flow_key_parses_sweeps_and_expands() {
+        let s = Sweep::parse(&family_with(
+            "flow = [\"mcf\", \"area_preserving\", \"curve_diffusion\"]\nnodes = [16, 32]",
+        ))
+        .unwrap();
+        assert!(s.sets_flow());
+        assert!(s.record().sets_flow());
+        let flows: Vec<Flow> = s.expand().iter().map(|c| c.flow).collect();
+        assert_eq!(
+            flows,
+            [
+                Flow::Mcf,
+                Flow::Mcf,
+                Flow::AreaPreserving,
+                Flow::AreaPreserving,
+                Flow::CurveDiffusion,
+                Flow::CurveDiffusion
+            ]
+        );
+        let s = Sweep::parse(&family_with(
+            "flow = \"forced\"\nforcing = { from = 0.5, to = 1.5, step = 0.5 }",
+        ))
+        .unwrap();
+        let flows: Vec<Flow> = s.expand().iter().map(|c| c.flow).collect();
+        assert_eq!(
+            flows,
+            [0.5, 1.0, 1.5].map(|forcing| Flow::Forced { forcing })
+        );
+        // The keys are kept as written in the manifest's record.
+        let j = s.to_json();
+        assert_eq!(j["curves"][0]["flow"], "forced");
+        assert_eq!(
+            j["curves"][0]["forcing"],
+            serde_json::json!({ "from": 0.5, "step": 0.5, "to": 1.5 })
+        );
+    }
+
+    #[test]
+    fn a_sweep_without_flow_is_mean_curvature_flow_and_records_no_flow() {
+        let s = Sweep::default_sweep();
+        assert!(!s.sets_flow());
+        assert!(!s.record().sets_flow());
+        assert!(s.expand().iter().all(|c| c.flow == Flow::Mcf));
+        let j = serde_json::to_string(&s.record()).unwrap();
+        assert!(!j.contains("\"flow\"") && !j.contains("\"forcing\""), "{j}");
+        // `flow = "mcf"` written is still a flow sweep (its tables have the flow columns).
+        let s = Sweep::parse(&family_with("flow = \"mcf\"")).unwrap();
+        assert!(s.sets_flow());
+        assert!(s.expand().iter().all(|c| c.flow == Flow::Mcf));
+    }
+
+    #[test]
+    fn flow_and_forcing_errors_name_the_key_line_and_column() {
+        family_fails(
+            "flow = \"willmore\"",
+            "curves[0].flow",
+            4,
+            "\"willmore\"",
+            "unknown flow `willmore` (expected one of mcf, forced, area_preserving, \
+             curve_diffusion)",
+        );
+        family_fails(
+            "flow = [\"mcf\", \"Mcf\"]",
+            "curves[0].flow[1]",
+            4,
+            "\"Mcf\"",
+            "unknown flow `Mcf`",
+        );
+        family_fails(
+            "flow = \"forced\"",
+            "curves[0].flow",
+            4,
+            "\"forced\"",
+            "flow = \"forced\" needs the key `forcing`",
+        );
+        family_fails(
+            "forcing = 2.0",
+            "curves[0].forcing",
+            4,
+            "2.0",
+            "`forcing` applies only to flow = \"forced\", not to flow = \"mcf\"",
+        );
+        family_fails(
+            "flow = [\"forced\", \"area_preserving\"]\nforcing = 1.0",
+            "curves[0].forcing",
+            5,
+            "1.0",
+            "not to flow = \"area_preserving\"",
+        );
+        family_fails(
+            "flow = \"forced\"\nforcing = nan",
+            "curves[0].forcing",
+            5,
+            "nan",
+            "finite",
+        );
+        family_fails("flow = 3", "curves[0].flow", 4, "3", "expected a string");
+        family_fails(
+            "flow = { from = 1, to = 2 }",
+            "curves[0].flow",
+            4,
+            "{",
+            "a range needs a numeric key",
+        );
+        // Hostile names come back escaped and cut short.
+        let long = format!("flow = \"{}\\n\"", "x".repeat(500));
+        let e = Sweep::parse(&family_with(&long)).unwrap_err();
+        assert!(e.message.len() < 200, "{}", e.message);
+        assert!(!e.message.contains('\n'), "{}", e.message);
+        // The top level has no `flow`: it is a key of a family.
+        let e = Sweep::parse("t_end = 0.1\nflow = \"mcf\"\n[[curves]]\nshape = \"circle\"\n")
+            .unwrap_err();
+        assert_eq!(e.key, "flow");
+    }
 }
