@@ -1735,12 +1735,18 @@ fn curves_of_every_flow_run_in_one_sweep() {
         if keeps {
             let drift = f(r, "area_drift");
             assert_eq!(drift, f(r, "area") - f(r, "area0"), "curve {id}");
-            assert!(drift.abs() < 5e-3 * f(r, "area0"), "curve {id}: drift {drift}");
+            assert!(
+                drift.abs() < 5e-3 * f(r, "area0"),
+                "curve {id}: drift {drift}"
+            );
         }
         if flow == "mcf" {
             // The area shrinks at about 2 pi.
             let rate = (f(r, "area0") - f(r, "area")) / f(r, "t");
-            assert!((rate - 2.0 * PI).abs() < 0.05 * 2.0 * PI, "curve {id}: {rate}");
+            assert!(
+                (rate - 2.0 * PI).abs() < 0.05 * 2.0 * PI,
+                "curve {id}: {rate}"
+            );
         }
         if flow == "forced" {
             // A circle obeys R' = F - 1/R: R from the area against the ODE (Heun steps).

@@ -630,6 +630,8 @@ fn key() -> impl Strategy<Value = &'static str> {
         "reverse",
         "name",
         "shape",
+        "flow",
+        "forcing",
         "unknown",
     ])
 }
@@ -648,6 +650,10 @@ fn accepted(scope: &str) -> Vec<&'static str> {
         "t_end = [1e-3, 2e-3]",
         "t_end = 1e300",
         "name = \"\\u0000<&>]]>\"",
+        "flow = \"area_preserving\"",
+        "flow = [\"mcf\", \"curve_diffusion\"]",
+        "flow = \"forced\"\nforcing = [-1e300, 0.5]",
+        "flow = \"forced\"\nforcing = 5e-324",
     ];
     let nodes = [
         "nodes = 3",
