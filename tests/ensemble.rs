@@ -1872,3 +1872,29 @@ fn a_mixed_flow_sweep_in_parquet_holds_the_csv_values() {
         lines_of(pq.path(), &SUMMARY_FLOWS, Format::Parquet)
     );
 }
+
+/// The example sweep of every flow parses, sets its flow, and `flows-all.toml` runs.
+#[test]
+fn the_example_sweeps_of_the_flows_run() {
+    let examples = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
+    for (file, flows) in [
+        ("flow-forced.toml", &["forced"][..]),
+        ("flow-area-preserving.toml", &["area_preserving"][..]),
+        ("flow-curve-diffusion.toml", &["curve_diffusion"][..]),
+        (
+            "flows-all.toml",
+            &["mcf", "area_preserving", "curve_diffusion", "forced"][..],
+        ),
+    ] {
+        let sweep = Sweep::parse(&read(&examples, file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(sweep.sets_flow(), "{file}");
+        let names: std::collections::BTreeSet<&str> =
+            sweep.expand().iter().map(|c| c.flow.name()).collect();
+        assert_eq!(names, flows.iter().copied().collect(), "{file}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let plan = plan_of(&read(&examples, "flows-all.toml"), dir.path());
+    run_into(&mut cpu(), &plan, dir.path(), Shard::WHOLE, None, false);
+    let rows = table(dir.path(), "summary.csv");
+    assert!(rows.iter().all(|r| r["status"] == "done"), "{rows:?}");
+}
