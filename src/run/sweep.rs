@@ -23,6 +23,7 @@ use serde::{Deserialize, Serialize};
 use toml::Spanned;
 use toml::de::{DeTable, DeValue};
 
+use crate::model::flow::{FLOW_NAMES, Flow};
 use crate::model::shapes::Shape;
 
 /// The built-in default sweep (`bgn run` without a file, printed by `bgn example-sweep`).
@@ -330,6 +331,8 @@ pub struct CurveSpec {
     pub shape: ShapeSpec,
     pub step: StepRule,
     pub t_end: f64,
+    /// The flow it follows (`flow`, `forcing`; mean curvature flow by default).
+    pub flow: Flow,
 }
 
 /// The kind of values a key takes.
@@ -515,6 +518,20 @@ fn shape_ok(v: &Value) -> Result<(), String> {
     }
 }
 
+/// The name of a flow (SPEC §7): one of [`FLOW_NAMES`].
+fn flow_ok(v: &Value) -> Result<(), String> {
+    let name = text_of(v)?;
+    if FLOW_NAMES.contains(&name) {
+        return Ok(());
+    }
+    // The name as the message shows it: escaped and cut short (it is user input).
+    let mut shown: String = name.escape_debug().take(40).collect();
+    if name.escape_debug().nth(40).is_some() {
+        shown.push_str("...");
+    }
+    Flow::from_name(&shown, None).map(|_| ())
+}
+
 /// The text of a string value (the kind is checked before, so the error does not occur).
 fn text_of(v: &Value) -> Result<&str, String> {
     v.text()
@@ -575,6 +592,8 @@ const COMMON: &[KeySpec] = &[
     key("t_end", Kind::Float, true, None, positive),
     key("lambda", Kind::Float, true, None, positive),
     key("tau", Kind::Float, true, None, positive),
+    key("flow", Kind::Str, true, None, flow_ok),
+    key("forcing", Kind::Float, true, None, finite),
 ];
 
 const NODES: KeySpec = key("nodes", Kind::Int, true, Some(Dflt::I(128)), nodes_ok);
@@ -1492,6 +1511,16 @@ impl Sweep {
         t_max
     }
 
+    /// Whether some family sets `flow` or `forcing` (its tables then have the flow
+    /// columns: `columns::SUMMARY_FLOWS`).
+    pub fn sets_flow(&self) -> bool {
+        self.families.iter().any(|f| {
+            f.params
+                .iter()
+                .any(|p| matches!(p.key.as_str(), "flow" | "forcing"))
+        })
+    }
+
     /// Number of curves.
     pub fn len(&self) -> usize {
         self.families.iter().map(|f| f.len).sum()
@@ -1640,6 +1669,15 @@ pub struct SweepRecord {
     pub total_curves: u64,
 }
 
+impl SweepRecord {
+    /// Whether some family sets `flow` or `forcing` (as [`Sweep::sets_flow`]).
+    pub fn sets_flow(&self) -> bool {
+        self.curves
+            .iter()
+            .any(|f| f.params.contains_key("flow") || f.params.contains_key("forcing"))
+    }
+}
+
 /// One `[[curves]]` family as run: its shape, name, size and every key's values. Written
 /// with all its keys in alphabetical order, as the manifest always had them.
 #[derive(Clone, Debug, PartialEq, Deserialize)]
@@ -1730,9 +1768,22 @@ fn curve(
     };
     let tag = Value::Str(fam.shape.clone());
     let is_step = |k: &str| matches!(k, "lambda" | "tau" | "t_end");
-    let shape: ShapeKeys =
-        from_pairs(std::iter::once(("shape", &tag)).chain(picked().filter(|(k, _)| !is_step(k))))?;
+    let is_flow = |k: &str| matches!(k, "flow" | "forcing");
+    let shape: ShapeKeys = from_pairs(
+        std::iter::once(("shape", &tag))
+            .chain(picked().filter(|(k, _)| !is_step(k) && !is_flow(k))),
+    )?;
     let step: StepKeys = from_pairs(picked().filter(|(k, _)| is_step(k)))?;
+    let mut flow_name = "mcf";
+    let mut forcing = None;
+    for (k, v) in picked() {
+        match (k, v) {
+            ("flow", Value::Str(name)) => flow_name = name,
+            ("forcing", v) => forcing = v.number(),
+            _ => {}
+        }
+    }
+    let flow = Flow::from_name(flow_name, forcing).map_err(serde::de::Error::custom)?;
     Ok(CurveSpec {
         family: fam.index,
         name: fam.name.clone(),
@@ -1743,10 +1794,43 @@ fn curve(
             (None, None) => step_rule,
         },
         t_end: step.t_end.unwrap_or(t_end),
+        flow,
     })
 }
 
 impl Ctx<'_> {
+    /// Checks that every `flow` of a family goes with its `forcing` ([`Flow::from_name`]:
+    /// the forced flow needs `forcing`, the others refuse it), the error at the key that
+    /// is wrong: `flow` where `forcing` is missing, `forcing` where it does not apply.
+    fn flow_and_forcing(
+        &self,
+        fpath: &str,
+        params: &[Param],
+        flow_at: Option<Range<usize>>,
+        forcing_at: Option<Range<usize>>,
+    ) -> Result<(), SweepError> {
+        let get = |k: &str| params.iter().find(|p| p.key == k);
+        let forcing = get("forcing")
+            .and_then(|p| p.values.first())
+            .and_then(Value::number);
+        let flows: Vec<&str> = match get("flow") {
+            Some(p) => p.values.iter().filter_map(Value::text).collect(),
+            None => vec!["mcf"],
+        };
+        for name in flows {
+            if let Err(m) = Flow::from_name(name, forcing) {
+                let (key, span) = match (&forcing_at, &flow_at) {
+                    (Some(at), _) if forcing.is_some() && name != "forced" => ("forcing", at),
+                    (_, Some(at)) => ("flow", at),
+                    (Some(at), None) => ("forcing", at),
+                    (None, None) => ("flow", &(0..0)),
+                };
+                return Err(self.err(&format!("{fpath}.{key}"), span, m));
+            }
+        }
+        Ok(())
+    }
+
     /// `outputs = [names]`: a list of [`Outputs::NAMES`] that includes `summary`.
     fn outputs(&self, v: &Spanned<DeValue>, spec: &KeySpec) -> Result<Outputs, SweepError> {
         let span = v.span();
@@ -1796,6 +1880,9 @@ impl Ctx<'_> {
         let mut params: Vec<Param> = Vec::new();
         let mut name = shape.clone();
         let mut step_key: Option<(&str, Range<usize>)> = None;
+        // Where `flow` and `forcing` are written (their values' spans).
+        let mut flow_at: Option<Range<usize>> = None;
+        let mut forcing_at: Option<Range<usize>> = None;
         for (k, v) in &entries {
             let kname: &str = k.get_ref().as_ref();
             let path = format!("{fpath}.{kname}");
@@ -1836,6 +1923,8 @@ impl Ctx<'_> {
                     }
                     step_key = Some((if kname == "lambda" { "lambda" } else { "tau" }, k.span()));
                 }
+                "flow" => flow_at = Some(v.span()),
+                "forcing" => forcing_at = Some(v.span()),
                 _ => {}
             }
             let (values, written) = self.values(&path, v, spec)?;
@@ -1866,6 +1955,7 @@ impl Ctx<'_> {
                 }
             }
         }
+        self.flow_and_forcing(&fpath, &params, flow_at, forcing_at)?;
         let len = params
             .iter()
             .map(|p| p.values.len())
@@ -2211,5 +2301,139 @@ mod tests {
         let again: serde_json::Value = serde_json::to_value(&r).unwrap();
         let old: serde_json::Value = serde_json::from_str(old).unwrap();
         assert_eq!(again, old);
+    }
+
+    /// A sweep of one circle family with `keys` (one per line), and where it fails.
+    fn family_with(keys: &str) -> String {
+        format!("t_end = 0.1\n[[curves]]\nshape = \"circle\"\n{keys}\n")
+    }
+
+    /// `keys` fail at `key`, on line `line` (of the family text) at the column of `at`.
+    #[track_caller]
+    fn family_fails(keys: &str, key: &str, line: usize, at: &str, message: &str) {
+        let text = family_with(keys);
+        let e = Sweep::parse(&text).unwrap_err();
+        let shown = e.to_string();
+        assert_eq!(e.key, key, "{shown}");
+        assert_eq!(e.line, line, "{shown}");
+        let line_text = text.lines().nth(line - 1).unwrap();
+        assert_eq!(e.column, line_text.find(at).unwrap() + 1, "{shown}");
+        assert!(e.message.contains(message), "{shown}");
+    }
+
+    #[test]
+    fn flow_key_parses_sweeps_and_expands() {
+        let s = Sweep::parse(&family_with(
+            "flow = [\"mcf\", \"area_preserving\", \"curve_diffusion\"]\nnodes = [16, 32]",
+        ))
+        .unwrap();
+        assert!(s.sets_flow());
+        assert!(s.record().sets_flow());
+        let flows: Vec<Flow> = s.expand().iter().map(|c| c.flow).collect();
+        assert_eq!(
+            flows,
+            [
+                Flow::Mcf,
+                Flow::Mcf,
+                Flow::AreaPreserving,
+                Flow::AreaPreserving,
+                Flow::CurveDiffusion,
+                Flow::CurveDiffusion
+            ]
+        );
+        let s = Sweep::parse(&family_with(
+            "flow = \"forced\"\nforcing = { from = 0.5, to = 1.5, step = 0.5 }",
+        ))
+        .unwrap();
+        let flows: Vec<Flow> = s.expand().iter().map(|c| c.flow).collect();
+        assert_eq!(
+            flows,
+            [0.5, 1.0, 1.5].map(|forcing| Flow::Forced { forcing })
+        );
+        // The keys are kept as written in the manifest's record.
+        let j = s.to_json();
+        assert_eq!(j["curves"][0]["flow"], "forced");
+        assert_eq!(
+            j["curves"][0]["forcing"],
+            serde_json::json!({ "from": 0.5, "step": 0.5, "to": 1.5 })
+        );
+    }
+
+    #[test]
+    fn a_sweep_without_flow_is_mean_curvature_flow_and_records_no_flow() {
+        let s = Sweep::default_sweep();
+        assert!(!s.sets_flow());
+        assert!(!s.record().sets_flow());
+        assert!(s.expand().iter().all(|c| c.flow == Flow::Mcf));
+        let j = serde_json::to_string(&s.record()).unwrap();
+        assert!(!j.contains("\"flow\"") && !j.contains("\"forcing\""), "{j}");
+        // `flow = "mcf"` written is still a flow sweep (its tables have the flow columns).
+        let s = Sweep::parse(&family_with("flow = \"mcf\"")).unwrap();
+        assert!(s.sets_flow());
+        assert!(s.expand().iter().all(|c| c.flow == Flow::Mcf));
+    }
+
+    #[test]
+    fn flow_and_forcing_errors_name_the_key_line_and_column() {
+        family_fails(
+            "flow = \"willmore\"",
+            "curves[0].flow",
+            4,
+            "\"willmore\"",
+            "unknown flow `willmore` (expected one of mcf, forced, area_preserving, \
+             curve_diffusion)",
+        );
+        family_fails(
+            "flow = [\"mcf\", \"Mcf\"]",
+            "curves[0].flow[1]",
+            4,
+            "\"Mcf\"",
+            "unknown flow `Mcf`",
+        );
+        family_fails(
+            "flow = \"forced\"",
+            "curves[0].flow",
+            4,
+            "\"forced\"",
+            "flow = \"forced\" needs the key `forcing`",
+        );
+        family_fails(
+            "forcing = 2.0",
+            "curves[0].forcing",
+            4,
+            "2.0",
+            "`forcing` applies only to flow = \"forced\", not to flow = \"mcf\"",
+        );
+        family_fails(
+            "flow = [\"forced\", \"area_preserving\"]\nforcing = 1.0",
+            "curves[0].forcing",
+            5,
+            "1.0",
+            "not to flow = \"area_preserving\"",
+        );
+        family_fails(
+            "flow = \"forced\"\nforcing = nan",
+            "curves[0].forcing",
+            5,
+            "nan",
+            "finite",
+        );
+        family_fails("flow = 3", "curves[0].flow", 4, "3", "expected a string");
+        family_fails(
+            "flow = { from = 1, to = 2 }",
+            "curves[0].flow",
+            4,
+            "{",
+            "a range needs a numeric key",
+        );
+        // Hostile names come back escaped and cut short.
+        let long = format!("flow = \"{}\\n\"", "x".repeat(500));
+        let e = Sweep::parse(&family_with(&long)).unwrap_err();
+        assert!(e.message.len() < 200, "{}", e.message);
+        assert!(!e.message.contains('\n'), "{}", e.message);
+        // The top level has no `flow`: it is a key of a family.
+        let e = Sweep::parse("t_end = 0.1\nflow = \"mcf\"\n[[curves]]\nshape = \"circle\"\n")
+            .unwrap_err();
+        assert_eq!(e.key, "flow");
     }
 }
