@@ -619,3 +619,85 @@ fn area_preserving_flows_do_not_vanish() {
         }
     }
 }
+
+/// A "C": the annular sector `0.8 <= r <= 1.2`, `gap <= theta <= 2 pi - gap`, its ends
+/// `2 sin(gap) ~ 2 gap` apart, as a counter-clockwise polygon of about `nodes` nodes.
+fn letter_c(gap: f64, nodes: usize) -> Vec<[f64; 2]> {
+    let (r0, r1) = (0.8, 1.2);
+    let arc = TAU - 2.0 * gap;
+    // Node spacing about equal on all four sides.
+    let perimeter = arc * (r0 + r1) + 2.0 * (r1 - r0);
+    let h = perimeter / nodes as f64;
+    let mut p = Vec::new();
+    let n_out = (arc * r1 / h).round() as usize;
+    for k in 0..n_out {
+        let t = gap + arc * k as f64 / n_out as f64;
+        p.push([r1 * t.cos(), r1 * t.sin()]);
+    }
+    let n_end = ((r1 - r0) / h).round().max(1.0) as usize;
+    for k in 0..n_end {
+        let r = r1 - (r1 - r0) * k as f64 / n_end as f64;
+        let t = TAU - gap;
+        p.push([r * t.cos(), r * t.sin()]);
+    }
+    let n_in = (arc * r0 / h).round() as usize;
+    for k in 0..n_in {
+        let t = TAU - gap - arc * k as f64 / n_in as f64;
+        p.push([r0 * t.cos(), r0 * t.sin()]);
+    }
+    for k in 0..n_end {
+        let r = r0 + (r1 - r0) * k as f64 / n_end as f64;
+        p.push([r * gap.cos(), r * gap.sin()]);
+    }
+    p
+}
+
+/// A curve-diffusion curve that loses embeddedness ends as `failed: self-intersection` at
+/// the first output time it is found crossing itself; the other curves of the ensemble
+/// run on. The "C" with its ends 0.04 apart closes its gap: the flow rounds the ends'
+/// corners by pushing bumps out beyond them (as in Mullins' grooving), which meet. The
+/// time does not depend on the mesh (t = 3e-5 at J = 400 and at J = 1200, measured with
+/// outputs every 1e-5; ends 0.02 apart meet at t = 1e-5), so it is the flow's, not the
+/// mesh's. The same C with its ends 0.2 apart stays embedded.
+#[test]
+fn curve_diffusion_self_intersection_is_a_typed_failure() {
+    for backend in BACKENDS {
+        let mut batch = Batch::new();
+        batch.push(&letter_c(0.02, 400)).unwrap();
+        batch.push(&letter_c(0.1, 400)).unwrap();
+        batch
+            .push(&Shape::Ellipse { a: 1.2, b: 0.9 }.sample(64))
+            .unwrap();
+        let p = CurveParams::new(1e-7, 1e-4)
+            .unwrap()
+            .with_flow(Flow::CurveDiffusion);
+        let mut ens = Ensemble::new(batch, vec![p; 3]).unwrap();
+        let cfg = RunConfig {
+            output_times: (1..=10).map(|k| k as f64 * 1e-5).collect(),
+            ..RunConfig::default()
+        };
+        Solver::new(backend, Precision::F64)
+            .unwrap()
+            .run(&mut ens, &cfg)
+            .unwrap();
+        let [closed, open, ellipse] = [ens.states[0], ens.states[1], ens.states[2]];
+        assert_eq!(
+            closed.status,
+            bgn_ensemble::Status::SelfIntersection,
+            "{backend}: {closed:?}"
+        );
+        assert_eq!(closed.status.label(), "failed: self-intersection");
+        assert!(closed.status.is_failure());
+        // Found at an output time (a multiple of 100 steps), within the first 1e-4.
+        assert!(
+            closed.status_step % 100 == 0 && closed.status_step < 1000,
+            "{closed:?}"
+        );
+        assert_eq!(closed.step, closed.status_step);
+        assert!(bgn_ensemble::curve::first_self_intersection(ens.batch.curve(0)).is_some());
+        for s in [open, ellipse] {
+            assert_eq!(s.status, bgn_ensemble::Status::Done, "{backend}: {s:?}");
+        }
+        assert!(bgn_ensemble::curve::first_self_intersection(ens.batch.curve(1)).is_none());
+    }
+}
