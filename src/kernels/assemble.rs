@@ -74,6 +74,23 @@ pub fn assemble_edges_forced<T: Real>(
     (diag, [rhs[0] + forcing * w[0], rhs[1] + forcing * w[1]])
 }
 
+/// The entries of a node of a curve with forcing `F`: [`assemble_edges_forced`] where
+/// `F != 0`, else [`assemble_edges`] (so `F = 0` is mean curvature flow bit for bit; the
+/// WGSL `assemble_edges` selects the same way).
+#[inline]
+pub fn assemble_edges_with<T: Real>(
+    h0: [T; 2],
+    h1: [T; 2],
+    tau: T,
+    forcing: T,
+) -> ([T; 4], [T; 2]) {
+    if forcing != T::zero() {
+        assemble_edges_forced(h0, h1, tau, forcing)
+    } else {
+        assemble_edges(h0, h1, tau)
+    }
+}
+
 /// The weighted nodal normal `w_j = R (h_j + h_{j+1}) / 2`, `R(a, b) = (b, -a)`: outward
 /// for a counter-clockwise curve, of length about `l_j` (formed as in [`assemble_edges`]).
 #[inline]
@@ -93,8 +110,7 @@ pub fn assemble_forced<T: Real, X: Position<T>>(
     let n = x.len();
     for j in 0..n {
         let (prev, here, next) = (x[(j + n - 1) % n], x[j], x[(j + 1) % n]);
-        let (dj, rj) =
-            assemble_edges_forced(X::diff(prev, here), X::diff(here, next), tau, forcing);
+        let (dj, rj) = assemble_edges_with(X::diff(prev, here), X::diff(here, next), tau, forcing);
         diag[j] = dj;
         rhs[j] = rj;
     }

@@ -136,17 +136,40 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
         tau: T,
         prev_length: T,
     ) -> Result<Option<StepDiagnostics<T>>, SolveFailure> {
+        self.run_kernel_forced(k, tau, T::zero(), prev_length)
+    }
+
+    /// [`Self::run_kernel`] for a curve of forcing `F` (the forced flow, SPEC §7; `F = 0`
+    /// is mean curvature flow): what the GPU kernels do with `CurveReal::forcing`.
+    pub fn run_kernel_forced(
+        &mut self,
+        k: Kernel,
+        tau: T,
+        forcing: T,
+        prev_length: T,
+    ) -> Result<Option<StepDiagnostics<T>>, SolveFailure> {
+        let f = forcing;
         match k {
             Kernel::Assemble => {
-                assemble::assemble(self.x, tau, self.diag, self.rhs);
+                assemble::assemble_forced(self.x, tau, f, self.diag, self.rhs);
                 Ok(None)
             }
             Kernel::Solve => {
                 solve::solve(self.diag, self.rhs, self.sinv, self.z, self.d)?;
                 Ok(None)
             }
-            Kernel::Update => Ok(Some(update::update(self.x, self.d, tau, prev_length))),
-            Kernel::Step => step::step(self.x, tau, prev_length, self.sinv, self.d).map(Some),
+            Kernel::Update => {
+                let max_curvature = update::max_curvature(self.x, self.d, tau, Some(f));
+                Ok(Some(update::apply(
+                    self.x,
+                    self.d,
+                    prev_length,
+                    max_curvature,
+                )))
+            }
+            Kernel::Step => {
+                step::step_forced(self.x, tau, f, prev_length, self.sinv, self.d).map(Some)
+            }
         }
     }
 
@@ -178,7 +201,8 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
         if !state.takes_step(params, stop) {
             return;
         }
-        match self.run_kernel(k, T::of(params.tau), T::of(state.length)) {
+        let forcing = T::of(params.flow.forcing().unwrap_or(0.0));
+        match self.run_kernel_forced(k, T::of(params.tau), forcing, T::of(state.length)) {
             Ok(None) => {}
             Ok(Some(d)) => state.record(&d, self.x.len(), params, limits),
             Err(_) => state.fail_solve(),
@@ -230,8 +254,9 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
     }
 
     /// Advances the curve until it has completed `stop` steps or is frozen, one time step
-    /// of `seq` after another (the loop of the reference engine); a curve of another flow
-    /// than mean curvature flow is stepped by [`Self::play_flow`] whatever `seq`.
+    /// of `seq` after another (the loop of the reference engine); a forced curve plays `seq`
+    /// with its forcing, an area-preserving or curve-diffusion curve is stepped by
+    /// [`Self::play_flow`] whatever `seq`.
     pub fn advance(
         &mut self,
         seq: Sequence,
@@ -240,7 +265,8 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
         stop: u64,
         limits: &Limits,
     ) {
-        if !params.flow.is_mcf() {
+        // Forced flow plays the sequence with its forcing (`run_kernel_forced`), as the GPU.
+        if matches!(params.flow, Flow::AreaPreserving | Flow::CurveDiffusion) {
             let mut scratch = FlowScratch::default();
             while state.takes_step(params, stop) {
                 let (tau, prev) = (T::of(params.tau), T::of(state.length));

@@ -23,10 +23,10 @@
 
 #![allow(clippy::needless_range_loop, reason = "comparable to the WGSL")]
 
-use crate::kernels::assemble::assemble_edges;
+use crate::kernels::assemble::assemble_edges_with;
 use crate::kernels::position::Position;
 use crate::kernels::solve::{Chain, SolveFailure, Sweep, chain_back_substitute};
-use crate::kernels::update::add_curvature;
+use crate::kernels::update::add_curvature_offset;
 use crate::model::real::Real;
 use crate::model::record::StepDiagnostics;
 
@@ -49,12 +49,28 @@ pub fn step<T: Real, X: Position<T>>(
     sinv: &mut [[T; 4]],
     d: &mut [[T; 2]],
 ) -> Result<StepDiagnostics<T>, SolveFailure> {
+    step_forced(x, tau, T::zero(), prev_length, sinv, d)
+}
+
+/// [`step`] of the forced flow `V = -kappa + F` (SPEC §7): the right-hand side `b_j + F w_j`
+/// and the curvature `F - (d_j . w_j)/(tau l_j)` where `F != 0`
+/// (`assemble::assemble_edges_with`, `update::add_curvature_offset`); `F = 0` is [`step`].
+pub fn step_forced<T: Real, X: Position<T>>(
+    x: &mut [X],
+    tau: T,
+    forcing: T,
+    prev_length: T,
+    sinv: &mut [[T; 4]],
+    d: &mut [[T; 2]],
+) -> Result<StepDiagnostics<T>, SolveFailure> {
     let n = x.len();
     let zero = T::zero();
     let diff = X::diff;
     let edge_length = X::edge_length;
-    let (diag0, rhs0) = assemble_edges(diff(x[n - 1], x[0]), diff(x[0], x[1 % n]), tau);
-    let node = |j: usize| assemble_edges(diff(x[j - 1], x[j]), diff(x[j], x[(j + 1) % n]), tau);
+    let f = forcing;
+    let (diag0, rhs0) = assemble_edges_with(diff(x[n - 1], x[0]), diff(x[0], x[1 % n]), tau, f);
+    let node =
+        |j: usize| assemble_edges_with(diff(x[j - 1], x[j]), diff(x[j], x[(j + 1) % n]), tau, f);
 
     // Pass 1: the Schur sums of node 0 (the sweep of `solve`), nothing stored.
     let mut sweep = Sweep::default();
@@ -95,7 +111,7 @@ pub fn step<T: Real, X: Position<T>>(
     let mut record =
         |prev: X, next: X, len_here: T, len_next: T, dj: [T; 2], new_here: X, new_next: X| {
             let wn = diff(prev, next);
-            add_curvature(&mut max_curvature, wn, len_here, len_next, dj, tau);
+            add_curvature_offset(&mut max_curvature, wn, len_here, len_next, dj, tau, f);
             let e: T = edge_length(new_here, new_next);
             X::sums_add_edge(&mut sums, x0_new, new_here, new_next, e);
             if e < min_edge || e.is_nan() {

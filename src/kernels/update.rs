@@ -47,6 +47,32 @@ pub fn update<T: Real, X: Position<T>>(
     apply(x, d, prev_length, max_curvature)
 }
 
+/// [`add_curvature`] with the curvature's offset (`F` of the forced flow, `kbar` of the
+/// area-preserving one): `kappa_j = offset - (d_j . w_j) / (tau l_j)` where `offset != 0`,
+/// else exactly [`add_curvature`] (as `add_curvature` of `shaders/shared/record.wgsl`
+/// selects; `|kappa_j|` is the same either way).
+#[inline]
+pub fn add_curvature_offset<T: Real>(
+    max: &mut T,
+    wn: [T; 2],
+    len_here: T,
+    len_next: T,
+    dj: [T; 2],
+    tau: T,
+    offset: T,
+) {
+    if offset == T::zero() {
+        return add_curvature(max, wn, len_here, len_next, dj, tau);
+    }
+    let half = T::of(0.5);
+    let w = [half * wn[1], -half * wn[0]];
+    let l = half * (len_here + len_next);
+    let kappa = offset - (dj[0] * w[0] + dj[1] * w[1]) / (tau * l);
+    if kappa.abs() > *max || kappa.is_nan() {
+        *max = kappa.abs();
+    }
+}
+
 /// `max_j |kappa_j|` with `kappa_j = offset - (d_j . w_j) / (tau l_j)` on the old polygon
 /// `x` (`offset`: `F` of the forced flow, `kbar` of the area-preserving one; `None` for
 /// mean curvature flow, where the sum is not formed at all so that its bits stay those of
@@ -65,18 +91,10 @@ pub fn max_curvature<T: Real, X: Position<T>>(
         let here = x[j];
         let len_here = X::edge_length(prev, here);
         let len_next = X::edge_length(here, next);
+        let wn = X::diff(prev, next);
         match offset {
-            None => add_curvature(&mut max, X::diff(prev, next), len_here, len_next, d[j], tau),
-            Some(f) => {
-                let half = T::of(0.5);
-                let wn = X::diff(prev, next);
-                let w = [half * wn[1], -half * wn[0]];
-                let l = half * (len_here + len_next);
-                let kappa = f - (d[j][0] * w[0] + d[j][1] * w[1]) / (tau * l);
-                if kappa.abs() > max || kappa.is_nan() {
-                    max = kappa.abs();
-                }
-            }
+            None => add_curvature(&mut max, wn, len_here, len_next, d[j], tau),
+            Some(f) => add_curvature_offset(&mut max, wn, len_here, len_next, d[j], tau, f),
         }
     }
     max
