@@ -29,7 +29,7 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     // Edges h_j = X_j - X_{j-1} and h_{j+1} = X_{j+1} - X_j.
     let h0 = pos_diff(x[cu.offset + prev_node(j, n) * cu.stride], here);
     let h1 = pos_diff(here, x[cu.offset + next_node(j, n) * cu.stride]);
-    let nd = assemble_edges(h0, h1, curve_real[c].tau, curve_real[c].forcing);
+    let nd = assemble_edges(h0, h1, curve_real[c].tau);
     diag[node] = nd.diag;
     rhs[node] = nd.rhs;
 }

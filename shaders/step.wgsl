@@ -39,8 +39,7 @@ fn run(c: u32, cu: Curve) {
     let x0_old = x[o];
     let x_last_old = x[o + (n - 1u) * s];
     let x1_old = x[o + s];
-    let f = cr.forcing;
-    let node0 = assemble_edges(pos_diff(x_last_old, x0_old), pos_diff(x0_old, x1_old), tau, f);
+    let node0 = assemble_edges(pos_diff(x_last_old, x0_old), pos_diff(x0_old, x1_old), tau);
     let a0 = node0.diag.w;
 
     // Pass 1: the Schur sums of node 0, nothing stored.
@@ -49,7 +48,7 @@ fn run(c: u32, cu: Curve) {
     var here = x1_old;
     for (var j = 1u; j < n; j++) {
         let next = x[o + next_node(j, n) * s];
-        let nd = assemble_edges(pos_diff(prev, here), pos_diff(here, next), tau, f);
+        let nd = assemble_edges(pos_diff(prev, here), pos_diff(here, next), tau);
         prev = here;
         here = next;
         if !eliminate(&sw, j, n, nd.diag, nd.rhs, a0).ok {
@@ -70,7 +69,7 @@ fn run(c: u32, cu: Curve) {
     here = x1_old;
     for (var j = 1u; j < n; j++) {
         let next = x[o + next_node(j, n) * s];
-        let nd = assemble_edges(pos_diff(prev, here), pos_diff(here, next), tau, f);
+        let nd = assemble_edges(pos_diff(prev, here), pos_diff(here, next), tau);
         prev = here;
         here = next;
         let lk = chain_eliminate(&ch, j, n, nd.diag, nd.rhs, a0, d0);
@@ -102,7 +101,7 @@ fn run(c: u32, cu: Curve) {
         here_carry = prev_old;
         let len_here = edge_length(prev_old, here_old);
         let new_here = pos_add(here_old, dj);
-        add_curvature(&acc, prev_old, old_next, len_here, len_next, dj, tau, f);
+        add_curvature(&acc, prev_old, old_next, len_here, len_next, dj, tau);
         add_edge(&acc, x0_new, new_here, new_next);
         x[o + j * s] = new_here;
         old_next = here_old;
@@ -112,7 +111,7 @@ fn run(c: u32, cu: Curve) {
         a_next = p.w;
     }
     let len0 = edge_length(x_last_old, x0_old);
-    add_curvature(&acc, x_last_old, old_next, len0, len_next, d0, tau, f);
+    add_curvature(&acc, x_last_old, old_next, len0, len_next, d0, tau);
     add_edge(&acc, x0_new, x0_new, new_next);
     x[o] = x0_new;
     d[o] = d0;

@@ -28,7 +28,7 @@ fn run(c: u32, cu: Curve) {
         let here = x[o + j * s];
         let len_here = edge_length(prev, here);
         let len_next = edge_length(here, next);
-        add_curvature(&acc, prev, next, len_here, len_next, d[o + j * s], cr.tau, cr.forcing);
+        add_curvature(&acc, prev, next, len_here, len_next, d[o + j * s], cr.tau);
     }
     for (var j = 0u; j < n; j++) {
         x[o + j * s] = pos_add(x[o + j * s], d[o + j * s]);

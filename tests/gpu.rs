@@ -23,7 +23,6 @@ use bgn_ensemble::kernels::sequence::{HostBatch, Sequence};
 use bgn_ensemble::kernels::wgsl::Kernel;
 use bgn_ensemble::kernels::{assemble, solve, step, update};
 use bgn_ensemble::model::curve::Batch;
-use bgn_ensemble::model::flow::Flow;
 use bgn_ensemble::model::real::Positions;
 use bgn_ensemble::model::record::{Limits, StepDiagnostics};
 use bgn_ensemble::model::state::{CurveParams, CurveState, Ensemble};
@@ -181,7 +180,7 @@ fn params_h2(batch: &Batch<f64>, cap: f64, steps: u64) -> Vec<CurveParams> {
             CurveParams {
                 tau: (h * h).min(cap),
                 steps,
-                flow: Flow::Mcf,
+                flow: bgn_ensemble::model::flow::Flow::Mcf,
             }
         })
         .collect()
@@ -713,19 +712,12 @@ fn every_layout_gives_bit_identical_results() {
 /// curve. `x` moves by d, so `x` differs by that times ||d|| plus one rounding (eps |x|,
 /// twice). `sinv` and `z` are scratch whose error reaches the result through `d`.
 /// States (step, status) are equal; the diagnostics are checked through the states
-/// (1e-12 relative, as for the fused kernel). Every other curve follows the forced flow
-/// (SPEC §7) with `F` in [-2, 2], so its right-hand side and curvature are checked too;
-/// the bound on `d` takes the right-hand side of mean curvature flow, the smaller one, so
-/// it is looser for them, not tighter.
+/// (1e-12 relative, as for the fused kernel).
 #[test]
 fn sequences_played_on_gpu_and_cpu_agree_buffer_by_buffer() {
     let Some(ctx) = context(true) else { return };
     let batch = random_batch(41, &mixed_nodes(43, 4));
-    let mut params = params_h2(&batch, 1e-3, 5);
-    for (i, p) in params.iter_mut().enumerate().filter(|(i, _)| i % 2 == 1) {
-        let forcing = -2.0 + 4.0 * ((i * 37) % 101) as f64 / 100.0;
-        p.flow = Flow::Forced { forcing };
-    }
+    let params = params_h2(&batch, 1e-3, 5);
     let ens = ensemble(batch.clone(), params.clone());
     let eps = f64::EPSILON;
     let stop = vec![1; ens.len()];
@@ -1050,7 +1042,7 @@ fn isolation_case(precision: Precision, ctx: &GpuContext) {
         CurveParams {
             tau: 1e-3,
             steps: 200,
-            flow: Flow::Mcf,
+            flow: bgn_ensemble::model::flow::Flow::Mcf,
         },
     );
     p_poisoned.insert(
@@ -1058,7 +1050,7 @@ fn isolation_case(precision: Precision, ctx: &GpuContext) {
         CurveParams {
             tau: 1e-3,
             steps: 200,
-            flow: Flow::Mcf,
+            flow: bgn_ensemble::model::flow::Flow::Mcf,
         },
     );
     p_poisoned.push(CurveParams {
@@ -1151,7 +1143,7 @@ fn ten_thousand_curve_ragged_batch() {
         .map(|_| CurveParams {
             tau: uniform(&mut rng, 1e-4, 2e-3),
             steps: 1 + rng.next_u64() % 60,
-            flow: Flow::Mcf,
+            flow: bgn_ensemble::model::flow::Flow::Mcf,
         })
         .collect();
     let ens = ensemble(batch, params.clone());
@@ -1238,7 +1230,7 @@ fn too_few_nodes_is_a_typed_error() {
             CurveParams {
                 tau: 1e-3,
                 steps: 1,
-                flow: Flow::Mcf,
+                flow: bgn_ensemble::model::flow::Flow::Mcf,
             };
             2
         ],
@@ -1688,70 +1680,39 @@ fn default_backend_on_a_software_adapter_is_the_cpu() {
     }
 }
 
-/// The forced flow on the GPU: a circle follows `R' = F - 1/R` within the 1e-4 at
-/// t = 0.05 (J = 256, tau = h^2/4, f64; the CPU backends give an error of 1.1e-5 there,
-/// `tests/flows.rs`), and the GPU's radius equals the reference's to 1e-12 (the same
-/// operations up to the order of the sums; 25 000 node-steps of rounding, ~1e-14).
-/// The area-preserving and curve-diffusion flows have no WGSL kernel yet: the GPU
-/// refuses them with an error that names the curve and the backends that run them.
+/// The flows beyond mean curvature flow have no WGSL kernels yet: the GPU refuses them with
+/// an error that names the curve, its flow and the backends that run it, before any step.
+/// (A first forced-flow kernel changed the last bits of mean curvature flow on lavapipe,
+/// whose compiler reassociates floating point differently once the assembly has one more
+/// term: the forced flow needs pipelines of its own.)
 #[test]
-fn forced_circle_on_the_gpu_follows_the_radius_law() {
-    let Some(_ctx) = context(true) else { return };
-    let nodes = 256;
-    let h = std::f64::consts::TAU / nodes as f64;
+fn flows_without_kernels_are_refused_with_a_clear_error() {
+    let Some(_ctx) = context(false) else { return };
     let circle = Shape::Circle {
         radius: 1.0,
         centre: [0.0, 0.0],
     }
-    .sample(nodes);
-    let forcing = 2.0;
-    let exact = {
-        // RK4 on R' = F - 1/R, 20 000 steps.
-        let f = |r: f64| forcing - 1.0 / r;
-        let (mut r, n) = (1.0, 20_000);
-        let p = CurveParams::new(h * h / 4.0, 0.05).unwrap();
-        let dt = p.t_end() / n as f64;
-        for _ in 0..n {
-            let k1 = f(r);
-            let k2 = f(r + 0.5 * dt * k1);
-            let k3 = f(r + 0.5 * dt * k2);
-            let k4 = f(r + dt * k3);
-            r += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-        }
-        r
-    };
-    let mut radii = Vec::new();
-    for backend in [Backend::Gpu, Backend::Reference] {
+    .sample(32);
+    for flow in [
+        bgn_ensemble::model::flow::Flow::Forced { forcing: 1.0 },
+        bgn_ensemble::model::flow::Flow::AreaPreserving,
+        bgn_ensemble::model::flow::Flow::CurveDiffusion,
+    ] {
         let mut batch = Batch::new();
         batch.push(&circle).unwrap();
-        let p = CurveParams::new(h * h / 4.0, 0.05)
-            .unwrap()
-            .with_flow(Flow::Forced { forcing });
-        let ens = run(backend, Precision::F64, ensemble(batch, vec![p]));
-        assert_eq!(ens.states[0].status, Status::Done);
-        let x = ens.batch.curve(0);
-        radii.push(x.iter().map(|q| q[0].hypot(q[1])).sum::<f64>() / nodes as f64);
-    }
-    eprintln!(
-        "forced circle: gpu {} reference {} exact {exact}",
-        radii[0], radii[1]
-    );
-    assert!((radii[0] - exact).abs() < 1e-4, "{radii:?} vs {exact}");
-    assert!((radii[0] - radii[1]).abs() < 1e-12, "{radii:?}");
-    for flow in [Flow::AreaPreserving, Flow::CurveDiffusion] {
-        let mut batch = Batch::new();
         batch.push(&circle).unwrap();
-        let p = CurveParams::new(1e-4, 1e-3).unwrap().with_flow(flow);
-        let mut ens = ensemble(batch, vec![p]);
-        let err = Solver::new(Backend::Gpu, Precision::F64)
+        let p = CurveParams::new(1e-4, 1e-3).unwrap();
+        let mut ens = ensemble(batch, vec![p, p.with_flow(flow)]);
+        let err = Solver::new(Backend::Gpu, Precision::F32)
             .unwrap()
             .run(&mut ens, &RunConfig::default())
             .unwrap_err()
             .to_string();
         assert!(
-            err.contains("curve 0") && err.contains(flow.name()),
+            err.contains("curve 1") && err.contains(flow.name()),
             "{err}"
         );
         assert!(err.contains("--backend cpu"), "{err}");
+        assert_eq!(ens.states[0].step, 0, "nothing ran");
     }
 }

@@ -3,16 +3,14 @@
 // h1 = h_{j+1}:
 //   diag = (D_xx, D_xy, D_yy, a_j),  D_j = w_j w_j^T / (tau l_j) + (a_j + a_{j+1}) I,
 //   rhs  = t_{j+1} - t_j,
-// with a_j = 1/|h_j|, w_j = R(h_j + h_{j+1})/2, l_j = (|h_j| + |h_{j+1}|)/2; a curve of
-// the forced flow (SPEC §7, forcing F != 0) has rhs + F w_j
-// (`kernels::assemble::assemble_edges_with`: F = 0 is mean curvature flow bit for bit).
+// with a_j = 1/|h_j|, w_j = R(h_j + h_{j+1})/2, l_j = (|h_j| + |h_{j+1}|)/2.
 
 struct Node {
     diag: real4,
     rhs: real2,
 }
 
-fn assemble_edges(h0: real2, h1: real2, tau: real, forcing: real) -> Node {
+fn assemble_edges(h0: real2, h1: real2, tau: real) -> Node {
     let len0 = sqrt(h0.x * h0.x + h0.y * h0.y);
     let len1 = sqrt(h1.x * h1.x + h1.y * h1.y);
     let a0 = real(1.0) / len0;
@@ -22,10 +20,8 @@ fn assemble_edges(h0: real2, h1: real2, tau: real, forcing: real) -> Node {
     let w = real2(half * (h0.y + h1.y), -half * (h0.x + h1.x));
     let l = half * (len0 + len1);
     let m = real(1.0) / (tau * l);
-    let b = real2(h1.x * a1 - h0.x * a0, h1.y * a1 - h0.y * a0);
-    let forced = real2(b.x + forcing * w.x, b.y + forcing * w.y);
     return Node(
         real4(m * w.x * w.x + a0 + a1, m * w.x * w.y, m * w.y * w.y + a0 + a1, a0),
-        select(b, forced, forcing != real(0.0)),
+        real2(h1.x * a1 - h0.x * a0, h1.y * a1 - h0.y * a0),
     );
 }

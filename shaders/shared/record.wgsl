@@ -19,19 +19,16 @@ fn measure_start(prev_length: real) -> Measure {
 }
 
 // kappa_j = -(d_j . w_j) / (tau l_j) on the old polygon (SPEC §2): prev and next are the
-// old neighbours, len_here and len_next the old lengths of edges j and j+1; the forced
-// flow's F - (d_j . w_j) / (tau l_j) where forcing F != 0
-// (`kernels::update::add_curvature_offset`).
+// old neighbours, len_here and len_next the old lengths of edges j and j+1.
 fn add_curvature(
     acc: ptr<function, Measure>, prev: pos2, next: pos2, len_here: real, len_next: real,
-    dj: real2, tau: real, forcing: real,
+    dj: real2, tau: real,
 ) {
     let half = real(0.5);
     let wn = pos_diff(prev, next);
     let w = real2(half * wn.y, -half * wn.x);
     let l = half * (len_here + len_next);
-    let v = (dj.x * w.x + dj.y * w.y) / (tau * l);
-    let kappa = select(-v, forcing - v, forcing != real(0.0));
+    let kappa = -(dj.x * w.x + dj.y * w.y) / (tau * l);
     // NaN-propagating maximum, so that a broken step is visible.
     if abs(kappa) > (*acc).max_curvature || is_nan(kappa) {
         (*acc).max_curvature = abs(kappa);

@@ -63,8 +63,6 @@ pub mod curve_real {
     /// precision exactly as `model::record::classify` computes it.
     pub const EXTINCT_BELOW: usize = 1;
     pub const MIN_EDGE_FRACTION: usize = 2;
-    /// `F` of the forced flow (SPEC §7); 0 for mean curvature flow.
-    pub const FORCING: usize = 3;
     pub const LEN: usize = 4;
 }
 
@@ -83,7 +81,7 @@ pub mod diag {
 const STRUCTS: &str = "
 struct Curve { offset: u32, stride: u32, nodes: u32, steps: u32, stop: u32 }
 struct State { step: u32, status: u32, status_step: u32, pad: u32 }
-struct CurveReal { tau: real, extinct_below: real, min_edge_fraction: real, forcing: real }
+struct CurveReal { tau: real, extinct_below: real, min_edge_fraction: real, pad: real }
 struct Diagnostics {
     area: real, length: real, min_edge: real, max_edge: real,
     max_curvature: real, max_mesh_ratio: real, pad0: real, pad1: real,

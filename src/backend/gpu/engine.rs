@@ -27,7 +27,6 @@ use crate::kernels::sequence::{Dispatch, Sequence};
 use crate::kernels::wgsl::{GpuCurve, GpuState, Kernel, Variant, WORKGROUP_SIZE, curve_real, diag};
 use crate::model::curve::Batch;
 use crate::model::error::{CurveProblem, Error, Result};
-use crate::model::flow::Flow;
 use crate::model::real::Real;
 use crate::model::record::Limits;
 use crate::model::state::{CurveParams, CurveState, Ensemble};
@@ -305,7 +304,6 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             r[curve_real::TAU] = tau;
             r[curve_real::EXTINCT_BELOW] = extinct_below;
             r[curve_real::MIN_EDGE_FRACTION] = T::of(limits.min_edge_fraction);
-            r[curve_real::FORCING] = T::of(p.flow.forcing().unwrap_or(0.0));
             reals.extend_from_slice(&r);
             states.push(GpuState {
                 step,
@@ -747,11 +745,11 @@ impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
                 });
             }
             let flow = ens.params[i].flow;
-            if matches!(flow, Flow::AreaPreserving | Flow::CurveDiffusion) {
+            if !flow.is_mcf() {
                 return Err(Error::Unsupported(format!(
                     "curve {i} follows the {} flow, which has no WGSL kernel yet; the gpu \
-                     backend runs mean curvature flow and forced flow only (run it with \
-                     --backend cpu or --backend reference)",
+                     backend runs mean curvature flow only (run it with --backend cpu or \
+                     --backend reference)",
                     flow.name()
                 )));
             }
