@@ -140,7 +140,7 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
     }
 
     /// [`Self::run_kernel`] for a curve of forcing `F` (the forced flow, SPEC §7; `F = 0`
-    /// is mean curvature flow): what the GPU kernels do with `CurveReal::forcing`.
+    /// is mean curvature flow), through the same kernels' ports.
     pub fn run_kernel_forced(
         &mut self,
         k: Kernel,

@@ -325,10 +325,23 @@ pub fn solve<T: Real>(
     }
 
     // Row 0: the 2x2 Schur complement.
+    finish(&sweep, diag, rhs, sinv, z, d)
+}
+
+/// Row 0 (the 2x2 Schur complement gives `d_0`), then the back substitution
+/// `d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1})` over `g_j` in `d`: the end of
+/// [`solve`] and of [`solve_factored`].
+fn finish<T: Real>(
+    sweep: &Sweep<T>,
+    diag: &[[T; 4]],
+    rhs: &[[T; 2]],
+    sinv: &[[T; 4]],
+    z: &[[T; 4]],
+    d: &mut [[T; 2]],
+) -> Result<(), SolveFailure> {
+    let n = diag.len();
     let d0 = sweep.schur(diag[0], rhs[0])?;
     d[0] = d0;
-
-    // Back substitution: d_j = S_j^{-1} (g_j + c_j d_0 + a_{j+1} d_{j+1}).
     for j in (1..n).rev() {
         let (an, dn) = (diag[(j + 1) % n][3], d[(j + 1) % n]);
         d[j] = back_substitute(sinv[j], d[j], z[j], d0, j < n - 1, an, dn);
@@ -352,13 +365,7 @@ pub fn solve_factored<T: Real>(
     for j in 1..n {
         d[j] = sweep.eliminate_factored(j, sinv[j], z[j], rhs[j]);
     }
-    let d0 = sweep.schur(diag[0], rhs[0])?;
-    d[0] = d0;
-    for j in (1..n).rev() {
-        let (an, dn) = (diag[(j + 1) % n][3], d[(j + 1) % n]);
-        d[j] = back_substitute(sinv[j], d[j], z[j], d0, j < n - 1, an, dn);
-    }
-    Ok(())
+    finish(&sweep, diag, rhs, sinv, z, d)
 }
 
 /// `A v` for the periodic block-tridiagonal BGN matrix of `diag` (what `assemble`

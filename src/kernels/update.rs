@@ -26,10 +26,22 @@ pub fn add_curvature<T: Real>(
     dj: [T; 2],
     tau: T,
 ) {
+    // -(a / b) is -a / b exactly: negation commutes with correctly rounded division.
+    fold_max(max, -normal_speed(wn, len_here, len_next, dj, tau));
+}
+
+/// `(d_j . w_j) / (tau l_j)` with `w_j = R wn / 2`, `l_j = (|h_j| + |h_{j+1}|) / 2`.
+#[inline]
+fn normal_speed<T: Real>(wn: [T; 2], len_here: T, len_next: T, dj: [T; 2], tau: T) -> T {
     let half = T::of(0.5);
     let w = [half * wn[1], -half * wn[0]];
     let l = half * (len_here + len_next);
-    let kappa = -(dj[0] * w[0] + dj[1] * w[1]) / (tau * l);
+    (dj[0] * w[0] + dj[1] * w[1]) / (tau * l)
+}
+
+/// `max <- |kappa|` where it is larger, or NaN where `kappa` is.
+#[inline]
+fn fold_max<T: Real>(max: &mut T, kappa: T) {
     if kappa.abs() > *max || kappa.is_nan() {
         *max = kappa.abs();
     }
@@ -49,8 +61,7 @@ pub fn update<T: Real, X: Position<T>>(
 
 /// [`add_curvature`] with the curvature's offset (`F` of the forced flow, `kbar` of the
 /// area-preserving one): `kappa_j = offset - (d_j . w_j) / (tau l_j)` where `offset != 0`,
-/// else exactly [`add_curvature`] (as `add_curvature` of `shaders/shared/record.wgsl`
-/// selects; `|kappa_j|` is the same either way).
+/// else exactly [`add_curvature`] (`|kappa_j|` is the same either way).
 #[inline]
 pub fn add_curvature_offset<T: Real>(
     max: &mut T,
@@ -64,13 +75,7 @@ pub fn add_curvature_offset<T: Real>(
     if offset == T::zero() {
         return add_curvature(max, wn, len_here, len_next, dj, tau);
     }
-    let half = T::of(0.5);
-    let w = [half * wn[1], -half * wn[0]];
-    let l = half * (len_here + len_next);
-    let kappa = offset - (dj[0] * w[0] + dj[1] * w[1]) / (tau * l);
-    if kappa.abs() > *max || kappa.is_nan() {
-        *max = kappa.abs();
-    }
+    fold_max(max, offset - normal_speed(wn, len_here, len_next, dj, tau));
 }
 
 /// `max_j |kappa_j|` with `kappa_j = offset - (d_j . w_j) / (tau l_j)` on the old polygon
