@@ -63,6 +63,36 @@ fn run_into(
     )
 }
 
+/// Runs `plan` into `dir` on the CPU backend, stopped after every `stop_after` chunks and
+/// resumed, until it completes; returns how many times it stopped (fewer than `limit`).
+fn run_interrupted(
+    plan: &Plan,
+    dir: &Path,
+    stop_after: usize,
+    chunk: ChunkSize,
+    limit: usize,
+) -> usize {
+    let mut resume = false;
+    let mut stops = 0;
+    loop {
+        let o = run_chunked(
+            &mut cpu(),
+            plan,
+            dir,
+            Shard::WHOLE,
+            Some(stop_after),
+            resume,
+            chunk,
+        );
+        if o.interrupted_at.is_none() {
+            return stops;
+        }
+        stops += 1;
+        resume = true;
+        assert!(stops < limit, "no progress");
+    }
+}
+
 /// [`run_into`] with chunks of at most `chunk.nodes` nodes.
 fn run_chunked(
     solver: &mut Solver,
@@ -860,25 +890,7 @@ fn chunked_and_resumed_runs_equal_the_whole_run() {
     );
     assert!(out.chunks > 10, "{} chunks", out.chunks);
     let parts = tempfile::tempdir().unwrap();
-    let mut resume = false;
-    let mut stops = 0;
-    loop {
-        let o = run_chunked(
-            &mut cpu(),
-            &plan,
-            parts.path(),
-            Shard::WHOLE,
-            Some(7),
-            resume,
-            chunk,
-        );
-        if o.interrupted_at.is_none() {
-            break;
-        }
-        stops += 1;
-        resume = true;
-        assert!(stops < 100, "no progress");
-    }
+    let stops = run_interrupted(&plan, parts.path(), 7, chunk, 100);
     assert!(stops > 10, "{stops} stops");
     for dir in [chunked.path(), parts.path()] {
         for name in CSVS
@@ -1798,25 +1810,7 @@ fn a_mixed_flow_sweep_resumes_and_merges_to_the_same_bytes() {
         ..ChunkSize::default()
     };
     let parts = tempfile::tempdir().unwrap();
-    let mut resume = false;
-    let mut stops = 0;
-    loop {
-        let o = run_chunked(
-            &mut cpu(),
-            &plan,
-            parts.path(),
-            Shard::WHOLE,
-            Some(4),
-            resume,
-            chunk,
-        );
-        if o.interrupted_at.is_none() {
-            break;
-        }
-        stops += 1;
-        resume = true;
-        assert!(stops < 200, "no progress");
-    }
+    let stops = run_interrupted(&plan, parts.path(), 4, chunk, 200);
     assert!(stops > 2, "{stops} stops");
     for name in CSVS
         .iter()
