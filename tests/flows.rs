@@ -699,5 +699,24 @@ fn curve_diffusion_self_intersection_is_a_typed_failure() {
             assert_eq!(s.status, bgn_ensemble::Status::Done, "{backend}: {s:?}");
         }
         assert!(bgn_ensemble::curve::first_self_intersection(ens.batch.curve(1)).is_none());
+        // Crossing by its end time, with no output time before: caught at the end, not
+        // reported `done`.
+        let mut batch = Batch::new();
+        batch.push(&letter_c(0.02, 400)).unwrap();
+        let p = CurveParams::new(1e-7, 3e-5)
+            .unwrap()
+            .with_flow(Flow::CurveDiffusion);
+        let mut ens = Ensemble::new(batch, vec![p]).unwrap();
+        Solver::new(backend, Precision::F64)
+            .unwrap()
+            .run(&mut ens, &RunConfig::default())
+            .unwrap();
+        let s = ens.states[0];
+        assert_eq!(
+            s.status,
+            bgn_ensemble::Status::SelfIntersection,
+            "{backend}: {s:?}"
+        );
+        assert_eq!(s.step, p.steps);
     }
 }

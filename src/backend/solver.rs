@@ -225,20 +225,19 @@ impl Solver {
         })
     }
 
-    /// From now on, runs advance in slices of about [`SLICE_S`] seconds and ask `asked`
-    /// between them; when it says `true` the run stops there, between output times, with
-    /// every curve's state and positions current (`Report::stopped`). The engines keep no
-    /// state besides positions and `CurveState`, so a run continued from there gives the
-    /// same numbers as one never stopped (tests/hostile.rs checks it on every backend).
-    /// At an output time: a running curve-diffusion curve whose polygon intersects itself
-    /// is frozen as `failed: self-intersection` (that flow does not keep curves embedded;
-    /// the others do). Fetches the positions when there is such a curve and says so.
-    fn check_embedded(&mut self, ens: &mut Ensemble) -> Result<bool> {
+    /// At an output time: a curve-diffusion curve that is running, or took its last step
+    /// since `before` (its steps at the previous output time), and whose polygon
+    /// intersects itself is frozen as `failed: self-intersection` (that flow does not keep
+    /// curves embedded; the others do). Fetches the positions when there is such a curve
+    /// and says so.
+    fn check_embedded(&mut self, ens: &mut Ensemble, before: &[u64]) -> Result<bool> {
         use crate::model::{flow::Flow, status::Status};
         let watched: Vec<usize> = (0..ens.len())
             .filter(|&i| {
+                let s = &ens.states[i];
                 ens.params[i].flow == Flow::CurveDiffusion
-                    && ens.states[i].status == Status::Running
+                    && (s.status == Status::Running
+                        || (s.status == Status::Done && s.step > before[i]))
             })
             .collect();
         if watched.is_empty() {
@@ -253,6 +252,11 @@ impl Solver {
         Ok(true)
     }
 
+    /// From now on, runs advance in slices of about [`SLICE_S`] seconds and ask `asked`
+    /// between them; when it says `true` the run stops there, between output times, with
+    /// every curve's state and positions current (`Report::stopped`). The engines keep no
+    /// state besides positions and `CurveState`, so a run continued from there gives the
+    /// same numbers as one never stopped (tests/hostile.rs checks it on every backend).
     pub fn set_interrupt(&mut self, asked: fn() -> bool) {
         self.interrupt = Some(asked);
     }
@@ -313,6 +317,13 @@ impl Solver {
         let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
         let steps_before: u64 = ens.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
         let mut stopped = false;
+        // Steps at the previous output time, kept only where curve diffusion runs.
+        let diffusion = crate::model::flow::Flow::CurveDiffusion;
+        let mut before: Option<Vec<u64>> = ens
+            .params
+            .iter()
+            .any(|p| p.flow == diffusion)
+            .then(|| ens.states.iter().map(|s| s.step).collect());
         for &t in &times {
             let stop: Vec<u64> = (0..ens.len()).map(|i| ens.steps_at(i, t)).collect();
             match self.interrupt {
@@ -324,7 +335,14 @@ impl Solver {
                     }
                 }
             }
-            let checked = self.check_embedded(ens)?;
+            let checked = match &mut before {
+                Some(b) => {
+                    let checked = self.check_embedded(ens, b)?;
+                    b.iter_mut().zip(&ens.states).for_each(|(b, s)| *b = s.step);
+                    checked
+                }
+                None => false,
+            };
             if cfg.positions_at_outputs && !checked {
                 self.engine.positions(&mut ens.batch)?;
             }
