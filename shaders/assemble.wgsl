@@ -1,6 +1,9 @@
 // assemble: the per-node entries of the BGN system (SPEC §2). CPU port:
 // src/kernels/assemble.rs. One invocation per node; the formulas are in
 // shared/assembly.wgsl (diag[j] = (D_j, a_j), rhs[j] = t_{j+1} - t_j).
+// Built twice (src/kernels/wgsl.rs): `assemble` (mean curvature flow, shared/flow_mcf.wgsl)
+// and `assemble_forced` (rhs[j] + F w_j, shared/flow_forced.wgsl; port
+// `kernels::assemble::assemble_forced`).
 //
 // `real`, `real2`, `real4`, `pos2`, the structs and the status codes come from the
 // preamble that src/kernels/wgsl.rs appends (f32 or f64 from this one source).
@@ -10,6 +13,7 @@
 
 //!include shared/batch.wgsl
 //!include shared/assembly.wgsl
+//!include shared/flow.wgsl
 
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -29,7 +33,8 @@ fn main(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     // Edges h_j = X_j - X_{j-1} and h_{j+1} = X_{j+1} - X_j.
     let h0 = pos_diff(x[cu.offset + prev_node(j, n) * cu.stride], here);
     let h1 = pos_diff(here, x[cu.offset + next_node(j, n) * cu.stride]);
-    let nd = assemble_edges(h0, h1, curve_real[c].tau);
+    let cr = curve_real[c];
+    let nd = node_entries(h0, h1, cr.tau, cr.offset);
     diag[node] = nd.diag;
     rhs[node] = nd.rhs;
 }

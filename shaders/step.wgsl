@@ -1,5 +1,8 @@
 // step: one whole BGN step of one curve, the fusion of assemble, solve and update. CPU
 // port: src/kernels/step.rs (read it for the structure). One invocation per curve.
+// Built twice (src/kernels/wgsl.rs): `step` with the node entries of mean curvature flow
+// (shared/flow_mcf.wgsl) and `step_forced` with the forcing term of V = -kappa + F
+// (shared/flow_forced.wgsl, F = CurveReal.offset; port `kernels::step::step_forced`).
 //
 // Pass 1 (forward): assemble node j (shared/assembly.wgsl) and eliminate it
 // (shared/algebra.wgsl `eliminate`), keeping only the Schur sums of node 0: d_0.
@@ -23,6 +26,7 @@
 //!include shared/batch.wgsl
 //!include shared/per_curve.wgsl
 //!include shared/assembly.wgsl
+//!include shared/flow.wgsl
 //!include shared/algebra.wgsl
 //!include shared/fail.wgsl
 //!include shared/record.wgsl
@@ -39,7 +43,8 @@ fn run(c: u32, cu: Curve) {
     let x0_old = x[o];
     let x_last_old = x[o + (n - 1u) * s];
     let x1_old = x[o + s];
-    let node0 = assemble_edges(pos_diff(x_last_old, x0_old), pos_diff(x0_old, x1_old), tau);
+    let f = cr.offset;
+    let node0 = node_entries(pos_diff(x_last_old, x0_old), pos_diff(x0_old, x1_old), tau, f);
     let a0 = node0.diag.w;
 
     // Pass 1: the Schur sums of node 0, nothing stored.
@@ -48,7 +53,7 @@ fn run(c: u32, cu: Curve) {
     var here = x1_old;
     for (var j = 1u; j < n; j++) {
         let next = x[o + next_node(j, n) * s];
-        let nd = assemble_edges(pos_diff(prev, here), pos_diff(here, next), tau);
+        let nd = node_entries(pos_diff(prev, here), pos_diff(here, next), tau, f);
         prev = here;
         here = next;
         if !eliminate(&sw, j, n, nd.diag, nd.rhs, a0).ok {
@@ -69,7 +74,7 @@ fn run(c: u32, cu: Curve) {
     here = x1_old;
     for (var j = 1u; j < n; j++) {
         let next = x[o + next_node(j, n) * s];
-        let nd = assemble_edges(pos_diff(prev, here), pos_diff(here, next), tau);
+        let nd = node_entries(pos_diff(prev, here), pos_diff(here, next), tau, f);
         prev = here;
         here = next;
         let lk = chain_eliminate(&ch, j, n, nd.diag, nd.rhs, a0, d0);
@@ -101,7 +106,7 @@ fn run(c: u32, cu: Curve) {
         here_carry = prev_old;
         let len_here = edge_length(prev_old, here_old);
         let new_here = pos_add(here_old, dj);
-        add_curvature(&acc, prev_old, old_next, len_here, len_next, dj, tau);
+        add_curvature_offset(&acc, prev_old, old_next, len_here, len_next, dj, tau, f);
         add_edge(&acc, x0_new, new_here, new_next);
         x[o + j * s] = new_here;
         old_next = here_old;
@@ -111,7 +116,7 @@ fn run(c: u32, cu: Curve) {
         a_next = p.w;
     }
     let len0 = edge_length(x_last_old, x0_old);
-    add_curvature(&acc, x_last_old, old_next, len0, len_next, d0, tau);
+    add_curvature_offset(&acc, x_last_old, old_next, len0, len_next, d0, tau, f);
     add_edge(&acc, x0_new, x0_new, new_next);
     x[o] = x0_new;
     d[o] = d0;

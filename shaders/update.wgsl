@@ -2,8 +2,9 @@
 // the curve's status. CPU port: src/kernels/update.rs (`update`), with
 // `model::record::{measure, classify}` and `CurveState::record`.
 //
-// One invocation per curve: kappa_j = -(d_j . w_j) / (tau l_j) on the old polygon
-// (SPEC §2), X_j += d_j, then area, length and extreme edge lengths (SPEC §3), then the
+// One invocation per curve: kappa_j = offset - (d_j . w_j) / (tau l_j) on the old polygon
+// (SPEC §2, §7; offset = CurveReal.offset: 0 for mean curvature flow, F for the forced
+// flow, kbar for the area-preserving flow, written by `conserve`), X_j += d_j, then area, length and extreme edge lengths (SPEC §3), then the
 // status checks; the formulas are in shared/record.wgsl.
 // Bindings (declared by src/kernels/wgsl.rs from `Kernel::bindings`): the batch
 // (curves, curve_real, state, diagnostics), then the arguments of
@@ -28,7 +29,7 @@ fn run(c: u32, cu: Curve) {
         let here = x[o + j * s];
         let len_here = edge_length(prev, here);
         let len_next = edge_length(here, next);
-        add_curvature(&acc, prev, next, len_here, len_next, d[o + j * s], cr.tau);
+        add_curvature_offset(&acc, prev, next, len_here, len_next, d[o + j * s], cr.tau, cr.offset);
     }
     for (var j = 0u; j < n; j++) {
         x[o + j * s] = pos_add(x[o + j * s], d[o + j * s]);

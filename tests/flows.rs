@@ -1,5 +1,5 @@
-//! The flows beyond mean curvature flow (SPEC §7) against mathematics, on every CPU
-//! backend: forced curve shortening (a circle follows `R' = F - 1/R`), area-preserving
+//! The flows beyond mean curvature flow (SPEC §7) against mathematics, on every backend
+//! (the GPU's f64 kernels included): forced curve shortening (a circle follows `R' = F - 1/R`), area-preserving
 //! curve shortening and curve diffusion (linearised decay rates of a mode-3 perturbation
 //! of the unit circle, area drift `O(tau)`, length decrease), and the 3x3-block solve of
 //! curve diffusion against a dense LU solve.
@@ -8,7 +8,7 @@
 
 use bgn_ensemble::kernels::diffusion::{self, Node};
 use bgn_ensemble::kernels::scheme::Workspace;
-use bgn_ensemble::kernels::sequence::FlowScratch;
+use bgn_ensemble::kernels::sequence::{FlowScratch, Sequence};
 use bgn_ensemble::kernels::solve::{self, SolveFailure};
 use bgn_ensemble::model::flow::Flow;
 use bgn_ensemble::model::state::CurveState;
@@ -21,8 +21,28 @@ fn trace() -> bool {
     std::env::var_os("FLOWS_TRACE").is_some()
 }
 
-/// The CPU backends: the reference and the fast one.
-const BACKENDS: [Backend; 2] = [Backend::Reference, Backend::Cpu];
+/// Every backend: the reference, the fast CPU one and the GPU (f64 kernels; lavapipe in
+/// CI). Without an adapter with f64 the GPU is left out with a message, except under
+/// `CI=true`, where that fails the test.
+fn backends() -> Vec<Backend> {
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1");
+    let mut v = vec![Backend::Reference, Backend::Cpu];
+    match bgn_ensemble::backend::gpu::GpuContext::shared() {
+        Ok(ctx) if ctx.has_f64 => v.push(Backend::Gpu),
+        Ok(ctx) => {
+            assert!(!ci, "CI: adapter {} has no SHADER_F64", ctx.adapter_name());
+            eprintln!(
+                "SKIPPED gpu: adapter {} has no SHADER_F64",
+                ctx.adapter_name()
+            );
+        }
+        Err(e) => {
+            assert!(!ci, "CI: no GPU adapter: {e}");
+            eprintln!("SKIPPED gpu: no GPU adapter: {e}");
+        }
+    }
+    v
+}
 
 /// Runs one curve of `flow` to `t_end` on `backend` in f64: its final polygon, state and
 /// the time it reached.
@@ -108,7 +128,7 @@ fn mode3_rate(backend: Backend, flow: Flow, t_end: f64) -> (f64, f64) {
 /// tau-units, the spatial one `O(k^2 h^2)`, the nonlinear one `O(A) = 0.1%`.
 #[test]
 fn area_preserving_mode_3_decays_at_rate_8_and_the_radius_stays() {
-    for backend in BACKENDS {
+    for backend in backends() {
         let (rate, dr) = mode3_rate(backend, Flow::AreaPreserving, 0.1);
         if trace() {
             println!("area_preserving {backend}: rate {rate:.5} (8), mean radius change {dr:.3e}");
@@ -125,7 +145,7 @@ fn area_preserving_mode_3_decays_at_rate_8_and_the_radius_stays() {
 /// `ln(1 + 72 tau)/tau - 72 ~ -36 * 72 tau ~ -0.5%`, spatial `O(k^2 h^2)`).
 #[test]
 fn curve_diffusion_mode_3_decays_at_rate_72() {
-    for backend in BACKENDS {
+    for backend in backends() {
         let (rate, dr) = mode3_rate(backend, Flow::CurveDiffusion, 0.01);
         if trace() {
             println!("curve_diffusion {backend}: rate {rate:.4} (72), mean radius change {dr:.3e}");
@@ -158,7 +178,7 @@ fn forced_radius(forcing: f64, t: f64) -> f64 {
 #[test]
 fn forced_circle_follows_the_radius_law_at_second_order() {
     for forcing in [2.0, -1.0] {
-        for backend in BACKENDS {
+        for backend in backends() {
             let mut errors = Vec::new();
             for nodes in [32, 64, 128, 256] {
                 let x0 = Shape::Circle {
@@ -267,7 +287,13 @@ fn curve_diffusion_length_never_increases() {
         for step in 0..40 {
             let d = ws
                 .buffers(&mut x)
-                .play_flow(Flow::CurveDiffusion, tau, length, &mut scratch)
+                .play_flow(
+                    Sequence::Unfused,
+                    Flow::CurveDiffusion,
+                    tau,
+                    length,
+                    &mut scratch,
+                )
                 .unwrap_or_else(|e| panic!("tau = {factor} h^2, step {step}: {e}"));
             let slack = 4.0 * nodes as f64 * f64::EPSILON * length;
             assert!(
@@ -294,7 +320,7 @@ fn curve_diffusion_length_never_increases() {
 fn curve_diffusion_relaxes_an_ellipse_to_the_circle_of_its_area() {
     let nodes = 64;
     let x0 = Shape::Ellipse { a: 1.25, b: 0.8 }.sample(nodes);
-    for backend in BACKENDS {
+    for backend in backends() {
         let (x, state, _) = run(backend, &x0, 1e-3, 1.0, Flow::CurveDiffusion);
         assert_eq!(state.status, bgn_ensemble::Status::Done);
         let c = x.iter().fold([0.0, 0.0], |c, p| [c[0] + p[0], c[1] + p[1]]);
@@ -454,9 +480,13 @@ fn curve_diffusion_solve_refuses_degenerate_systems() {
     .sample(12);
     x[4] = x[3];
     let mut ws = Workspace::<f64>::new(12);
-    let r =
-        ws.buffers(&mut x)
-            .play_flow(Flow::CurveDiffusion, 1e-3, 6.0, &mut FlowScratch::default());
+    let r = ws.buffers(&mut x).play_flow(
+        Sequence::Unfused,
+        Flow::CurveDiffusion,
+        1e-3,
+        6.0,
+        &mut FlowScratch::default(),
+    );
     assert!(
         matches!(
             r,
@@ -470,9 +500,13 @@ fn curve_diffusion_solve_refuses_degenerate_systems() {
     }
     .sample(12);
     x[7][0] = f64::NAN;
-    let r =
-        ws.buffers(&mut x)
-            .play_flow(Flow::CurveDiffusion, 1e-3, 6.0, &mut FlowScratch::default());
+    let r = ws.buffers(&mut x).play_flow(
+        Sequence::Unfused,
+        Flow::CurveDiffusion,
+        1e-3,
+        6.0,
+        &mut FlowScratch::default(),
+    );
     assert!(r.is_err(), "{r:?}");
 }
 
@@ -532,7 +566,7 @@ fn mixed_flows_agree_between_the_cpu_backends() {
         ..RunConfig::default()
     };
     let mut runs = Vec::new();
-    for backend in BACKENDS {
+    for backend in [Backend::Reference, Backend::Cpu] {
         let mut ens = Ensemble::new(batch.clone(), params.clone()).unwrap();
         Solver::new(backend, Precision::F64)
             .unwrap()
@@ -605,7 +639,7 @@ fn area_preserving_flows_do_not_vanish() {
     let (_, mcf, _) = run(Backend::Cpu, &x0, 1e-4, 0.01, Flow::Mcf);
     assert_eq!(mcf.status, bgn_ensemble::Status::Extinct);
     for flow in [Flow::AreaPreserving, Flow::CurveDiffusion] {
-        for backend in BACKENDS {
+        for backend in backends() {
             let (_, s, _) = run(backend, &x0, 1e-4, 0.01, flow);
             assert_eq!(
                 s.status,
@@ -661,7 +695,7 @@ fn letter_c(gap: f64, nodes: usize) -> Vec<[f64; 2]> {
 /// mesh's. The same C with its ends 0.2 apart stays embedded.
 #[test]
 fn curve_diffusion_self_intersection_is_a_typed_failure() {
-    for backend in BACKENDS {
+    for backend in backends() {
         let mut batch = Batch::new();
         batch.push(&letter_c(0.02, 400)).unwrap();
         batch.push(&letter_c(0.1, 400)).unwrap();

@@ -21,8 +21,9 @@ use bgn_ensemble::backend::solver::{RunConfig, Solver, accurate_f32_positions, d
 use bgn_ensemble::kernels::position::{Fixed, Position};
 use bgn_ensemble::kernels::sequence::{HostBatch, Sequence};
 use bgn_ensemble::kernels::wgsl::Kernel;
-use bgn_ensemble::kernels::{assemble, solve, step, update};
+use bgn_ensemble::kernels::{assemble, diffusion, solve, step, update};
 use bgn_ensemble::model::curve::Batch;
+use bgn_ensemble::model::flow::{Flow, FlowKind};
 use bgn_ensemble::model::real::Positions;
 use bgn_ensemble::model::record::{Limits, StepDiagnostics};
 use bgn_ensemble::model::state::{CurveParams, CurveState, Ensemble};
@@ -52,6 +53,11 @@ fn context(need_f64: bool) -> Option<Arc<GpuContext>> {
             None
         }
     }
+}
+
+/// `GPU_TRACE=1` prints the measured numbers of the flow kernel checks.
+fn trace() -> bool {
+    std::env::var_os("GPU_TRACE").is_some()
 }
 
 /// Runs `f` inside validation/out-of-memory error scopes; a GPU error fails the test.
@@ -631,7 +637,7 @@ fn fixed_positions_variant_matches_cpu_ports_in_both_sequences() {
             gpu.positions(&mut after).unwrap();
         });
         let mut host = HostBatch::<f32, Fixed>::new(&ens, &Limits::default()).unwrap();
-        host.play(seq, &stop);
+        host.play(seq, FlowKind::Mcf, &stop);
         let mut worst = 0.0f64;
         for i in 0..batch.len() {
             let x: Vec<[f64; 2]> = host.x[host.range(i)].iter().map(|p| p.to_f64()).collect();
@@ -1680,39 +1686,206 @@ fn default_backend_on_a_software_adapter_is_the_cpu() {
     }
 }
 
-/// The flows beyond mean curvature flow have no WGSL kernels yet: the GPU refuses them with
-/// an error that names the curve, its flow and the backends that run it, before any step.
-/// (A first forced-flow kernel changed the last bits of mean curvature flow on lavapipe,
-/// whose compiler reassociates floating point differently once the assembly has one more
-/// term: the forced flow needs pipelines of its own.)
+/// `cond_2` of the system one step of `flow` solves for the polygon `x` (dense, by its
+/// singular values): the BGN matrix `M` of SPEC §2 for the forced flow, the bordered
+/// `[[M, -w], [w^T, 0]]` whose solution is `(d, kbar)` for the area-preserving flow, the
+/// 3x3-block matrix for curve diffusion.
+fn flow_condition(flow: Flow, x: &[[f64; 2]], tau: f64) -> f64 {
+    let n = x.len();
+    let m = match flow.kind() {
+        FlowKind::CurveDiffusion => {
+            let mut nodes = vec![diffusion::assemble_edges([1.0, 0.0], [0.0, 1.0], tau); n];
+            diffusion::assemble(x, tau, &mut nodes);
+            let mut m = nalgebra::DMatrix::zeros(3 * n, 3 * n);
+            for col in 0..3 * n {
+                let mut v = vec![[0.0; 3]; n];
+                v[col / 3][col % 3] = 1.0;
+                for (j, r) in diffusion::matvec(&nodes, tau, &v).iter().enumerate() {
+                    for i in 0..3 {
+                        m[(3 * j + i, col)] = r[i];
+                    }
+                }
+            }
+            m
+        }
+        kind => {
+            let (mut diag, mut rhs) = (vec![[0.0; 4]; n], vec![[0.0; 2]; n]);
+            assemble::assemble(x, tau, &mut diag, &mut rhs);
+            let border = kind == FlowKind::AreaPreserving;
+            let size = 2 * n + usize::from(border);
+            let mut m = nalgebra::DMatrix::zeros(size, size);
+            for col in 0..2 * n {
+                let mut v = vec![[0.0; 2]; n];
+                v[col / 2][col % 2] = 1.0;
+                for (j, r) in solve::matvec(&diag, &v).iter().enumerate() {
+                    m[(2 * j, col)] = r[0];
+                    m[(2 * j + 1, col)] = r[1];
+                }
+            }
+            if border {
+                let mut w = vec![[0.0; 2]; n];
+                assemble::nodal_normals(x, &mut w);
+                for (j, wj) in w.iter().enumerate() {
+                    for i in 0..2 {
+                        m[(2 * j + i, 2 * n)] = -wj[i];
+                        m[(2 * n, 2 * j + i)] = wj[i];
+                    }
+                }
+            }
+            m
+        }
+    };
+    let sv = m.singular_values();
+    sv.max() / sv.min()
+}
+
+/// The kernels of the other flows (SPEC §7: `assemble_forced`, `step_forced`, `conserve`,
+/// `diffusion`) against their CPU ports: one step of each flow's dispatches
+/// (`Sequence::dispatches_for`) played on the GPU and on the CPU player (`HostBatch`), f64,
+/// on random polygons of 3 to 64 nodes and one with a zero edge.
+///
+/// Tolerance: both sides are backward-stable eliminations of the same system (assembled by
+/// the same formulas, within a few eps), so each increment is within `cond * c * eps` of
+/// the exact one with a modest `c`: the relative difference of the increments `d = X' - X`
+/// must stay below `1e3 cond eps` (the criterion of tests/flows.rs's dense-solve check),
+/// with `cond` the dense condition number of the system the step solves
+/// ([`flow_condition`]), plus the rounding of `X + d` on each side (`2 eps |X|`). The
+/// diagnostics are sums over the new polygon (area, length, edges) or the curvature the
+/// step recovers: relative `1e-12` plus that bound. States are equal, and the zero-edge
+/// curve fails as `singular` on both without touching its nodes.
 #[test]
-fn flows_without_kernels_are_refused_with_a_clear_error() {
-    let Some(_ctx) = context(false) else { return };
-    let circle = Shape::Circle {
-        radius: 1.0,
-        centre: [0.0, 0.0],
+fn flow_kernels_played_on_gpu_and_cpu_agree() {
+    let Some(ctx) = context(true) else { return };
+    let eps = f64::EPSILON;
+    let cases = [
+        (Flow::Forced { forcing: 1.5 }, Sequence::Unfused),
+        (Flow::Forced { forcing: -0.7 }, Sequence::Fused),
+        (Flow::AreaPreserving, Sequence::Fused),
+        (Flow::CurveDiffusion, Sequence::Fused),
+    ];
+    for (flow, seq) in cases {
+        let mut batch = random_batch(17, &[3, 4, 5, 16, 31, 64]);
+        batch.push_unchecked(&[[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]);
+        let degenerate = batch.len() - 1;
+        let params: Vec<CurveParams> = params_h2(&batch, 1e-3, 3)
+            .into_iter()
+            .map(|p| p.with_flow(flow))
+            .collect();
+        let ens = ensemble(batch.clone(), params.clone());
+        let stop = vec![1; ens.len()];
+        let mut gpu = GpuEngine::<f64>::with_context(ctx.clone()).unwrap();
+        let mut host = HostBatch::<f64>::new(&ens, &Limits::default()).unwrap();
+        scoped(&ctx, "load", || {
+            gpu.load(&ens, &Limits::default()).unwrap();
+            gpu.set_stops(&stop).unwrap();
+        });
+        let kernels: Vec<Kernel> = seq.kernels_for(flow.kind()).collect();
+        for &k in &kernels {
+            scoped(&ctx, k.name(), || gpu.run_kernel(k).unwrap());
+            host.run_kernel(k, &stop);
+        }
+        let g = gpu.scratch().unwrap();
+        let mut states = ens.states.clone();
+        gpu.read_states(&mut states).unwrap();
+        let what = format!("{flow} {kernels:?}");
+        for i in 0..batch.len() {
+            let (s, h) = (&states[i], &host.states[i]);
+            assert_eq!((s.step, s.status), (h.step, h.status), "{what} curve {i}");
+            let r = host.range(i);
+            let x0 = batch.curve(i);
+            if i == degenerate {
+                assert_eq!(s.status, Status::Singular, "{what}: the zero edge");
+                assert_eq!(&g.x[r], x0, "{what}: a failed curve keeps its nodes");
+                continue;
+            }
+            assert_eq!(s.status, Status::Running, "{what} curve {i}");
+            let cond = flow_condition(flow, x0, params[i].tau);
+            let bound = 1e3 * cond * eps;
+            let dg = sub(&g.x[r.clone()], x0);
+            let dh = sub(&host.x[r.clone()], x0);
+            let rel = norm(&sub(&dg, &dh)) / norm(&dh);
+            let allowed = bound + 2.0 * eps * norm(x0) / norm(&dh);
+            assert!(
+                rel <= allowed,
+                "{what} curve {i} (J = {}): d {rel:e} > {allowed:e} (cond {cond:e})",
+                x0.len()
+            );
+            for (q, a, b) in [
+                ("area", s.area, h.area),
+                ("length", s.length, h.length),
+                ("min_edge", s.min_edge, h.min_edge),
+                ("max_edge", s.max_edge, h.max_edge),
+                ("max_curvature", s.max_curvature, h.max_curvature),
+            ] {
+                let e = (a - b).abs() / b.abs().max(f64::MIN_POSITIVE);
+                assert!(e <= 1e-12 + allowed, "{what} curve {i}: {q} {a} vs {b}");
+            }
+            if trace() {
+                println!(
+                    "{what} curve {i}: J {} cond {cond:.2e} d rel {rel:.2e}",
+                    x0.len()
+                );
+            }
+        }
     }
-    .sample(32);
-    for flow in [
-        bgn_ensemble::model::flow::Flow::Forced { forcing: 1.0 },
-        bgn_ensemble::model::flow::Flow::AreaPreserving,
-        bgn_ensemble::model::flow::Flow::CurveDiffusion,
-    ] {
-        let mut batch = Batch::new();
-        batch.push(&circle).unwrap();
-        batch.push(&circle).unwrap();
-        let p = CurveParams::new(1e-4, 1e-3).unwrap();
-        let mut ens = ensemble(batch, vec![p, p.with_flow(flow)]);
-        let err = Solver::new(Backend::Gpu, Precision::F32)
-            .unwrap()
-            .run(&mut ens, &RunConfig::default())
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("curve 1") && err.contains(flow.name()),
-            "{err}"
+}
+
+/// A sweep of all four flows in one batch on the GPU (`FlowGroups`: one engine per flow
+/// kind) against the reference engine, f64, 40 steps: the same statuses and steps, and
+/// every polygon within `steps * 1e3 cond eps` of the reference (the one-step bound of
+/// [`flow_kernels_played_on_gpu_and_cpu_agree`] per step; the flows are stable, so a
+/// difference is not amplified beyond that), with cond at the start.
+#[test]
+fn mixed_flows_on_gpu_agree_with_the_reference() {
+    let Some(_ctx) = context(true) else { return };
+    let shapes = [
+        Shape::Ellipse { a: 1.3, b: 0.8 },
+        Shape::Flower {
+            radius: 1.0,
+            amplitude: 0.2,
+            petals: 5,
+        },
+    ];
+    let flows = [
+        Flow::Mcf,
+        Flow::Forced { forcing: 1.0 },
+        Flow::AreaPreserving,
+        Flow::CurveDiffusion,
+    ];
+    let mut batch = Batch::new();
+    let mut params = Vec::new();
+    let steps = 40;
+    for (k, flow) in flows.iter().cycle().take(12).enumerate() {
+        let nodes = [48, 64, 96][k % 3];
+        batch.push(&shapes[k % 2].sample(nodes)).unwrap();
+        let tau = 0.25 * (std::f64::consts::TAU / nodes as f64).powi(2);
+        params.push(
+            CurveParams::new(tau, steps as f64 * tau)
+                .unwrap()
+                .with_flow(*flow),
         );
-        assert!(err.contains("--backend cpu"), "{err}");
-        assert_eq!(ens.states[0].step, 0, "nothing ran");
+    }
+    let mut on_gpu = ensemble(batch.clone(), params.clone());
+    let mut reference = on_gpu.clone();
+    Solver::new(Backend::Gpu, Precision::F64)
+        .unwrap()
+        .run(&mut on_gpu, &RunConfig::default())
+        .unwrap();
+    Solver::new(Backend::Reference, Precision::F64)
+        .unwrap()
+        .run(&mut reference, &RunConfig::default())
+        .unwrap();
+    for i in 0..batch.len() {
+        let (g, r) = (&on_gpu.states[i], &reference.states[i]);
+        let flow = params[i].flow;
+        assert_eq!((g.step, g.status), (r.step, r.status), "curve {i} ({flow})");
+        assert_eq!(g.status, Status::Done, "curve {i} ({flow})");
+        let x0 = batch.curve(i);
+        let cond = flow_condition(flow, x0, params[i].tau);
+        let moved = norm(&sub(reference.batch.curve(i), x0));
+        let bound =
+            steps as f64 * (1e3 * cond * f64::EPSILON * moved + 2.0 * f64::EPSILON * norm(x0));
+        let diff = norm(&sub(on_gpu.batch.curve(i), reference.batch.curve(i)));
+        assert!(diff <= bound, "curve {i} ({flow}): {diff:e} > {bound:e}");
     }
 }

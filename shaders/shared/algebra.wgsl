@@ -90,7 +90,13 @@ fn eliminate(sw: ptr<function, Sweep>, j: u32, n: u32, dj: real4, bj: real2, a0:
     if !inv.ok {
         return Pivot(false, real4(zero), g, cz);
     }
-    let p = inv.p;
+    absorb(sw, inv.p, g, cz);
+    return Pivot(true, inv.p, g, cz);
+}
+
+// Takes node j's p = (S_j^{-1}, a_j), g_j and c_j into the running sums (port
+// `kernels::solve::Sweep::absorb`).
+fn absorb(sw: ptr<function, Sweep>, p: real4, g: real2, cz: real4) {
     (*sw).p_prev = p;
     let pg = sym_mul(p, g);
     let pc = sym_mul_mat(p, cz);
@@ -101,7 +107,21 @@ fn eliminate(sw: ptr<function, Sweep>, j: u32, n: u32, dj: real4, bj: real2, a0:
     (*sw).m.z += cz.y * pc.y + cz.w * pc.w;
     (*sw).q.x += pc.x * g.x + pc.z * g.y;
     (*sw).q.y += pc.y * g.x + pc.w * g.y;
-    return Pivot(true, p, g, cz);
+}
+
+// Node j of the forward sweep for another right-hand side bj through the factorisation
+// `eliminate` stored (p = sinv[j] = (S_j^{-1}, a_j), cz = z[j] = c_j, which do not depend
+// on the right-hand side): the same operations, without forming or inverting S_j. Returns
+// g_j. Port `kernels::solve::Sweep::eliminate_factored` (the area-preserving flow's second
+// right-hand side, shaders/conserve.wgsl).
+fn eliminate_factored(sw: ptr<function, Sweep>, j: u32, p: real4, cz: real4, bj: real2) -> real2 {
+    let aj = p.w;
+    var g = bj;
+    if j > 1u {
+        g = real2(g.x + aj * (*sw).pg.x, g.y + aj * (*sw).pg.y);
+    }
+    absorb(sw, p, g, cz);
+    return g;
 }
 
 // d_0 from the 2x2 Schur complement of node 0 (entries d0diag, b0); ok is false where it

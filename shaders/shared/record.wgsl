@@ -35,6 +35,32 @@ fn add_curvature(
     }
 }
 
+// add_curvature with the curvature's offset (F of the forced flow, kbar of the
+// area-preserving one): kappa_j = offset - (d_j . w_j) / (tau l_j) where offset != 0,
+// else exactly add_curvature (port `kernels::update::add_curvature_offset`).
+fn add_curvature_offset(
+    acc: ptr<function, Measure>, prev: pos2, next: pos2, len_here: real, len_next: real,
+    dj: real2, tau: real, offset: real,
+) {
+    if offset == real(0.0) {
+        add_curvature(acc, prev, next, len_here, len_next, dj, tau);
+        return;
+    }
+    let half = real(0.5);
+    let wn = pos_diff(prev, next);
+    let w = real2(half * wn.y, -half * wn.x);
+    let l = half * (len_here + len_next);
+    fold_curvature(acc, offset - (dj.x * w.x + dj.y * w.y) / (tau * l));
+}
+
+// max_curvature <- |kappa| where it is larger, or NaN where kappa is (port
+// `kernels::update::fold_max`).
+fn fold_curvature(acc: ptr<function, Measure>, kappa: real) {
+    if abs(kappa) > (*acc).max_curvature || is_nan(kappa) {
+        (*acc).max_curvature = abs(kappa);
+    }
+}
+
 // The new edge from a to b: its area term (o is the new node 0), length and the extreme
 // edges (SPEC §3).
 fn add_edge(acc: ptr<function, Measure>, o: pos2, a: pos2, b: pos2) {

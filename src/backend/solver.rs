@@ -160,10 +160,10 @@ impl Solver {
                 Box::new(crate::backend::batched::BatchedEngine::<f32, 16>::new())
             }
             (Backend::Gpu, Precision::F64) => {
-                Box::new(crate::backend::gpu::GpuEngine::<f64>::new()?)
+                Box::new(crate::backend::gpu::FlowGroups::<f64>::new()?)
             }
             (Backend::Gpu, Precision::F32) => {
-                Box::new(crate::backend::gpu::GpuEngine::<f32>::new()?)
+                Box::new(crate::backend::gpu::FlowGroups::<f32>::new()?)
             }
         };
         Ok(Solver {
@@ -189,17 +189,17 @@ impl Solver {
         precision: Precision,
         positions: Positions,
     ) -> Result<Self> {
-        use crate::backend::gpu::GpuEngine;
+        use crate::backend::gpu::FlowGroups;
         use crate::kernels::position::Fixed;
         if positions.is_plain(precision) {
             return Self::plain(backend, precision);
         }
         let engine: Box<dyn Engine> = match (backend, precision, positions) {
             (Backend::Gpu, Precision::F32, Positions::F64) => {
-                Box::new(GpuEngine::<f32, [f64; 2]>::new()?)
+                Box::new(FlowGroups::<f32, [f64; 2]>::new()?)
             }
             (Backend::Gpu, Precision::F32, Positions::Fixed) => {
-                Box::new(GpuEngine::<f32, Fixed>::new()?)
+                Box::new(FlowGroups::<f32, Fixed>::new()?)
             }
             (Backend::Reference, Precision::F32, Positions::F64) => {
                 Box::new(ReferenceEngine::<f32, [f64; 2]>::new(false))

@@ -75,8 +75,8 @@ pub fn assemble_edges_forced<T: Real>(
 }
 
 /// The entries of a node of a curve with forcing `F`: [`assemble_edges_forced`] where
-/// `F != 0`, else [`assemble_edges`] (so `F = 0` is mean curvature flow bit for bit). The
-/// WGSL kernels have no forcing yet: the GPU refuses the forced flow.
+/// `F != 0`, else [`assemble_edges`] (so `F = 0` is mean curvature flow bit for bit); port
+/// of `node_entries` in `shaders/shared/flow_forced.wgsl`.
 #[inline]
 pub fn assemble_edges_with<T: Real>(
     h0: [T; 2],

@@ -1,7 +1,7 @@
 //! CPU port of the area-preserving correction (SPEC §7), played after `solve` for curves of
-//! [`Flow::AreaPreserving`](crate::model::flow::Flow::AreaPreserving). Its WGSL kernel
-//! (`shaders/conserve.wgsl`) is not written yet: until it is, the GPU backend refuses
-//! this flow with an error.
+//! [`Flow::AreaPreserving`](crate::model::flow::Flow::AreaPreserving); CPU port of
+//! `shaders/conserve.wgsl` (which recomputes `w` and `D_0` from the positions instead of
+//! binding them, and leaves `kbar` in `CurveReal.offset` for `update`).
 //!
 //! The step solves `M d - kbar w = b` with `sum_j w_j . d_j = 0`. `solve` has left
 //! `d_b = M^{-1} b` in `d` and the factorisation of `M` in `sinv` and `z`; this kernel

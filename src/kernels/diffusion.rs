@@ -1,7 +1,9 @@
-//! CPU port of the curve-diffusion step (SPEC §7, `V = kappa_ss`), the reference for
-//! curves of [`Flow::CurveDiffusion`](crate::model::flow::Flow::CurveDiffusion). Its WGSL
-//! kernel (`shaders/diffusion.wgsl`) is not written yet: until it is, the GPU backend
-//! refuses this flow with an error.
+//! CPU port of `shaders/diffusion.wgsl`: the curve-diffusion step (SPEC §7,
+//! `V = kappa_ss`), the reference for curves of
+//! [`Flow::CurveDiffusion`](crate::model::flow::Flow::CurveDiffusion). The kernel does the
+//! same arithmetic in one invocation per curve, keeping `S_j^{-1}`, `g_j`, `c_j` and `a_j`
+//! of every node in its scratch `elim` (24 reals per node), its 3x3 algebra in
+//! `shaders/shared/mat3.wgsl`.
 //!
 //! ## The system
 //!

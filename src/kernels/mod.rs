@@ -14,7 +14,8 @@
 //! The flows beyond mean curvature flow (SPEC §7) have CPU ports of their own:
 //! [`conserve`] (the area-preserving flow's second right-hand side and `kbar`) and
 //! [`diffusion`] (the curve-diffusion step with its 3x3-block system); forced flow is
-//! `assemble` with one more term. Their WGSL kernels are not written yet.
+//! `assemble` with one more term. Each is the port of its WGSL kernel (`conserve.wgsl`,
+//! `diffusion.wgsl`; `assemble.wgsl` and `step.wgsl` built with `shared/flow_forced.wgsl`).
 //!
 //! This layer depends only on `model`.
 

@@ -3,7 +3,10 @@
 //! `Recording` is a list of commands played by separate engines).
 //!
 //! A step is one of two [`Sequence`]s: [`Sequence::Unfused`] = `[assemble, solve,
-//! update]` or [`Sequence::Fused`] = `[step]`. The GPU engine
+//! update]` or [`Sequence::Fused`] = `[step]`, for mean curvature flow; the other flows of
+//! SPEC §7 have their own dispatches ([`Sequence::dispatches_for`]): forced
+//! `[assemble_forced, solve, update]` or `[step_forced]`, area-preserving `[assemble, solve,
+//! conserve, update]`, curve diffusion `[diffusion]`. The GPU engine
 //! (`backend::gpu::engine`) records its passes by iterating [`Sequence::dispatches`];
 //! the CPU player here plays the same list through the kernels' CPU ports over host
 //! buffers named like the GPU buffers ([`Buffers`], one curve; [`HostBatch`], a whole
@@ -17,7 +20,7 @@
 use crate::kernels::position::Position;
 use crate::kernels::wgsl::{Binding, Kernel};
 use crate::kernels::{assemble, conserve, diffusion, solve, step, update};
-use crate::model::flow::Flow;
+use crate::model::flow::{Flow, FlowKind};
 use crate::model::real::Real;
 use crate::model::record::{Limits, StepDiagnostics};
 use crate::model::state::{CurveParams, CurveState, Ensemble};
@@ -87,6 +90,42 @@ impl Sequence {
         self.dispatches().iter().map(|d| d.kernel)
     }
 
+    /// The dispatches of one time step of a curve of flow `kind`: [`Self::dispatches`]
+    /// for mean curvature flow; the forced flow has the same two forms with the forcing
+    /// term; the area-preserving correction and the curve-diffusion step are single forms
+    /// (`conserve` needs the factorisation `solve` leaves in memory, `diffusion` fuses its
+    /// whole step), whatever `self`.
+    pub fn dispatches_for(self, kind: FlowKind) -> &'static [Dispatch] {
+        const fn d(kernel: Kernel) -> Dispatch {
+            Dispatch { kernel }
+        }
+        const FORCED_UNFUSED: &[Dispatch] = &[
+            d(Kernel::AssembleForced),
+            d(Kernel::Solve),
+            d(Kernel::Update),
+        ];
+        const FORCED_FUSED: &[Dispatch] = &[d(Kernel::StepForced)];
+        const AREA_PRESERVING: &[Dispatch] = &[
+            d(Kernel::Assemble),
+            d(Kernel::Solve),
+            d(Kernel::Conserve),
+            d(Kernel::Update),
+        ];
+        const CURVE_DIFFUSION: &[Dispatch] = &[d(Kernel::Diffusion)];
+        match (kind, self) {
+            (FlowKind::Mcf, _) => self.dispatches(),
+            (FlowKind::Forced, Sequence::Unfused) => FORCED_UNFUSED,
+            (FlowKind::Forced, Sequence::Fused) => FORCED_FUSED,
+            (FlowKind::AreaPreserving, _) => AREA_PRESERVING,
+            (FlowKind::CurveDiffusion, _) => CURVE_DIFFUSION,
+        }
+    }
+
+    /// The kernels of [`Self::dispatches_for`], in order.
+    pub fn kernels_for(self, kind: FlowKind) -> impl Iterator<Item = Kernel> {
+        self.dispatches_for(kind).iter().map(|d| d.kernel)
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Sequence::Unfused => "unfused",
@@ -127,35 +166,60 @@ pub struct Buffers<'a, T, X = [T; 2]> {
 }
 
 impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
-    /// Runs kernel `k`'s CPU port on the curve: `Some` diagnostics from the kernel that
-    /// writes them (`update`, `step`), an error from a failed solve. `prev_length` is the
-    /// curve's length after its previous step (its diagnostics).
+    /// Runs kernel `k`'s CPU port on a curve of mean curvature flow: `Some` diagnostics
+    /// from the kernel that writes them (`update`, `step`), an error from a failed solve.
+    /// `prev_length` is the curve's length after its previous step (its diagnostics).
     pub fn run_kernel(
         &mut self,
         k: Kernel,
         tau: T,
         prev_length: T,
     ) -> Result<Option<StepDiagnostics<T>>, SolveFailure> {
-        self.run_kernel_forced(k, tau, T::zero(), prev_length)
+        let mut offset = T::zero();
+        let mut scratch = FlowScratch::default();
+        self.run_flow_kernel(k, tau, &mut offset, prev_length, &mut scratch)
     }
 
-    /// [`Self::run_kernel`] for a curve of forcing `F` (the forced flow, SPEC §7; `F = 0`
-    /// is mean curvature flow), through the same kernels' ports.
-    pub fn run_kernel_forced(
+    /// Runs kernel `k`'s CPU port on a curve of any flow. `offset` is the curve's
+    /// curvature offset, the host mirror of `CurveReal.offset`: `F` of the forced flow,
+    /// the `kbar` that `conserve` writes and `update` reads for the area-preserving flow,
+    /// 0 for mean curvature flow. `scratch` holds what the flows beyond mean curvature flow
+    /// need besides the buffers.
+    pub fn run_flow_kernel(
         &mut self,
         k: Kernel,
         tau: T,
-        forcing: T,
+        offset: &mut T,
         prev_length: T,
+        scratch: &mut FlowScratch<T>,
     ) -> Result<Option<StepDiagnostics<T>>, SolveFailure> {
-        let f = forcing;
+        let f = *offset;
+        let n = self.x.len();
         match k {
             Kernel::Assemble => {
+                assemble::assemble(self.x, tau, self.diag, self.rhs);
+                Ok(None)
+            }
+            Kernel::AssembleForced => {
                 assemble::assemble_forced(self.x, tau, f, self.diag, self.rhs);
                 Ok(None)
             }
             Kernel::Solve => {
                 solve::solve(self.diag, self.rhs, self.sinv, self.z, self.d)?;
+                Ok(None)
+            }
+            Kernel::Conserve => {
+                scratch.w.resize(n, [T::zero(); 2]);
+                scratch.dw.resize(n, [T::zero(); 2]);
+                *offset = conserve::conserve(
+                    self.x,
+                    self.diag,
+                    self.sinv,
+                    self.z,
+                    self.d,
+                    &mut scratch.w[..n],
+                    &mut scratch.dw[..n],
+                )?;
                 Ok(None)
             }
             Kernel::Update => {
@@ -167,29 +231,61 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
                     max_curvature,
                 )))
             }
-            Kernel::Step => {
+            Kernel::Step => step::step(self.x, tau, prev_length, self.sinv, self.d).map(Some),
+            Kernel::StepForced => {
                 step::step_forced(self.x, tau, f, prev_length, self.sinv, self.d).map(Some)
+            }
+            Kernel::Diffusion => {
+                diffusion::step(self.x, tau, prev_length, &mut scratch.diffusion).map(Some)
             }
         }
     }
 
-    /// Plays one time step of `seq`: `x <- x + d`; returns the diagnostics of the new
-    /// polygon. On failure `x` is unchanged.
+    /// Plays one time step of `seq` of mean curvature flow: `x <- x + d`; returns the
+    /// diagnostics of the new polygon. On failure `x` is unchanged.
     pub fn play(
         &mut self,
         seq: Sequence,
         tau: T,
         prev_length: T,
     ) -> Result<StepDiagnostics<T>, SolveFailure> {
+        self.play_flow(
+            seq,
+            Flow::Mcf,
+            tau,
+            prev_length,
+            &mut FlowScratch::default(),
+        )
+    }
+
+    /// Plays one time step of `seq` of a curve of `flow` (SPEC §7), the dispatches of
+    /// [`Sequence::dispatches_for`] through the CPU ports; returns the diagnostics of the
+    /// new polygon. On failure `x` is unchanged.
+    pub fn play_flow(
+        &mut self,
+        seq: Sequence,
+        flow: Flow,
+        tau: T,
+        prev_length: T,
+        scratch: &mut FlowScratch<T>,
+    ) -> Result<StepDiagnostics<T>, SolveFailure> {
+        let mut offset = T::of(flow.forcing().unwrap_or(0.0));
         let mut out = None;
-        for k in seq.kernels() {
-            out = self.run_kernel(k, tau, prev_length)?.or(out);
+        for k in seq.kernels_for(flow.kind()) {
+            out = self
+                .run_flow_kernel(k, tau, &mut offset, prev_length, scratch)?
+                .or(out);
         }
         Ok(out.expect("every sequence ends with a kernel that writes the diagnostics"))
     }
 
     /// Kernel `k` on the curve under the per-curve rules: skipped unless the curve takes
     /// a step towards `stop`; a failed solve freezes it; diagnostics are recorded.
+    /// `offset` and `scratch` as in [`Self::run_flow_kernel`].
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the per-curve rules and the flow's state"
+    )]
     pub fn run_kernel_on(
         &mut self,
         k: Kernel,
@@ -197,66 +293,23 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
         state: &mut CurveState,
         stop: u64,
         limits: &Limits,
+        offset: &mut T,
+        scratch: &mut FlowScratch<T>,
     ) {
         if !state.takes_step(params, stop) {
             return;
         }
-        let forcing = T::of(params.flow.forcing().unwrap_or(0.0));
-        match self.run_kernel_forced(k, T::of(params.tau), forcing, T::of(state.length)) {
+        let (tau, prev) = (T::of(params.tau), T::of(state.length));
+        match self.run_flow_kernel(k, tau, offset, prev, scratch) {
             Ok(None) => {}
             Ok(Some(d)) => state.record(&d, self.x.len(), params, limits),
             Err(_) => state.fail_solve(),
         }
     }
 
-    /// One time step of a flow other than mean curvature flow (SPEC §7) through the CPU
-    /// ports: forced = `assemble` with the forcing term, `solve`, `update`;
-    /// area-preserving = `assemble`, `solve`, `conserve`, `update`; curve diffusion = the
-    /// 3x3-block `diffusion` step. Mean curvature flow is [`Self::play`].
-    pub fn play_flow(
-        &mut self,
-        flow: Flow,
-        tau: T,
-        prev_length: T,
-        scratch: &mut FlowScratch<T>,
-    ) -> Result<StepDiagnostics<T>, SolveFailure> {
-        let n = self.x.len();
-        match flow {
-            Flow::Mcf => self.play(Sequence::Unfused, tau, prev_length),
-            Flow::Forced { forcing } => {
-                let f = T::of(forcing);
-                assemble::assemble_forced(self.x, tau, f, self.diag, self.rhs);
-                solve::solve(self.diag, self.rhs, self.sinv, self.z, self.d)?;
-                let max_curvature = update::max_curvature(self.x, self.d, tau, Some(f));
-                Ok(update::apply(self.x, self.d, prev_length, max_curvature))
-            }
-            Flow::AreaPreserving => {
-                assemble::assemble(self.x, tau, self.diag, self.rhs);
-                solve::solve(self.diag, self.rhs, self.sinv, self.z, self.d)?;
-                scratch.w.resize(n, [T::zero(); 2]);
-                scratch.dw.resize(n, [T::zero(); 2]);
-                let kbar = conserve::conserve(
-                    self.x,
-                    self.diag,
-                    self.sinv,
-                    self.z,
-                    self.d,
-                    &mut scratch.w[..n],
-                    &mut scratch.dw[..n],
-                )?;
-                let max_curvature = update::max_curvature(self.x, self.d, tau, Some(kbar));
-                Ok(update::apply(self.x, self.d, prev_length, max_curvature))
-            }
-            Flow::CurveDiffusion => {
-                diffusion::step(self.x, tau, prev_length, &mut scratch.diffusion)
-            }
-        }
-    }
-
     /// Advances the curve until it has completed `stop` steps or is frozen, one time step
-    /// of `seq` after another (the loop of the reference engine); a forced curve plays `seq`
-    /// with its forcing, an area-preserving or curve-diffusion curve is stepped by
-    /// [`Self::play_flow`] whatever `seq`.
+    /// of `seq` for its flow ([`Sequence::dispatches_for`]) after another (the loop of the
+    /// reference engine).
     pub fn advance(
         &mut self,
         seq: Sequence,
@@ -265,22 +318,11 @@ impl<T: Real, X: Position<T>> Buffers<'_, T, X> {
         stop: u64,
         limits: &Limits,
     ) {
-        // Forced flow plays the sequence with its forcing (`run_kernel_forced`), as the GPU.
-        if matches!(params.flow, Flow::AreaPreserving | Flow::CurveDiffusion) {
-            let mut scratch = FlowScratch::default();
-            while state.takes_step(params, stop) {
-                let (tau, prev) = (T::of(params.tau), T::of(state.length));
-                match self.play_flow(params.flow, tau, prev, &mut scratch) {
-                    Ok(d) => state.record(&d, self.x.len(), params, limits),
-                    Err(_) => state.fail_solve(),
-                }
-            }
-            state.finish_at_end(params.steps);
-            return;
-        }
+        let mut scratch = FlowScratch::default();
+        let mut offset = T::of(params.flow.forcing().unwrap_or(0.0));
         while state.takes_step(params, stop) {
-            for k in seq.kernels() {
-                self.run_kernel_on(k, params, state, stop, limits);
+            for k in seq.kernels_for(params.flow.kind()) {
+                self.run_kernel_on(k, params, state, stop, limits, &mut offset, &mut scratch);
             }
         }
         state.finish_at_end(params.steps);
@@ -310,6 +352,10 @@ pub struct HostBatch<T, X = [T; 2]> {
     pub d: Vec<[T; 2]>,
     pub params: Vec<CurveParams>,
     pub states: Vec<CurveState>,
+    /// Per curve the curvature offset, the mirror of the device's `CurveReal.offset`
+    /// (`F`, or `kbar` of the last `conserve`; 0 for mean curvature flow).
+    pub curvature_offsets: Vec<T>,
+    pub scratch: FlowScratch<T>,
     pub limits: Limits,
 }
 
@@ -334,6 +380,12 @@ impl<T: Real, X: Position<T>> HostBatch<T, X> {
             d: vec![[T::zero(); 2]; n],
             params: ens.params.clone(),
             states: ens.states.clone(),
+            curvature_offsets: ens
+                .params
+                .iter()
+                .map(|p| T::of(p.flow.forcing().unwrap_or(0.0)))
+                .collect(),
+            scratch: FlowScratch::default(),
             limits: *limits,
         })
     }
@@ -356,20 +408,32 @@ impl<T: Real, X: Position<T>> HostBatch<T, X> {
         }
     }
 
-    /// One dispatch of kernel `k` over every curve, `stop[i]` the stop step of curve `i`.
+    /// One dispatch of kernel `k` over every curve, `stop[i]` the stop step of curve `i`
+    /// (a batch of one flow kind, as the GPU engine's).
     pub fn run_kernel(&mut self, k: Kernel, stop: &[u64]) {
         let limits = self.limits;
+        let mut scratch = std::mem::take(&mut self.scratch);
         for (i, &stop) in stop.iter().enumerate().take(self.params.len()) {
-            let (params, mut state) = (self.params[i], self.states[i]);
-            self.curve(i)
-                .run_kernel_on(k, &params, &mut state, stop, &limits);
+            let (params, mut state, mut offset) =
+                (self.params[i], self.states[i], self.curvature_offsets[i]);
+            self.curve(i).run_kernel_on(
+                k,
+                &params,
+                &mut state,
+                stop,
+                &limits,
+                &mut offset,
+                &mut scratch,
+            );
             self.states[i] = state;
+            self.curvature_offsets[i] = offset;
         }
+        self.scratch = scratch;
     }
 
-    /// One time step of `seq` over every curve.
-    pub fn play(&mut self, seq: Sequence, stop: &[u64]) {
-        for k in seq.kernels() {
+    /// One time step of `seq` for flow `kind` over every curve.
+    pub fn play(&mut self, seq: Sequence, kind: FlowKind, stop: &[u64]) {
+        for k in seq.kernels_for(kind) {
             self.run_kernel(k, stop);
         }
     }
@@ -382,12 +446,15 @@ mod tests {
     #[test]
     fn every_sequence_ends_with_the_kernel_that_records_the_step() {
         for seq in Sequence::ALL {
-            let last = *seq.dispatches().last().unwrap();
-            assert!(last.writes().any(|b| b == "diagnostics"), "{seq}");
-            // Only the last dispatch writes the diagnostics and advances the state's
-            // step (solve may only freeze a curve).
-            for d in &seq.dispatches()[..seq.dispatches().len() - 1] {
-                assert!(!d.writes().any(|b| b == "diagnostics"), "{seq}");
+            for kind in FlowKind::ALL {
+                let ds = seq.dispatches_for(kind);
+                let last = *ds.last().unwrap();
+                assert!(last.writes().any(|b| b == "diagnostics"), "{seq} {kind:?}");
+                // Only the last dispatch writes the diagnostics and advances the state's
+                // step (solve and conserve may only freeze a curve).
+                for d in &ds[..ds.len() - 1] {
+                    assert!(!d.writes().any(|b| b == "diagnostics"), "{seq} {kind:?}");
+                }
             }
         }
         assert_eq!(

@@ -60,9 +60,14 @@ pub struct GpuState {
 pub mod curve_real {
     pub const TAU: usize = 0;
     /// `max(extinction_area_fraction * A_0, 4 pi tau)`, computed on the host in the run's
-    /// precision exactly as `model::record::classify` computes it.
+    /// precision exactly as `model::record::classify` computes it; `-inf` for the flows
+    /// that keep the area (a curve of theirs cannot be extinct).
     pub const EXTINCT_BELOW: usize = 1;
     pub const MIN_EDGE_FRACTION: usize = 2;
+    /// The curvature's offset: 0 for mean curvature flow, `F` for the forced flow (set by
+    /// the host), `kbar` of the last step for the area-preserving flow (written by
+    /// `conserve`, read by `update`).
+    pub const OFFSET: usize = 3;
     pub const LEN: usize = 4;
 }
 
@@ -81,22 +86,31 @@ pub mod diag {
 const STRUCTS: &str = "
 struct Curve { offset: u32, stride: u32, nodes: u32, steps: u32, stop: u32 }
 struct State { step: u32, status: u32, status_step: u32, pad: u32 }
-struct CurveReal { tau: real, extinct_below: real, min_edge_fraction: real, pad: real }
+struct CurveReal { tau: real, extinct_below: real, min_edge_fraction: real, offset: real }
 struct Diagnostics {
     area: real, length: real, min_edge: real, max_edge: real,
     max_curvature: real, max_mesh_ratio: real, pad0: real, pad1: real,
 }
 ";
 
-/// The kernels: `assemble`, `solve`, `update` make one time step in three dispatches;
-/// `step` is their fusion into one (the default, see `kernels::step`). Which kernels make
-/// a step, in which order, is `kernels::sequence::Sequence`.
+/// The kernels: `assemble`, `solve`, `update` make one time step of mean curvature flow
+/// in three dispatches; `step` is their fusion into one (the default, see
+/// `kernels::step`). The other flows of SPEC §7: `assemble_forced` and `step_forced` are
+/// `assemble.wgsl` and `step.wgsl` built with the forcing term (`shared/flow.wgsl` stands
+/// for `flow_forced.wgsl` in them, for `flow_mcf.wgsl` everywhere else); `conserve` is the
+/// area-preserving correction between `solve` and `update`; `diffusion` is the whole
+/// curve-diffusion step. Which kernels make a step of which flow, in which order, is
+/// `kernels::sequence::Sequence`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Kernel {
     Assemble,
     Solve,
     Update,
     Step,
+    AssembleForced,
+    StepForced,
+    Conserve,
+    Diffusion,
 }
 
 /// One entry of a bind group layout: the WGSL variable name and whether it is written.
@@ -123,11 +137,15 @@ const fn rw(name: &'static str) -> Binding {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 4] = [
+    pub const ALL: [Kernel; 8] = [
         Kernel::Assemble,
         Kernel::Solve,
         Kernel::Update,
         Kernel::Step,
+        Kernel::AssembleForced,
+        Kernel::StepForced,
+        Kernel::Conserve,
+        Kernel::Diffusion,
     ];
 
     pub fn name(self) -> &'static str {
@@ -136,27 +154,43 @@ impl Kernel {
             Kernel::Solve => "solve",
             Kernel::Update => "update",
             Kernel::Step => "step",
+            Kernel::AssembleForced => "assemble_forced",
+            Kernel::StepForced => "step_forced",
+            Kernel::Conserve => "conserve",
+            Kernel::Diffusion => "diffusion",
         }
     }
 
     /// The file in `shaders/`.
     pub fn file(self) -> &'static str {
         match self {
-            Kernel::Assemble => "shaders/assemble.wgsl",
+            Kernel::Assemble | Kernel::AssembleForced => "shaders/assemble.wgsl",
             Kernel::Solve => "shaders/solve.wgsl",
             Kernel::Update => "shaders/update.wgsl",
-            Kernel::Step => "shaders/step.wgsl",
+            Kernel::Step | Kernel::StepForced => "shaders/step.wgsl",
+            Kernel::Conserve => "shaders/conserve.wgsl",
+            Kernel::Diffusion => "shaders/diffusion.wgsl",
         }
     }
 
     /// The kernel's WGSL without the preamble.
     pub fn text(self) -> &'static str {
         match self {
-            Kernel::Assemble => include_str!("../../shaders/assemble.wgsl"),
+            Kernel::Assemble | Kernel::AssembleForced => {
+                include_str!("../../shaders/assemble.wgsl")
+            }
             Kernel::Solve => include_str!("../../shaders/solve.wgsl"),
             Kernel::Update => include_str!("../../shaders/update.wgsl"),
-            Kernel::Step => include_str!("../../shaders/step.wgsl"),
+            Kernel::Step | Kernel::StepForced => include_str!("../../shaders/step.wgsl"),
+            Kernel::Conserve => include_str!("../../shaders/conserve.wgsl"),
+            Kernel::Diffusion => include_str!("../../shaders/diffusion.wgsl"),
         }
+    }
+
+    /// Whether the kernel is built with the forcing term (`shared/flow.wgsl` =
+    /// `flow_forced.wgsl`).
+    pub fn forced(self) -> bool {
+        matches!(self, Kernel::AssembleForced | Kernel::StepForced)
     }
 
     /// The storage buffers of group 0, in `@binding` order: the batch description first,
@@ -197,17 +231,38 @@ impl Kernel {
             rw("sinv"),
             rw("d"),
         ];
+        // Eight storage buffers at most: the number every adapter must allow per stage.
+        const CONSERVE: &[Binding] = &[
+            ro("curves"),
+            rw("curve_real"),
+            rw("state"),
+            ro("x"),
+            ro("sinv"),
+            ro("z"),
+            rw("d"),
+            rw("dw"),
+        ];
+        const DIFFUSION: &[Binding] = &[
+            ro("curves"),
+            ro("curve_real"),
+            rw("state"),
+            rw("diagnostics"),
+            rw("x"),
+            rw("elim"),
+        ];
         match self {
-            Kernel::Assemble => ASSEMBLE,
+            Kernel::Assemble | Kernel::AssembleForced => ASSEMBLE,
             Kernel::Solve => SOLVE,
             Kernel::Update => UPDATE,
-            Kernel::Step => STEP,
+            Kernel::Step | Kernel::StepForced => STEP,
+            Kernel::Conserve => CONSERVE,
+            Kernel::Diffusion => DIFFUSION,
         }
     }
 
     /// Whether the kernel runs one invocation per node (else one per curve).
     pub fn per_node(self) -> bool {
-        matches!(self, Kernel::Assemble)
+        matches!(self, Kernel::Assemble | Kernel::AssembleForced)
     }
 }
 
@@ -360,8 +415,8 @@ pub fn element_type(name: &str) -> &'static str {
         "diagnostics" => "Diagnostics",
         "node_curve" => "u32",
         "x" => "pos2",
-        "diag" | "sinv" | "z" => "real4",
-        "rhs" | "d" => "real2",
+        "diag" | "sinv" | "z" | "elim" => "real4",
+        "rhs" | "d" | "dw" => "real2",
         other => panic!("no batch buffer named {other}"),
     }
 }
@@ -419,6 +474,18 @@ pub const SHARED: &[(&str, &str)] = &[
     (
         "shared/record.wgsl",
         include_str!("../../shaders/shared/record.wgsl"),
+    ),
+    (
+        "shared/flow_mcf.wgsl",
+        include_str!("../../shaders/shared/flow_mcf.wgsl"),
+    ),
+    (
+        "shared/flow_forced.wgsl",
+        include_str!("../../shaders/shared/flow_forced.wgsl"),
+    ),
+    (
+        "shared/mat3.wgsl",
+        include_str!("../../shaders/shared/mat3.wgsl"),
     ),
 ];
 
@@ -565,6 +632,19 @@ fn shared(name: &str) -> Option<&'static str> {
 pub const POSITION_INCLUDE: &str = "shared/position.wgsl";
 
 /// The shared file behind [`POSITION_INCLUDE`] for `positions`.
+/// What `//!include shared/flow.wgsl` stands for in `kernel`: the node entries with the
+/// forcing term in the forced kernels, those of mean curvature flow elsewhere.
+pub fn flow_file(kernel: Kernel) -> &'static str {
+    if kernel.forced() {
+        "shared/flow_forced.wgsl"
+    } else {
+        "shared/flow_mcf.wgsl"
+    }
+}
+
+/// The include that [`flow_file`] resolves.
+pub const FLOW_INCLUDE: &str = "shared/flow.wgsl";
+
 pub fn position_file(positions: Positions) -> &'static str {
     match positions {
         Positions::F32 | Positions::F64 => "shared/position_float.wgsl",
@@ -578,6 +658,8 @@ pub fn assembled(kernel: Kernel, variant: Variant) -> Assembled {
     let resolve = |name: &str| {
         let path = if name == POSITION_INCLUDE {
             position_file(variant.positions)
+        } else if name == FLOW_INCLUDE {
+            flow_file(kernel)
         } else {
             SHARED.iter().find(|(n, _)| *n == name)?.0
         };

@@ -98,6 +98,44 @@ impl Flow {
     }
 }
 
+/// A flow without its parameters: what decides which kernels make a step
+/// (`kernels::sequence::Sequence::dispatches_for`), so curves of one kind share a dispatch
+/// sequence whatever their forcing.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum FlowKind {
+    #[default]
+    Mcf,
+    Forced,
+    AreaPreserving,
+    CurveDiffusion,
+}
+
+impl FlowKind {
+    pub const ALL: [FlowKind; 4] = [
+        FlowKind::Mcf,
+        FlowKind::Forced,
+        FlowKind::AreaPreserving,
+        FlowKind::CurveDiffusion,
+    ];
+
+    /// The name of its flows ([`FLOW_NAMES`]).
+    pub fn name(self) -> &'static str {
+        FLOW_NAMES[self as usize]
+    }
+}
+
+impl Flow {
+    /// The flow's kind.
+    pub fn kind(self) -> FlowKind {
+        match self {
+            Flow::Mcf => FlowKind::Mcf,
+            Flow::Forced { .. } => FlowKind::Forced,
+            Flow::AreaPreserving => FlowKind::AreaPreserving,
+            Flow::CurveDiffusion => FlowKind::CurveDiffusion,
+        }
+    }
+}
+
 impl fmt::Display for Flow {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {

@@ -18,21 +18,93 @@ use crate::kernels::wgsl::{self, Kernel, Variant};
 use crate::model::error::{Error, Result};
 
 /// One bind group layout and compute pipeline per kernel, for one variant (every variant
-/// has every kernel: they are written against `real` and the position functions).
+/// has every kernel: they are written against `real` and the position functions), each
+/// built on its first use: a run of mean curvature flow compiles no kernel of the other
+/// flows.
 pub struct Pipelines {
     pub variant: Variant,
+    device: wgpu::Device,
     /// Indexed like [`Kernel::ALL`].
-    pub layouts: Vec<wgpu::BindGroupLayout>,
-    pub pipelines: Vec<wgpu::ComputePipeline>,
+    built: Vec<OnceLock<Built>>,
+}
+
+struct Built {
+    layout: wgpu::BindGroupLayout,
+    pipeline: wgpu::ComputePipeline,
 }
 
 impl Pipelines {
-    pub fn layout(&self, k: Kernel) -> &wgpu::BindGroupLayout {
-        &self.layouts[k as usize]
+    fn new(device: &wgpu::Device, variant: Variant) -> Self {
+        Pipelines {
+            variant,
+            device: device.clone(),
+            built: Kernel::ALL.iter().map(|_| OnceLock::new()).collect(),
+        }
     }
 
-    pub fn pipeline(&self, k: Kernel) -> &wgpu::ComputePipeline {
-        &self.pipelines[k as usize]
+    pub fn layout(&self, k: Kernel) -> Result<&wgpu::BindGroupLayout> {
+        Ok(&self.get(k)?.layout)
+    }
+
+    pub fn pipeline(&self, k: Kernel) -> Result<&wgpu::ComputePipeline> {
+        Ok(&self.get(k)?.pipeline)
+    }
+
+    fn get(&self, k: Kernel) -> Result<&Built> {
+        let slot = &self.built[k as usize];
+        if let Some(b) = slot.get() {
+            return Ok(b);
+        }
+        let b = self.build(k)?;
+        // Another thread may have built it meanwhile: either is the same pipeline.
+        Ok(slot.get_or_init(|| b))
+    }
+
+    fn build(&self, k: Kernel) -> Result<Built> {
+        let (device, variant) = (&self.device, self.variant);
+        let scope = ErrorScope::push(device);
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = k
+            .bindings()
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupLayoutEntry {
+                binding: i as u32,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Storage {
+                        read_only: b.read_only,
+                    },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            })
+            .collect();
+        let label = format!("{} {variant}", k.name());
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(&label),
+            entries: &entries,
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(&label),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let src = wgsl::source(k, variant);
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(k.file()),
+            source: wgpu::ShaderSource::Wgsl(src.into()),
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(&label),
+            layout: Some(&pipeline_layout),
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: wgpu::PipelineCompilationOptions::default(),
+            cache: None,
+        });
+        scope.pop(&format!("building the {} pipeline ({variant})", k.name()))?;
+        Ok(Built { layout, pipeline })
     }
 }
 
@@ -273,73 +345,9 @@ impl GpuContext {
         if let Some(p) = slot.as_ref() {
             return Ok(p.clone());
         }
-        let p = Arc::new(self.build_pipelines(variant)?);
+        let p = Arc::new(Pipelines::new(&self.device, variant));
         *slot = Some(p.clone());
         Ok(p)
-    }
-
-    fn build_pipelines(&self, variant: Variant) -> Result<Pipelines> {
-        let scope = ErrorScope::push(&self.device);
-        let mut layouts = Vec::new();
-        let mut pipelines = Vec::new();
-        for k in Kernel::ALL {
-            let entries: Vec<wgpu::BindGroupLayoutEntry> = k
-                .bindings()
-                .iter()
-                .enumerate()
-                .map(|(i, b)| wgpu::BindGroupLayoutEntry {
-                    binding: i as u32,
-                    visibility: wgpu::ShaderStages::COMPUTE,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Storage {
-                            read_only: b.read_only,
-                        },
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                })
-                .collect();
-            let label = format!("{} {variant}", k.name());
-            let layout = self
-                .device
-                .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                    label: Some(&label),
-                    entries: &entries,
-                });
-            let pipeline_layout =
-                self.device
-                    .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                        label: Some(&label),
-                        bind_group_layouts: &[Some(&layout)],
-                        immediate_size: 0,
-                    });
-            let src = wgsl::source(k, variant);
-            let module = self
-                .device
-                .create_shader_module(wgpu::ShaderModuleDescriptor {
-                    label: Some(k.file()),
-                    source: wgpu::ShaderSource::Wgsl(src.into()),
-                });
-            let pipeline = self
-                .device
-                .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(&label),
-                    layout: Some(&pipeline_layout),
-                    module: &module,
-                    entry_point: Some("main"),
-                    compilation_options: wgpu::PipelineCompilationOptions::default(),
-                    cache: None,
-                });
-            layouts.push(layout);
-            pipelines.push(pipeline);
-        }
-        scope.pop(&format!("building the {variant} pipelines"))?;
-        Ok(Pipelines {
-            variant,
-            layouts,
-            pipelines,
-        })
     }
 }
 

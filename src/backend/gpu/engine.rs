@@ -13,6 +13,11 @@
 //!
 //! A batch larger than one storage binding allows is split into chunks of whole curves,
 //! each with its own buffers, all recorded into the same command buffers.
+//!
+//! One engine plays the dispatches of one flow kind ([`Sequence::dispatches_for`]; the
+//! kind of the loaded curves); a batch that mixes flows is split by kind into one engine
+//! each by `backend::flows::FlowGroups`, so mean curvature flow runs exactly the kernels it
+//! ran before the other flows existed.
 
 use std::marker::PhantomData;
 use std::sync::Arc;
@@ -27,6 +32,7 @@ use crate::kernels::sequence::{Dispatch, Sequence};
 use crate::kernels::wgsl::{GpuCurve, GpuState, Kernel, Variant, WORKGROUP_SIZE, curve_real, diag};
 use crate::model::curve::Batch;
 use crate::model::error::{CurveProblem, Error, Result};
+use crate::model::flow::FlowKind;
 use crate::model::real::Real;
 use crate::model::record::Limits;
 use crate::model::state::{CurveParams, CurveState, Ensemble};
@@ -45,9 +51,9 @@ struct Chunk {
     diagnostics: wgpu::Buffer,
     node_curve: wgpu::Buffer,
     x: wgpu::Buffer,
-    /// The scratch buffers `diag`, `rhs`, `sinv`, `z`, `d` (indexed like [`SCRATCH`]),
-    /// allocated only once a kernel that binds them is played.
-    scratch: [Option<wgpu::Buffer>; 5],
+    /// The scratch buffers `diag`, `rhs`, `sinv`, `z`, `d`, `dw`, `elim` (indexed like
+    /// [`SCRATCH`]), allocated only once a kernel that binds them is played.
+    scratch: [Option<wgpu::Buffer>; SCRATCH.len()],
     /// Indexed like [`Kernel::ALL`]; `None` until the kernel is first played.
     bind_groups: Vec<Option<wgpu::BindGroup>>,
     /// Read-back buffers by source buffer name, made on the first read and reused.
@@ -55,7 +61,20 @@ struct Chunk {
 }
 
 /// The per-node scratch buffers and their reals per node.
-const SCRATCH: [(&str, u64); 5] = [("diag", 4), ("rhs", 2), ("sinv", 4), ("z", 4), ("d", 2)];
+/// `dw` is the area-preserving flow's second solution (`conserve`), `elim` the 3x3-block
+/// elimination of curve diffusion (`diffusion`: six `real4` per node).
+const SCRATCH: [(&str, u64); 7] = [
+    ("diag", 4),
+    ("rhs", 2),
+    ("sinv", 4),
+    ("z", 4),
+    ("d", 2),
+    ("dw", 2),
+    ("elim", ELIM_REALS),
+];
+
+/// Reals per node of the curve-diffusion scratch `elim`.
+const ELIM_REALS: u64 = 24;
 
 /// Submissions between two looks at the per-curve states during an `advance`.
 const CHECK_EVERY: u64 = 4;
@@ -124,6 +143,8 @@ pub struct Scratch<T, X = [T; 2]> {
     pub sinv: Vec<[T; 4]>,
     pub z: Vec<[T; 4]>,
     pub d: Vec<[T; 2]>,
+    /// The area-preserving flow's second solution (`conserve`).
+    pub dw: Vec<[T; 2]>,
 }
 
 /// The wgpu backend computing in precision `T` (`f32` or `f64`) with positions stored as
@@ -147,8 +168,17 @@ pub struct GpuEngine<T, X = [T; 2]> {
     /// The dispatches of one time step: [`Sequence::Fused`] (default) or
     /// [`Sequence::Unfused`].
     pub sequence: Sequence,
-    /// Largest node count of one chunk (defaults to what the storage binding limit allows).
+    /// Largest node count of one chunk (defaults to what the storage binding limit allows
+    /// for the largest buffer of mean curvature flow; curve diffusion, whose `elim` holds
+    /// 24 reals per node, takes at most what the limit allows for that).
     pub max_chunk_nodes: usize,
+    /// The largest storage binding of the device, in bytes.
+    binding_bytes: u64,
+    /// The flow kind of the loaded curves, whose dispatches the engine plays.
+    kind: FlowKind,
+    /// What the loaded curves are called in error messages: their indices in the batch the
+    /// user gave (`FlowGroups` loads part of it); `None`: their own indices.
+    pub curve_ids: Option<Vec<usize>>,
     /// Per-kernel timestamps (`None`, the default: one untimed pass per submission).
     profiler: Option<Profiler>,
     _real: PhantomData<(T, X)>,
@@ -216,6 +246,9 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             steps_per_submit: 128,
             sequence: Sequence::Fused,
             max_chunk_nodes,
+            binding_bytes: binding,
+            kind: FlowKind::Mcf,
+            curve_ids: None,
             profiler: None,
             _real: PhantomData,
         })
@@ -276,8 +309,9 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             let i = layout.order[dev];
             let p: &CurveParams = &ens.params[i];
             let s: &CurveState = &ens.states[i];
+            let id = self.id(i);
             let too_big = |what: &'static str, value: u64| Error::Parameter {
-                curve: i,
+                curve: id,
                 what,
                 value: value as f64,
                 why: "the GPU backend counts steps in 32 bits (at most 4294967295)",
@@ -296,14 +330,20 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             for j in 0..layout.nodes[dev] {
                 node_curve[layout.index(dev, j) - first_node] = (dev - first_curve) as u32;
             }
-            // As in model::record::classify, in the run's precision.
+            // As in model::record::classify, in the run's precision; a curve of a flow that
+            // keeps its area is never extinct.
             let tau = T::of(p.tau);
-            let extinct_below = (T::of(limits.extinction_area_fraction) * T::of(s.area0))
-                .max(T::of(4.0) * T::PI() * tau);
+            let extinct_below = if p.flow.can_vanish() {
+                (T::of(limits.extinction_area_fraction) * T::of(s.area0))
+                    .max(T::of(4.0) * T::PI() * tau)
+            } else {
+                T::of(f64::NEG_INFINITY)
+            };
             let mut r = [T::zero(); curve_real::LEN];
             r[curve_real::TAU] = tau;
             r[curve_real::EXTINCT_BELOW] = extinct_below;
             r[curve_real::MIN_EDGE_FRACTION] = T::of(limits.min_edge_fraction);
+            r[curve_real::OFFSET] = T::of(p.flow.forcing().unwrap_or(0.0));
             reals.extend_from_slice(&r);
             states.push(GpuState {
                 step,
@@ -331,23 +371,37 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             diagnostics: self.storage("diagnostics", bytemuck::cast_slice(&diags), none),
             node_curve: self.storage("node_curve", bytemuck::cast_slice(&node_curve), none),
             x: self.storage("x", bytemuck::cast_slice(&x), none),
-            scratch: [None, None, None, None, None],
+            scratch: Default::default(),
             curves_host,
             bind_groups: vec![None; Kernel::ALL.len()],
             staging: Vec::new(),
         };
-        for d in self.sequence.dispatches() {
-            self.prepare_kernel(&mut chunk, d.kernel);
+        for d in self.dispatches() {
+            self.prepare_kernel(&mut chunk, d.kernel)?;
         }
         Ok(chunk)
     }
 
-    /// Allocates the scratch buffers kernel `k` binds and its bind group, if not yet made.
-    fn prepare_kernel(&self, chunk: &mut Chunk, k: Kernel) {
-        let layout = self.pipes.layout(k);
+    /// The name of loaded curve `i` in messages ([`Self::curve_ids`]).
+    fn id(&self, i: usize) -> usize {
+        self.curve_ids
+            .as_ref()
+            .and_then(|ids| ids.get(i).copied())
+            .unwrap_or(i)
+    }
+
+    /// The dispatches of one time step of the loaded curves' flow.
+    fn dispatches(&self) -> &'static [Dispatch] {
+        self.sequence.dispatches_for(self.kind)
+    }
+
+    /// Allocates the scratch buffers kernel `k` binds and its bind group, if not yet made
+    /// (and builds the kernel's pipeline on its first use).
+    fn prepare_kernel(&self, chunk: &mut Chunk, k: Kernel) -> Result<()> {
         if chunk.bind_groups[k as usize].is_some() {
-            return;
+            return Ok(());
         }
+        let layout = self.pipes.layout(k)?;
         for b in k.bindings() {
             if let Some(i) = SCRATCH.iter().position(|(s, _)| *s == b.name)
                 && chunk.scratch[i].is_none()
@@ -375,15 +429,17 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                 })
         };
         chunk.bind_groups[k as usize] = Some(bg);
+        Ok(())
     }
 
     /// [`Self::prepare_kernel`] on every chunk.
-    fn prepare(&mut self, k: Kernel) {
+    fn prepare(&mut self, k: Kernel) -> Result<()> {
         let mut chunks = std::mem::take(&mut self.chunks);
-        for c in &mut chunks {
-            self.prepare_kernel(c, k);
-        }
+        let r = chunks
+            .iter_mut()
+            .try_for_each(|c| self.prepare_kernel(c, k));
         self.chunks = chunks;
+        r
     }
 
     /// Sets the per-curve stop steps (`min(stop, steps)`) on the device.
@@ -411,7 +467,11 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
     /// (none of their curves takes a step).
     fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>, dispatch: Dispatch, active: &[bool]) {
         let k = dispatch.kernel;
-        pass.set_pipeline(self.pipes.pipeline(k));
+        let Ok(pipeline) = self.pipes.pipeline(k) else {
+            // Built by `prepare` before any dispatch is recorded.
+            return;
+        };
+        pass.set_pipeline(pipeline);
         for (chunk, _) in self.chunks.iter().zip(active).filter(|(_, a)| **a) {
             let n = chunk.invocations(k) as u32;
             if n == 0 {
@@ -466,9 +526,9 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
     }
 
     fn submit_steps_with(&mut self, mut profiler: Option<&mut Profiler>) -> Result<()> {
-        let dispatches = self.sequence.dispatches();
+        let dispatches = self.dispatches();
         for d in dispatches {
-            self.prepare(d.kernel);
+            self.prepare(d.kernel)?;
         }
         let (mut left, mut active) = self.steps_left();
         let mut submissions = 0u64;
@@ -536,9 +596,9 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
     /// per-kernel cross-checks). The stop steps of [`Self::set_stops`] decide which
     /// curves are active.
     pub fn run_kernel(&mut self, k: Kernel) -> Result<()> {
-        self.prepare(k);
-        let all = vec![true; self.chunks.len()];
         let scope = ErrorScope::push(&self.ctx.device);
+        self.prepare(k)?;
+        let all = vec![true; self.chunks.len()];
         let mut enc = self
             .ctx
             .device
@@ -648,7 +708,11 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                 let i = self.layout.order[dev];
                 let g = st[k];
                 let status = Status::from_code(g.status).ok_or_else(|| {
-                    Error::Gpu(format!("curve {i}: the GPU wrote status code {}", g.status))
+                    Error::Gpu(format!(
+                        "curve {}: the GPU wrote status code {}",
+                        self.id(i),
+                        g.status
+                    ))
                 })?;
                 let d = &dg[k * diag::LEN..(k + 1) * diag::LEN];
                 let s = &mut states[i];
@@ -667,11 +731,41 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         Ok(())
     }
 
+    /// Tells the device about curves the caller has frozen since the last read-back
+    /// (`states[i]` no longer running where the device copy still is, as the solver's
+    /// self-intersection check does): they take no further step.
+    fn freeze_stopped(&mut self, states: &[CurveState]) -> Result<()> {
+        if states.len() != self.states.len() {
+            return Err(Error::Gpu(format!(
+                "advance got {} states for {} curves",
+                states.len(),
+                self.states.len()
+            )));
+        }
+        for chunk in &self.chunks {
+            for j in 0..chunk.curves_host.len() {
+                let dev = chunk.first_curve + j;
+                let host = &states[self.layout.order[dev]];
+                let g = &mut self.states[dev];
+                if g.status == Status::Running.code() && host.status != Status::Running {
+                    g.status = host.status.code();
+                    g.status_step = host.status_step as u32;
+                    self.ctx.queue.write_buffer(
+                        &chunk.state,
+                        (j * std::mem::size_of::<GpuState>()) as u64,
+                        bytemuck::bytes_of(g),
+                    );
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// The per-node scratch and positions of the whole batch, in batch order (curve
     /// after curve, whatever the device layout; a scratch buffer that no kernel played so
     /// far binds is not allocated and comes back empty).
     pub fn scratch(&mut self) -> Result<Scratch<T, X>> {
-        let data = self.read(&["x", "diag", "rhs", "sinv", "z", "d"])?;
+        let data = self.read(&["x", "diag", "rhs", "sinv", "z", "d", "dw"])?;
         fn field<V: bytemuck::Pod + Default>(
             engine_chunks: &[Chunk],
             data: &[Vec<Vec<u8>>],
@@ -698,6 +792,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             sinv: field(c, &data, 3, l, o),
             z: field(c, &data, 4, l, o),
             d: field(c, &data, 5, l, o),
+            dw: field(c, &data, 6, l, o),
         })
     }
 
@@ -740,37 +835,47 @@ impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
             let nodes = ens.batch.nodes(i);
             if nodes < 3 {
                 return Err(Error::Curve {
-                    curve: i,
+                    curve: self.id(i),
                     problem: CurveProblem::TooFewNodes { nodes },
                 });
             }
-            let flow = ens.params[i].flow;
-            if !flow.is_mcf() {
-                return Err(Error::Unsupported(format!(
-                    "curve {i} follows the {} flow, which has no WGSL kernel yet; the gpu \
-                     backend runs mean curvature flow only (run it with --backend cpu or \
-                     --backend reference)",
-                    flow.name()
-                )));
+        }
+        let kind = ens.params.first().map_or(FlowKind::Mcf, |p| p.flow.kind());
+        if let Some(i) = ens.params.iter().position(|p| p.flow.kind() != kind) {
+            return Err(Error::Unsupported(format!(
+                "curve {} follows the {} flow and curve {} the {} flow: one GpuEngine plays \
+                 one flow's kernels (backend::gpu::FlowGroups splits a mixed batch)",
+                self.id(i),
+                ens.params[i].flow.name(),
+                self.id(0),
+                kind.name()
+            )));
+        }
+        self.kind = kind;
+        let max_chunk_nodes = match kind {
+            FlowKind::CurveDiffusion => {
+                let per_node = ELIM_REALS * real_size::<T>();
+                self.max_chunk_nodes
+                    .min((self.binding_bytes / per_node).min(u32::MAX as u64) as usize)
             }
-            if nodes > self.max_chunk_nodes {
+            _ => self.max_chunk_nodes,
+        };
+        for i in 0..ens.len() {
+            let nodes = ens.batch.nodes(i);
+            if nodes > max_chunk_nodes {
                 return Err(Error::Unsupported(format!(
-                    "curve {i} has {nodes} nodes; one curve on {} may have at most {}",
+                    "curve {} has {nodes} nodes; one curve of the {} flow on {} may have at \
+                     most {max_chunk_nodes}",
+                    self.id(i),
+                    kind.name(),
                     self.ctx.adapter_name(),
-                    self.max_chunk_nodes
                 )));
             }
         }
         let nodes: Vec<usize> = (0..ens.len()).map(|i| ens.batch.nodes(i)).collect();
         let steps: Vec<u64> = ens.params.iter().map(|p| p.steps).collect();
         let per_block = (WORKGROUP_SIZE as usize / self.group_width.max(1)).max(1);
-        self.layout = Layout::grouped(
-            &nodes,
-            &steps,
-            self.group_width,
-            self.max_chunk_nodes,
-            per_block,
-        );
+        self.layout = Layout::grouped(&nodes, &steps, self.group_width, max_chunk_nodes, per_block);
         self.offsets = ens.batch.offsets().to_vec();
         let positions: Vec<X> = self.layout.scatter(&self.offsets, &positions_as(ens)?);
         let scope = ErrorScope::push(&self.ctx.device);
@@ -782,7 +887,7 @@ impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
             let base = self.layout.first_node(groups[g]);
             let mut end = g + 1;
             while end + 1 < groups.len()
-                && self.layout.first_node(groups[end + 1]) - base <= self.max_chunk_nodes
+                && self.layout.first_node(groups[end + 1]) - base <= max_chunk_nodes
             {
                 end += 1;
             }
@@ -805,6 +910,7 @@ impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
     }
 
     fn advance(&mut self, stop: &[u64], states: &mut [CurveState]) -> Result<()> {
+        self.freeze_stopped(states)?;
         let scope = ErrorScope::push(&self.ctx.device);
         self.set_stops(stop)?;
         let submitted = self.submit_steps();

@@ -4,7 +4,9 @@
 //!
 //! - [`context`]: adapter and device from the environment, compiled pipelines;
 //! - [`engine`]: [`GpuEngine`], the [`Engine`](crate::backend::Engine) that plays the
-//!   sequence;
+//!   sequence of one flow kind;
+//! - [`flows`]: [`FlowGroups`], the engine the solver uses: one `GpuEngine` per flow kind
+//!   of the batch;
 //! - [`profile`]: per-kernel device time from timestamp queries (`bgn bench --profile`).
 //!
 //! Kernel sources, the include step, the f32/f64 preamble, bind group lists and shared
@@ -12,13 +14,17 @@
 //! `src/kernels/` (same bindings, same loops), and `tests/gpu.rs` checks one against the
 //! other. A time step is one dispatch of the fused `step` kernel (`kernels::step`), or,
 //! with `GpuEngine::sequence = Sequence::Unfused`, the three dispatches `assemble`,
-//! `solve`, `update`. Kernels are built in the variants of [`Variant`]: f32, f64, and f32
-//! arithmetic on f64 positions (`step` only).
+//! `solve`, `update`. The other flows (SPEC §7) have their kernels: `assemble_forced` and
+//! `step_forced`, `conserve` (area-preserving, between `solve` and `update`), `diffusion`
+//! (the whole curve-diffusion step). Kernels are built in the variants of [`Variant`]:
+//! f32, f64, and f32 arithmetic on f64 or fixed-point positions.
 
 pub mod context;
 pub mod engine;
+pub mod flows;
 pub mod profile;
 
 pub use crate::kernels::wgsl::{Kernel, Variant};
 pub use context::GpuContext;
 pub use engine::{GpuEngine, Scratch};
+pub use flows::FlowGroups;
