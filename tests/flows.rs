@@ -214,6 +214,7 @@ fn forced_circle_follows_the_radius_law_at_second_order() {
 /// `|A(T) - A(0)|` of a curve of `flow` for the time steps `taus` (J fixed), and the
 /// measured orders between successive ones.
 fn area_drift_orders(
+    backend: Backend,
     flow: Flow,
     shape: &Shape,
     nodes: usize,
@@ -224,7 +225,7 @@ fn area_drift_orders(
     let drifts: Vec<f64> = taus
         .iter()
         .map(|&tau| {
-            let (_, s, _) = run(Backend::Cpu, &x0, tau, t_end, flow);
+            let (_, s, _) = run(backend, &x0, tau, t_end, flow);
             (s.area - s.area0).abs()
         })
         .collect();
@@ -234,7 +235,7 @@ fn area_drift_orders(
         .map(|(d, t)| (d[0] / d[1]).ln() / (t[0] / t[1]).ln())
         .collect();
     if trace() {
-        println!("{flow} area drift {drifts:?} for tau {taus:?}: orders {orders:?}");
+        println!("{flow} {backend} area drift {drifts:?} for tau {taus:?}: orders {orders:?}");
     }
     orders
 }
@@ -259,9 +260,11 @@ fn area_drift_is_first_order_in_tau() {
         petals: 3,
     };
     let taus = [4e-4, 2e-4, 1e-4];
-    for (flow, t_end) in [(Flow::AreaPreserving, 0.1), (Flow::CurveDiffusion, 0.02)] {
-        for order in area_drift_orders(flow, &shape, 128, t_end, &taus) {
-            assert!(order >= 0.9, "{flow}: order {order}");
+    for backend in backends() {
+        for (flow, t_end) in [(Flow::AreaPreserving, 0.1), (Flow::CurveDiffusion, 0.02)] {
+            for order in area_drift_orders(backend, flow, &shape, 128, t_end, &taus) {
+                assert!(order >= 0.9, "{flow} {backend}: order {order}");
+            }
         }
     }
 }
@@ -310,6 +313,53 @@ fn curve_diffusion_length_never_increases() {
             length < length0,
             "tau = {factor} h^2: the length did not decrease"
         );
+    }
+}
+
+/// [`curve_diffusion_length_never_increases`] on every backend, through the solver: the
+/// length after each of 40 steps (an output time at every step), the same bound.
+#[test]
+fn curve_diffusion_length_never_increases_on_every_backend() {
+    let nodes = 64;
+    let flower = Shape::Flower {
+        radius: 1.0,
+        amplitude: 0.4,
+        petals: 5,
+    };
+    for backend in backends() {
+        for factor in [1.0, 100.0, 1e4] {
+            let tau = factor * h2(nodes);
+            let mut batch = Batch::new();
+            batch.push(&flower.sample(nodes)).unwrap();
+            let steps = 40;
+            let p = CurveParams::new(tau, steps as f64 * tau)
+                .unwrap()
+                .with_flow(Flow::CurveDiffusion);
+            let mut ens = Ensemble::new(batch, vec![p]).unwrap();
+            let cfg = RunConfig {
+                output_times: (1..steps).map(|k| k as f64 * tau).collect(),
+                ..RunConfig::default()
+            };
+            let mut lengths = vec![ens.states[0].length];
+            Solver::new(backend, Precision::F64)
+                .unwrap()
+                .run_observed(&mut ens, &cfg, &mut |cp| {
+                    lengths.push(cp.ensemble.states[0].length);
+                    bgn_ensemble::backend::solver::Flow::Continue
+                })
+                .unwrap();
+            assert_eq!(ens.states[0].step, steps, "{backend} tau = {factor} h^2");
+            for w in lengths.windows(2) {
+                let slack = 4.0 * nodes as f64 * f64::EPSILON * w[0];
+                assert!(
+                    w[1] <= w[0] + slack,
+                    "{backend} tau = {factor} h^2: {} > {} ({lengths:?})",
+                    w[1],
+                    w[0]
+                );
+            }
+            assert!(lengths[lengths.len() - 1] < lengths[0], "{backend}");
+        }
     }
 }
 
