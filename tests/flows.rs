@@ -270,7 +270,7 @@ fn area_drift_is_first_order_in_tau() {
 }
 
 /// Curve diffusion decreases the length for every `tau` (`L^{m+1} + tau |d_s kappa|^2 <= L^m`,
-/// SPEC §7): checked after every step for `tau` from `h^2` to `10^4 h^2` on a flower far from
+/// SPEC §7): checked after every one of 40 steps (an output time at each), on every backend, for `tau` from `h^2` to `10^4 h^2` on a flower far from
 /// the circle. Rounding of the length sum is below `J eps L`; 4 of that is allowed.
 #[test]
 fn curve_diffusion_length_never_increases() {
@@ -280,54 +280,8 @@ fn curve_diffusion_length_never_increases() {
         amplitude: 0.4,
         petals: 5,
     };
-    for factor in [1.0, 10.0, 100.0, 1e3, 1e4] {
-        let tau = factor * h2(nodes);
-        let mut x = flower.sample(nodes);
-        let mut ws = Workspace::<f64>::new(nodes);
-        let mut scratch = FlowScratch::default();
-        let mut length = bgn_ensemble::model::diagnostics::length(&x);
-        let length0 = length;
-        for step in 0..40 {
-            let d = ws
-                .buffers(&mut x)
-                .play_flow(
-                    Sequence::Unfused,
-                    Flow::CurveDiffusion,
-                    tau,
-                    length,
-                    &mut scratch,
-                )
-                .unwrap_or_else(|e| panic!("tau = {factor} h^2, step {step}: {e}"));
-            let slack = 4.0 * nodes as f64 * f64::EPSILON * length;
-            assert!(
-                d.length <= length + slack,
-                "tau = {factor} h^2, step {step}: {} > {length}",
-                d.length
-            );
-            length = d.length;
-        }
-        if trace() {
-            println!("curve_diffusion tau = {factor} h^2: length {length0} -> {length}");
-        }
-        assert!(
-            length < length0,
-            "tau = {factor} h^2: the length did not decrease"
-        );
-    }
-}
-
-/// [`curve_diffusion_length_never_increases`] on every backend, through the solver: the
-/// length after each of 40 steps (an output time at every step), the same bound.
-#[test]
-fn curve_diffusion_length_never_increases_on_every_backend() {
-    let nodes = 64;
-    let flower = Shape::Flower {
-        radius: 1.0,
-        amplitude: 0.4,
-        petals: 5,
-    };
     for backend in backends() {
-        for factor in [1.0, 100.0, 1e4] {
+        for factor in [1.0, 10.0, 100.0, 1e3, 1e4] {
             let tau = factor * h2(nodes);
             let mut batch = Batch::new();
             batch.push(&flower.sample(nodes)).unwrap();

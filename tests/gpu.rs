@@ -786,16 +786,7 @@ fn sequences_played_on_gpu_and_cpu_agree_buffer_by_buffer() {
                         "state" | "diagnostics" => {
                             let (s, h) = (&states[i], &host.states[i]);
                             assert_eq!((s.step, s.status), (h.step, h.status), "{what} {i}");
-                            for (q, a, b) in [
-                                ("area", s.area, h.area),
-                                ("length", s.length, h.length),
-                                ("min_edge", s.min_edge, h.min_edge),
-                                ("max_edge", s.max_edge, h.max_edge),
-                                ("max_curvature", s.max_curvature, h.max_curvature),
-                            ] {
-                                let e = (a - b).abs() / b.abs().max(f64::MIN_POSITIVE);
-                                assert!(e <= 1e-12, "{what} curve {i}: {q} {a} vs {b}");
-                            }
+                            assert_diagnostics_close(s, h, 1e-12, &format!("{what} curve {i}"));
                         }
                         "sinv" | "z" => {}
                         other => panic!("{what}: no comparison for buffer {other}"),
@@ -804,6 +795,20 @@ fn sequences_played_on_gpu_and_cpu_agree_buffer_by_buffer() {
             }
         }
         assert!(host.states.iter().all(|s| s.step == 1), "{seq}");
+    }
+}
+
+/// Area, length, extreme edges and curvature of two states within `tol` relative.
+fn assert_diagnostics_close(s: &CurveState, h: &CurveState, tol: f64, what: &str) {
+    for (q, a, b) in [
+        ("area", s.area, h.area),
+        ("length", s.length, h.length),
+        ("min_edge", s.min_edge, h.min_edge),
+        ("max_edge", s.max_edge, h.max_edge),
+        ("max_curvature", s.max_curvature, h.max_curvature),
+    ] {
+        let e = (a - b).abs() / b.abs().max(f64::MIN_POSITIVE);
+        assert!(e <= tol, "{what}: {q} {a} vs {b}");
     }
 }
 
@@ -1810,16 +1815,7 @@ fn flow_kernels_played_on_gpu_and_cpu_agree() {
                 "{what} curve {i} (J = {}): d {rel:e} > {allowed:e} (cond {cond:e})",
                 x0.len()
             );
-            for (q, a, b) in [
-                ("area", s.area, h.area),
-                ("length", s.length, h.length),
-                ("min_edge", s.min_edge, h.min_edge),
-                ("max_edge", s.max_edge, h.max_edge),
-                ("max_curvature", s.max_curvature, h.max_curvature),
-            ] {
-                let e = (a - b).abs() / b.abs().max(f64::MIN_POSITIVE);
-                assert!(e <= 1e-12 + allowed, "{what} curve {i}: {q} {a} vs {b}");
-            }
+            assert_diagnostics_close(s, h, 1e-12 + allowed, &format!("{what} curve {i}"));
             if trace() {
                 println!(
                     "{what} curve {i}: J {} cond {cond:.2e} d rel {rel:.2e}",
