@@ -23,12 +23,11 @@
 //!include shared/algebra.wgsl
 //!include shared/fail.wgsl
 
-// w_j = R (h_j + h_{j+1}) / 2 of node j of a curve of n nodes at o + j * s (port
+// w_j = R (h_j + h_{j+1}) / 2 of the node `here` between `prev` and `next` (port
 // `kernels::assemble::nodal_normal`).
-fn normal_at(o: u32, s: u32, n: u32, j: u32) -> real2 {
-    let here = x[o + j * s];
-    let h0 = pos_diff(x[o + prev_node(j, n) * s], here);
-    let h1 = pos_diff(here, x[o + next_node(j, n) * s]);
+fn nodal_normal(prev: pos2, here: pos2, next: pos2) -> real2 {
+    let h0 = pos_diff(prev, here);
+    let h1 = pos_diff(here, next);
     let half = real(0.5);
     return real2(half * (h0.y + h1.y), -half * (h0.x + h1.x));
 }
@@ -41,16 +40,24 @@ fn run(c: u32, cu: Curve) {
     let s = cu.stride;
     let cr = curve_real[c];
 
-    // Forward sweep over nodes 1 .. n-1 through the stored factorisation: g_j in dw.
+    // Forward sweep over nodes 1 .. n-1 through the stored factorisation: g_j in dw. The
+    // positions of nodes j-1, j, j+1 are carried, one load per node.
+    let x0 = x[o];
+    let x_last = x[o + (n - 1u) * s];
+    let x1 = x[o + s];
     var sw = sweep_start();
+    var prev = x0;
+    var here = x1;
     for (var j = 1u; j < n; j++) {
         let node = o + j * s;
-        dw[node] = eliminate_factored(&sw, j, sinv[node], z[node], normal_at(o, s, n, j));
+        let next = x[o + next_node(j, n) * s];
+        dw[node] = eliminate_factored(&sw, j, sinv[node], z[node], nodal_normal(prev, here, next));
+        prev = here;
+        here = next;
     }
     // Row 0: the 2x2 Schur complement, D_0 assembled again.
-    let x0 = x[o];
-    let node0 = assemble_edges(pos_diff(x[o + (n - 1u) * s], x0), pos_diff(x0, x[o + s]), cr.tau);
-    let sc = schur(sw, node0.diag, normal_at(o, s, n, 0u));
+    let node0 = assemble_edges(pos_diff(x_last, x0), pos_diff(x0, x1), cr.tau);
+    let sc = schur(sw, node0.diag, nodal_normal(x_last, x0, x1));
     if !sc.ok {
         fail(c);
         return;
@@ -71,8 +78,13 @@ fn run(c: u32, cu: Curve) {
     // kbar from the two solutions, summed in node order as the port does.
     var wb = real(0.0);
     var ww = real(0.0);
+    prev = x_last;
+    here = x0;
     for (var j = 0u; j < n; j++) {
-        let w = normal_at(o, s, n, j);
+        let next = x[o + next_node(j, n) * s];
+        let w = nodal_normal(prev, here, next);
+        prev = here;
+        here = next;
         let db = d[o + j * s];
         let dwj = dw[o + j * s];
         wb += w.x * db.x + w.y * db.y;
