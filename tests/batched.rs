@@ -6,6 +6,7 @@
 use bgn_ensemble::backend::batched::{BatchedEngine, Isa};
 use bgn_ensemble::backend::solver::{RunConfig, Solver};
 use bgn_ensemble::backend::{Backend, Engine};
+use bgn_ensemble::model::flow::Flow;
 use bgn_ensemble::model::record::Limits;
 use bgn_ensemble::model::state::{CurveParams, Ensemble};
 use bgn_ensemble::run::bench::{self, BenchConfig};
@@ -398,6 +399,81 @@ fn poisoned_curves_do_not_touch_their_neighbours() {
             alone_bits == bits(&fast, &good),
             "{precision}: healthy curves depend on their lane"
         );
+    }
+}
+
+/// Curve-diffusion curves take W-lane chunks of their own (`backend::batched::diffusion`),
+/// which run the scalar port `kernels::diffusion::step` on every lane: against the
+/// reference, positions and every state field agree bit for bit, in both precisions. The
+/// node counts leave partial chunks (5 curves of J = 12 fill no chunk of 8 or 16 lanes; 19
+/// of J = 24 fill one f64 chunk and a part), the lanes run different numbers of steps over
+/// several `advance` calls, and two curves fail their first solve amid healthy ones: two
+/// coincident nodes (an edge of length zero, whose pivot is not finite) and a NaN
+/// coordinate. Those end `singular` at step 1 with their input kept, and the others, which
+/// the reference steps one by one, are not spoilt.
+#[test]
+fn curve_diffusion_chunks_match_the_reference_bit_for_bit() {
+    let groups = [(12usize, 5usize), (24, 19), (7, 3), (40, 9)];
+    let mut batch = Batch::new();
+    let mut params = Vec::new();
+    let mut failing = Vec::new();
+    let mut k = 0;
+    for (n, count) in groups {
+        let h = std::f64::consts::TAU / n as f64;
+        for c in 0..count {
+            let mut p = healthy(k, n);
+            if n == 24 && c == 6 {
+                p[3] = p[2];
+                failing.push(batch.len());
+            }
+            if n == 40 && c == 4 {
+                p[10][1] = f64::NAN;
+                failing.push(batch.len());
+            }
+            batch.push_unchecked(&p);
+            let tau = 0.02 * (1.0 + (k % 4) as f64) * h.powi(4);
+            let steps = 8 + (k % 13) as u64;
+            params.push(
+                CurveParams::new(tau, steps as f64 * tau)
+                    .unwrap()
+                    .with_flow(Flow::CurveDiffusion),
+            );
+            k += 1;
+        }
+    }
+    let ens = Ensemble::new(batch, params).unwrap();
+    let all: Vec<usize> = (0..ens.len()).collect();
+    for precision in [Precision::F64, Precision::F32] {
+        let mut fast = ens.clone();
+        run(Backend::Cpu, precision, &mut fast);
+        let mut reference = ens.clone();
+        run(Backend::Reference, precision, &mut reference);
+        for &i in &all {
+            assert!(
+                bits(&fast, &[i]) == bits(&reference, &[i]),
+                "{precision} curve {i} (J = {}): fast {:?}, reference {:?}",
+                ens.batch.nodes(i),
+                fast.states[i],
+                reference.states[i]
+            );
+            let s = &fast.states[i];
+            if failing.contains(&i) {
+                assert_eq!((s.status, s.status_step), (Status::Singular, 1), "{i}");
+                let kept = ens
+                    .batch
+                    .curve(i)
+                    .iter()
+                    .zip(fast.batch.curve(i))
+                    .all(|(p, q)| {
+                        let a = p.map(|v| precision_round(precision, v));
+                        a[0].to_bits() == q[0].to_bits() && a[1].to_bits() == q[1].to_bits()
+                    });
+                assert!(kept, "{precision}: failed curve {i} moved");
+            } else {
+                assert_eq!(s.status, Status::Done, "{precision} curve {i}: {s:?}");
+                assert_eq!(s.step, ens.params[i].steps, "{precision} curve {i}");
+            }
+        }
     }
 }
 

@@ -56,7 +56,6 @@
 
 #![allow(clippy::needless_range_loop, reason = "comparable to the other ports")]
 
-use crate::kernels::assemble::nodal_normal;
 use crate::kernels::position::Position;
 use crate::kernels::solve::SolveFailure;
 use crate::kernels::update::apply;
@@ -65,6 +64,34 @@ use crate::model::record::StepDiagnostics;
 
 /// A 3x3 matrix, row-major.
 pub type Mat3<T> = [[T; 3]; 3];
+
+/// The arithmetic the elimination's helpers below need: every [`Real`], and the rows of
+/// `W` lanes of the batched backend (`backend::batched::diffusion`), which runs the same
+/// helpers, hence the same operations in the same order, on `W` curves at once.
+pub trait Arith:
+    Copy
+    + std::ops::Add<Output = Self>
+    + std::ops::Sub<Output = Self>
+    + std::ops::Mul<Output = Self>
+    + std::ops::Div<Output = Self>
+    + std::ops::Neg<Output = Self>
+{
+    /// `0`.
+    fn arith_zero() -> Self;
+    /// `v` rounded to this precision (for constants).
+    fn arith_of(v: f64) -> Self;
+}
+
+impl<T: Real> Arith for T {
+    #[inline(always)]
+    fn arith_zero() -> T {
+        T::zero()
+    }
+    #[inline(always)]
+    fn arith_of(v: f64) -> T {
+        T::of(v)
+    }
+}
 
 /// `|det| <= SINGULAR_FACTOR * eps * prod |row_i|` flags a singular Schur complement of
 /// node 0 (see the module documentation).
@@ -85,9 +112,18 @@ pub fn assemble_edges<T: Real>(h0: [T; 2], h1: [T; 2], tau: T) -> Node<T> {
     let len0 = h0[0].hypot(h0[1]);
     let len1 = h1[0].hypot(h1[1]);
     let (a0, a1) = (len0.recip(), len1.recip());
+    assemble_node(h0, h1, a0, a1, tau)
+}
+
+/// [`assemble_edges`] with `a0 = 1/|h0|` and `a1 = 1/|h1|` given (the batched backend
+/// keeps them from the previous step).
+#[inline(always)]
+pub fn assemble_node<T: Arith>(h0: [T; 2], h1: [T; 2], a0: T, a1: T, tau: T) -> Node<T> {
     let s = a0 + a1;
-    let w = nodal_normal(h0, h1);
-    let zero = T::zero();
+    // w_j = R (h_j + h_{j+1}) / 2, formed as `assemble::nodal_normal`.
+    let half = T::arith_of(0.5);
+    let w = [half * (h0[1] + h1[1]), -half * (h0[0] + h1[0])];
+    let zero = T::arith_zero();
     // b_j = t_{j+1} - t_j, as in `assemble`.
     let b = [h1[0] * a1 - h0[0] * a0, h1[1] * a1 - h0[1] * a0];
     Node {
@@ -107,53 +143,83 @@ pub fn assemble<T: Real, X: Position<T>>(x: &[X], tau: T, nodes: &mut [Node<T>])
 }
 
 /// `E(a) = diag(-tau a, a, a)` as its diagonal.
-#[inline]
-fn coupling<T: Real>(a: T, tau: T) -> [T; 3] {
+#[inline(always)]
+pub fn coupling<T: Arith>(a: T, tau: T) -> [T; 3] {
     [-(tau * a), a, a]
 }
 
-#[inline]
-fn mul_vec<T: Real>(m: &Mat3<T>, v: [T; 3]) -> [T; 3] {
-    std::array::from_fn(|i| m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2])
+#[inline(always)]
+pub fn mul_vec<T: Arith>(m: &Mat3<T>, v: [T; 3]) -> [T; 3] {
+    // Plain loops over initialised arrays (not `array::from_fn`), always inlined, in these
+    // helpers: the batched backend runs them on rows of lanes, inside its SIMD variants.
+    let mut r = [T::arith_zero(); 3];
+    for i in 0..3 {
+        r[i] = m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2];
+    }
+    r
 }
 
-#[inline]
-fn mul<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
-    std::array::from_fn(|i| {
-        std::array::from_fn(|k| a[i][0] * b[0][k] + a[i][1] * b[1][k] + a[i][2] * b[2][k])
-    })
+#[inline(always)]
+pub fn mul<T: Arith>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
+    let mut r = [[T::arith_zero(); 3]; 3];
+    for i in 0..3 {
+        for k in 0..3 {
+            r[i][k] = a[i][0] * b[0][k] + a[i][1] * b[1][k] + a[i][2] * b[2][k];
+        }
+    }
+    r
 }
 
 /// `a^T b`.
-#[inline]
-fn mul_tn<T: Real>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
-    std::array::from_fn(|i| {
-        std::array::from_fn(|k| a[0][i] * b[0][k] + a[1][i] * b[1][k] + a[2][i] * b[2][k])
-    })
+#[inline(always)]
+pub fn mul_tn<T: Arith>(a: &Mat3<T>, b: &Mat3<T>) -> Mat3<T> {
+    let mut r = [[T::arith_zero(); 3]; 3];
+    for i in 0..3 {
+        for k in 0..3 {
+            r[i][k] = a[0][i] * b[0][k] + a[1][i] * b[1][k] + a[2][i] * b[2][k];
+        }
+    }
+    r
 }
 
 /// `a^T v`.
-#[inline]
-fn mul_tn_vec<T: Real>(a: &Mat3<T>, v: [T; 3]) -> [T; 3] {
-    std::array::from_fn(|i| a[0][i] * v[0] + a[1][i] * v[1] + a[2][i] * v[2])
+#[inline(always)]
+pub fn mul_tn_vec<T: Arith>(a: &Mat3<T>, v: [T; 3]) -> [T; 3] {
+    let mut r = [T::arith_zero(); 3];
+    for i in 0..3 {
+        r[i] = a[0][i] * v[0] + a[1][i] * v[1] + a[2][i] * v[2];
+    }
+    r
 }
 
 /// The adjugate and determinant of `m`.
-#[inline]
-fn adjugate<T: Real>(m: &Mat3<T>) -> (Mat3<T>, T) {
+#[inline(always)]
+pub fn adjugate<T: Arith>(m: &Mat3<T>) -> (Mat3<T>, T) {
     let c = |i: usize, k: usize| {
         let (r0, r1) = ((i + 1) % 3, (i + 2) % 3);
         let (c0, c1) = ((k + 1) % 3, (k + 2) % 3);
         m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0]
     };
     // adj[k][i] = cofactor(i, k); the cyclic index order gives the signs.
-    let adj: Mat3<T> = std::array::from_fn(|k| std::array::from_fn(|i| c(i, k)));
+    let mut adj = [[T::arith_zero(); 3]; 3];
+    for k in 0..3 {
+        for i in 0..3 {
+            adj[k][i] = c(i, k);
+        }
+    }
     let det = m[0][0] * adj[0][0] + m[0][1] * adj[1][0] + m[0][2] * adj[2][0];
     (adj, det)
 }
 
-fn scaled<T: Real>(m: &Mat3<T>, r: T) -> Mat3<T> {
-    std::array::from_fn(|i| std::array::from_fn(|k| m[i][k] * r))
+#[inline(always)]
+pub fn scaled<T: Arith>(m: &Mat3<T>, r: T) -> Mat3<T> {
+    let mut s = [[T::arith_zero(); 3]; 3];
+    for i in 0..3 {
+        for k in 0..3 {
+            s[i][k] = m[i][k] * r;
+        }
+    }
+    s
 }
 
 /// The inverse of a pivot of the open system, or `None` where it does not have the

@@ -10,6 +10,11 @@
 //! (f64, `W = 8`, or f32, `W = 16`), within the 1 MiB L2 of this machine's cores up to
 //! `J ~ 1100`.
 //!
+//! Mean curvature flow and forced flow share chunks; area-preserving curves and
+//! curve-diffusion curves have chunks of their own (`Kind`). Curve diffusion takes its
+//! own step ([`diffusion`]: the 3x3-block system, bit for bit the scalar port per lane,
+//! `22 W J` values of scratch a chunk).
+//!
 //! Within a `J` group curves are ordered by their number of steps, so a chunk's lanes
 //! finish at about the same time; a lane that is frozen (done, failed, extinct) or has
 //! reached its stop step keeps being computed with the others but is never changed, and
@@ -23,6 +28,7 @@
 //!
 //! This module must never change the clear reference (the ports in `src/kernels/`).
 
+pub mod diffusion;
 pub mod step;
 
 use std::sync::Mutex;
@@ -30,15 +36,13 @@ use std::sync::Mutex;
 use rayon::prelude::*;
 
 use crate::backend::Engine;
-use crate::kernels::scheme::Workspace;
-use crate::kernels::sequence::Sequence;
 use crate::model::curve::Batch;
 use crate::model::error::{CurveProblem, Error, Result};
 use crate::model::flow::Flow;
 use crate::model::real::Real;
 use crate::model::record::{Limits, StepDiagnostics};
 use crate::model::state::{CurveParams, CurveState};
-use step::{Row, Scratch};
+use step::Row;
 
 /// The instruction set the step kernel is compiled for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -93,10 +97,45 @@ struct Chunk<T, const W: usize> {
     tau: Row<T, W>,
     /// The forced flow's `F` of its lanes.
     force: step::Forcing<T, W>,
-    /// Every lane follows the area-preserving flow (a chunk holds those curves only).
-    area_preserving: bool,
+    /// Which step every lane takes.
+    kind: Kind,
     x: Vec<Row<T, W>>,
     y: Vec<Row<T, W>>,
+}
+
+/// The step of a chunk: mean curvature flow and forced flow share chunks (`step::step`);
+/// the area-preserving flow (`step::step` with its second right-hand side) and curve
+/// diffusion (`diffusion::step`, the 3x3-block system) have chunks of their own.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+enum Kind {
+    Mcf,
+    AreaPreserving,
+    Diffusion,
+}
+
+impl Kind {
+    fn of(flow: Flow) -> Kind {
+        match flow {
+            Flow::Mcf | Flow::Forced { .. } => Kind::Mcf,
+            Flow::AreaPreserving => Kind::AreaPreserving,
+            Flow::CurveDiffusion => Kind::Diffusion,
+        }
+    }
+}
+
+/// The scratch of one thread: the BGN step's and curve diffusion's.
+struct Scratch<T, const W: usize> {
+    bgn: step::Scratch<T, W>,
+    diffusion: diffusion::Scratch<T, W>,
+}
+
+impl<T: Real, const W: usize> Default for Scratch<T, W> {
+    fn default() -> Self {
+        Scratch {
+            bgn: step::Scratch::default(),
+            diffusion: diffusion::Scratch::default(),
+        }
+    }
 }
 
 /// What one lane carries through an `advance` call.
@@ -121,17 +160,6 @@ pub struct BatchedEngine<T, const W: usize> {
     params: Vec<CurveParams>,
     offsets: Vec<u32>,
     limits: Limits,
-    /// The curve-diffusion curves (SPEC §7), each stepped on its own through the kernel
-    /// ports (`Buffers::play_flow`), in parallel over curves: the SIMD step has mean
-    /// curvature flow, forced flow (lanes of the same chunks) and the area-preserving flow
-    /// (chunks of their own), not yet the 3x3-block system.
-    others: Vec<Single<T>>,
-}
-
-/// One curve outside the SIMD chunks: its index and positions.
-struct Single<T> {
-    curve: u32,
-    x: Vec<[T; 2]>,
 }
 
 impl<T: Real, const W: usize> Default for BatchedEngine<T, W> {
@@ -162,7 +190,6 @@ impl<T: Real, const W: usize> BatchedEngine<T, W> {
             params: Vec::new(),
             offsets: vec![0],
             limits: Limits::default(),
-            others: Vec::new(),
         })
     }
 
@@ -179,14 +206,21 @@ impl<T: Real, const W: usize> BatchedEngine<T, W> {
     }
 }
 
-/// The curves in chunk order: grouped by node count and by whether they follow the
-/// area-preserving flow (its chunks take another step), then by decreasing number of
-/// steps, then by index (a stable sort, so equal curves keep the caller's order).
+/// The curves in chunk order: grouped by node count and by the step their flow takes
+/// ([`Kind`]: the area-preserving flow and curve diffusion have chunks of their own), then
+/// by decreasing number of steps, then by index (a stable sort, so equal curves keep the
+/// caller's order).
 fn chunk_order(offsets: &[u32], params: &[CurveParams]) -> Vec<u32> {
     let mut order: Vec<u32> = (0..params.len() as u32).collect();
     let nodes = |i: u32| offsets[i as usize + 1] - offsets[i as usize];
-    let ap = |i: u32| params[i as usize].flow == Flow::AreaPreserving;
-    order.sort_by_key(|&i| (nodes(i), ap(i), std::cmp::Reverse(params[i as usize].steps)));
+    let kind = |i: u32| Kind::of(params[i as usize].flow);
+    order.sort_by_key(|&i| {
+        (
+            nodes(i),
+            kind(i),
+            std::cmp::Reverse(params[i as usize].steps),
+        )
+    });
     order
 }
 
@@ -203,32 +237,18 @@ impl<T: Real, const W: usize> Engine for BatchedEngine<T, W> {
                 });
             }
         }
-        let (mut order, others): (Vec<u32>, Vec<u32>) = chunk_order(offsets, &ens.params)
-            .into_iter()
-            .partition(|&i| ens.params[i as usize].flow != Flow::CurveDiffusion);
-        self.others = others
-            .into_iter()
-            .map(|i| Single {
-                curve: i,
-                x: batch
-                    .curve(i as usize)
-                    .iter()
-                    .map(|p| [T::of(p[0]), T::of(p[1])])
-                    .collect(),
-            })
-            .collect();
-        let order = std::mem::take(&mut order);
+        let order = chunk_order(offsets, &ens.params);
         let mut chunks = Vec::with_capacity(order.len().div_ceil(W));
         let mut k = 0;
         while k < order.len() {
             let n = batch.nodes(order[k] as usize);
             let mut lanes = Vec::with_capacity(W);
-            let ap = |i: u32| ens.params[i as usize].flow == Flow::AreaPreserving;
-            let kind = ap(order[k]);
+            let kind_of = |i: u32| Kind::of(ens.params[i as usize].flow);
+            let kind = kind_of(order[k]);
             while lanes.len() < W
                 && k < order.len()
                 && batch.nodes(order[k] as usize) == n
-                && ap(order[k]) == kind
+                && kind_of(order[k]) == kind
             {
                 lanes.push(order[k]);
                 k += 1;
@@ -278,38 +298,10 @@ impl<T: Real, const W: usize> Engine for BatchedEngine<T, W> {
                 }
             }
         }
-        let params = &self.params;
-        let mut singles: Vec<(&mut Single<T>, CurveState)> = self
-            .others
-            .iter_mut()
-            .map(|o| {
-                let st = states[o.curve as usize];
-                (o, st)
-            })
-            .collect();
-        singles.par_iter_mut().for_each(|(one, state)| {
-            let i = one.curve as usize;
-            let mut ws = Workspace::<T>::new(one.x.len());
-            ws.buffers(&mut one.x[..]).advance(
-                Sequence::Unfused,
-                &params[i],
-                state,
-                stop[i],
-                &limits,
-            );
-        });
-        for (one, state) in singles {
-            states[one.curve as usize] = state;
-        }
         Ok(())
     }
 
     fn positions(&mut self, batch: &mut Batch<f64>) -> Result<()> {
-        for one in &self.others {
-            for (dst, p) in batch.curve_mut(one.curve as usize).iter_mut().zip(&one.x) {
-                *dst = [p[0].f64(), p[1].f64()];
-            }
-        }
         for c in &self.chunks {
             for (l, curve) in c.curves.iter().enumerate() {
                 let Some(i) = *curve else { continue };
@@ -323,12 +315,9 @@ impl<T: Real, const W: usize> Engine for BatchedEngine<T, W> {
     }
 
     fn device(&self) -> String {
-        let others = match self.others.len() {
-            0 => String::new(),
-            n => format!("; {n} curve-diffusion curves on the scalar kernel ports"),
-        };
+        // Every flow runs in SIMD chunks (curve diffusion by `diffusion::step`).
         format!(
-            "cpu batched ({}, {} lanes, {} threads{others})",
+            "cpu batched ({}, {} lanes, {} threads)",
             self.isa.name(),
             W,
             rayon::current_num_threads()
@@ -349,9 +338,9 @@ fn build_chunk<T: Real, const W: usize>(
         curves: [None; W],
         tau: [T::of(1.0 / (n * n) as f64); W],
         force: step::Forcing::default(),
-        area_preserving: lanes
+        kind: lanes
             .first()
-            .is_some_and(|&i| params[i as usize].flow == Flow::AreaPreserving),
+            .map_or(Kind::Mcf, |&i| Kind::of(params[i as usize].flow)),
         x: vec![zero; n],
         y: vec![zero; n],
     };
@@ -443,14 +432,22 @@ fn advance_impl<T: Real, const W: usize>(
         active[l] = runs(&lanes[l]);
     }
     if active.contains(&true) {
-        step::prepare(&chunk.x, &chunk.y, scratch);
+        match chunk.kind {
+            Kind::Diffusion => diffusion::prepare(&chunk.x, &chunk.y, &mut scratch.diffusion),
+            _ => step::prepare(&chunk.x, &chunk.y, &mut scratch.bgn),
+        }
     }
     while active.contains(&true) {
         let (x, y, tau, force) = (&mut chunk.x, &mut chunk.y, &chunk.tau, &chunk.force);
-        let out = if chunk.area_preserving {
-            step::step::<T, W, true>(x, y, scratch, tau, force, &active)
-        } else {
-            step::step::<T, W, false>(x, y, scratch, tau, force, &active)
+        let out = match chunk.kind {
+            Kind::Mcf => step::step::<T, W, false>(x, y, &mut scratch.bgn, tau, force, &active),
+            Kind::AreaPreserving => {
+                step::step::<T, W, true>(x, y, &mut scratch.bgn, tau, force, &active)
+            }
+            Kind::Diffusion => {
+                let lanes_hypot = diffusion::hypot_lanes_match_libm::<T>();
+                diffusion::step(x, y, &mut scratch.diffusion, tau, &active, lanes_hypot)
+            }
         };
         for l in 0..W {
             if !active[l] {
