@@ -307,6 +307,7 @@ macro_rules! lanes_op {
         impl<T: Real, const W: usize> std::ops::$tr for Lanes<T, W> {
             type Output = Self;
             #[inline(always)]
+            #[allow(clippy::assign_op_pattern, reason = "one macro for every operator")]
             fn $f(self, o: Self) -> Self {
                 let mut r = self.0;
                 for l in 0..W {
