@@ -403,16 +403,19 @@ fn poisoned_curves_do_not_touch_their_neighbours() {
 }
 
 /// Curve-diffusion curves take W-lane chunks of their own (`backend::batched::diffusion`),
-/// which run the scalar port `kernels::diffusion::step` on every lane: against the
-/// reference, positions and every state field agree bit for bit, in both precisions. The
-/// node counts leave partial chunks (5 curves of J = 12 fill no chunk of 8 or 16 lanes; 19
-/// of J = 24 fill one f64 chunk and a part), the lanes run different numbers of steps over
+/// which run the scalar port `kernels::diffusion::step`'s operations on every lane, with
+/// edge lengths `sqrt(dx^2 + dy^2)` where the port calls `hypot`. Against the reference:
+/// the same steps and statuses, and positions within `64 J steps eps` of the curve's size
+/// (one rounding of each edge length per step, amplified by the modest conditioning of
+/// these small steps; measured far below with `BATCHED_TRACE=1`). Lanes do not mix: the
+/// healthy curves are bit for bit what a run without the failing ones gives. The node
+/// counts leave partial chunks (5 curves of J = 12 fill no chunk of 8 or 16 lanes; 19 of
+/// J = 24 fill one f64 chunk and a part), the lanes run different numbers of steps over
 /// several `advance` calls, and two curves fail their first solve amid healthy ones: two
 /// coincident nodes (an edge of length zero, whose pivot is not finite) and a NaN
-/// coordinate. Those end `singular` at step 1 with their input kept, and the others, which
-/// the reference steps one by one, are not spoilt.
+/// coordinate. Those end `singular` at step 1 with their input kept.
 #[test]
-fn curve_diffusion_chunks_match_the_reference_bit_for_bit() {
+fn curve_diffusion_chunks_match_the_reference() {
     let groups = [(12usize, 5usize), (24, 19), (7, 3), (40, 9)];
     let mut batch = Batch::new();
     let mut params = Vec::new();
@@ -448,13 +451,49 @@ fn curve_diffusion_chunks_match_the_reference_bit_for_bit() {
         run(Backend::Cpu, precision, &mut fast);
         let mut reference = ens.clone();
         run(Backend::Reference, precision, &mut reference);
+        let good: Vec<usize> = all
+            .iter()
+            .copied()
+            .filter(|i| !failing.contains(i))
+            .collect();
+        let mut alone = Batch::new();
+        for &i in &good {
+            alone.push_unchecked(ens.batch.curve(i));
+        }
+        let alone_params = good.iter().map(|&i| ens.params[i]).collect();
+        let mut alone = Ensemble::new(alone, alone_params).unwrap();
+        run(Backend::Cpu, precision, &mut alone);
+        let alone_bits = bits(&alone, &(0..good.len()).collect::<Vec<_>>());
+        assert!(alone_bits == bits(&fast, &good), "{precision}: lanes mixed");
+        let eps = precision.epsilon();
         for &i in &all {
+            let (f, r) = (&fast.states[i], &reference.states[i]);
+            assert_eq!(
+                (f.step, f.status),
+                (r.step, r.status),
+                "{precision} curve {i}"
+            );
+            let n = ens.batch.nodes(i) as f64;
+            let size = ens
+                .batch
+                .curve(i)
+                .iter()
+                .map(|p| p[0].abs().max(p[1].abs()))
+                .fold(0.0, f64::max);
+            let tol = 64.0 * n * f.step as f64 * eps * size;
+            let diff = fast
+                .batch
+                .curve(i)
+                .iter()
+                .zip(reference.batch.curve(i))
+                .map(|(p, q)| (p[0] - q[0]).abs().max((p[1] - q[1]).abs()))
+                .fold(0.0, f64::max);
+            if std::env::var_os("BATCHED_TRACE").is_some() {
+                println!("{precision} curve {i}: {diff:.2e} (allowed {tol:.2e})");
+            }
             assert!(
-                bits(&fast, &[i]) == bits(&reference, &[i]),
-                "{precision} curve {i} (J = {}): fast {:?}, reference {:?}",
-                ens.batch.nodes(i),
-                fast.states[i],
-                reference.states[i]
+                diff <= tol || (failing.contains(&i) && f.step == 0),
+                "{precision} curve {i} (J = {n}): {diff:e} > {tol:e}"
             );
             let s = &fast.states[i];
             if failing.contains(&i) {

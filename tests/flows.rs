@@ -578,19 +578,14 @@ fn mixed_flows_agree_between_the_cpu_backends() {
             .unwrap();
         runs.push(ens);
     }
-    // Curve diffusion runs on the same scalar ports on both: bit for bit. Forced and
-    // area-preserving curves take the SIMD step, whose edge lengths are `sqrt(dx^2 + dy^2)`
-    // instead of `hypot` (backend::batched::step): the same to rounding, amplified by the
-    // solves' conditioning over 25-100 steps: measured below 2e-15 (`FLOWS_TRACE=1`), 1e-12
-    // allowed.
+    // Forced, area-preserving and curve-diffusion curves take SIMD steps whose edge lengths
+    // are `sqrt(dx^2 + dy^2)` instead of `hypot` (backend::batched::step, ::diffusion): the
+    // same to rounding, amplified by the solves' conditioning over 25-100 steps: measured
+    // below 2e-15 (`FLOWS_TRACE=1`), 1e-12 allowed.
     for (i, p) in params.iter().enumerate() {
         let (a, b) = (runs[0].batch.curve(i), runs[1].batch.curve(i));
         match p.flow {
-            Flow::CurveDiffusion => {
-                assert_eq!(runs[0].states[i], runs[1].states[i], "curve {i}");
-                assert_eq!(a, b, "curve {i}");
-            }
-            Flow::Forced { .. } | Flow::AreaPreserving => {
+            Flow::Forced { .. } | Flow::AreaPreserving | Flow::CurveDiffusion => {
                 let diff = a
                     .iter()
                     .zip(b)

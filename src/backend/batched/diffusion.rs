@@ -1,6 +1,5 @@
 //! One curve-diffusion step (SPEC §7) of a chunk of `W` curves with the same node count,
-//! lane = curve: the scalar port `kernels::diffusion::step` on every lane at once, **bit
-//! for bit** per lane.
+//! lane = curve: the scalar port `kernels::diffusion::step` on every lane at once.
 //!
 //! Unlike the mean-curvature step ([`super::step`]), nothing is rearranged: every lane
 //! performs the port's operations in the port's order. The forward sweep runs the port's
@@ -10,12 +9,12 @@
 //! test is `pivot_inverse`'s, per lane, and a failed pivot only marks its lane. The 3x3
 //! Schur complement of node 0, one per lane and step, is solved by the port's
 //! `solve_border` lane by lane; the back substitution and the last sweep are lane loops as
-//! in [`super::step`]. Edge lengths are libm's `hypot`, as in the port, bit for bit
-//! ([`hypot_lanes`]); they and `a_j = 1/|h_j|` of the new polygon, computed for its
-//! diagnostics, are kept for the next step's assembly, which computes the same values from
-//! the same positions. A lane whose solve failed, or that is not `active`, keeps its
-//! polygon exactly; nothing mixes lanes, so its neighbours are unaffected whatever it
-//! holds.
+//! in [`super::step`]. Only the edge lengths differ from the port, by rounding, as in
+//! [`super::step`]: `sqrt(dx^2 + dy^2)` ([`edge_lengths`]) where the port calls `hypot`;
+//! they and `a_j = 1/|h_j|` of the new polygon, computed for its diagnostics, are kept for
+//! the next step's assembly. A lane's result depends on its own data only, bit for bit,
+//! whatever its neighbours hold; a lane whose solve failed, or that is not `active`, keeps
+//! its polygon exactly.
 //!
 //! Per node the scratch holds what the back substitution needs: `S_j^{-1}`, `g_j` (then
 //! `u_j`), `c_j` and `a_j`: 22 rows of `W` values (`22 W J` values a chunk: 352 KiB at
@@ -90,132 +89,34 @@ fn store9<T: Copy, const W: usize>(r: &mut [Row<T, W>; 9], l: usize, m: &Mat3<T>
     }
 }
 
-/// `x.hypot(y)` of every lane, bit for bit libm's (glibc 2.35 and later), as
-/// `X::edge_length` forms the edge lengths in the port; libm's `hypot` is a scalar call
-/// that does not vectorise, and calling it per lane and edge took 15 % of the step.
-///
-/// With `lanes`, the common case is computed on all lanes at once by glibc's own
-/// algorithm: for f32 `sqrt(x^2 + y^2)` in f64, rounded to f32 (`__hypotf`); for f64 the
-/// non-FMA kernel of `__hypot` (one Newton-like correction of `sqrt(x^2 + y^2)`,
-/// "An Improved Algorithm for hypot(a, b)", Borges 2019) with its thresholds. Lanes
-/// outside it (non-finite, zero or extreme inputs) and every lane without `lanes` call
-/// libm. `lanes` must only be set where [`hypot_lanes_match_libm`] says so.
+/// `sqrt(x^2 + y^2)` of every lane: the edge lengths, formed as the mean-curvature step
+/// forms them ([`super::step`]: libm's `hypot` is a scalar call that does not vectorise;
+/// the squares cannot overflow or underflow for edges between 1e-150 and 1e150 in f64,
+/// 1e-18 and 1e18 in f32) and as `shaders/diffusion.wgsl` does.
 #[inline(always)]
-pub fn hypot_lanes<T: Real, const W: usize>(
-    x: &Row<T, W>,
-    y: &Row<T, W>,
-    lanes: bool,
-) -> Row<T, W> {
+pub fn edge_lengths<T: Real, const W: usize>(x: &Row<T, W>, y: &Row<T, W>) -> Row<T, W> {
     let mut e = [T::zero(); W];
-    if !lanes {
-        for l in 0..W {
-            e[l] = x[l].hypot(y[l]);
-        }
-        return e;
-    }
-    let mut special = [false; W];
     for l in 0..W {
-        let (xd, yd) = (x[l].f64(), y[l].f64());
-        let finite = (xd * 0.0 == 0.0) & (yd * 0.0 == 0.0);
-        match T::PRECISION {
-            crate::model::real::Precision::F32 => {
-                e[l] = T::of((xd * xd + yd * yd).sqrt());
-                special[l] = !finite;
-            }
-            crate::model::real::Precision::F64 => {
-                let (xa, ya) = (xd.abs(), yd.abs());
-                let (ax, ay) = if xa < ya { (ya, xa) } else { (xa, ya) };
-                let h = (ax * ax + ay * ay).sqrt();
-                let (d1, d2) = (h - ay, h - ax);
-                let t_near = ax * (2.0 * d1 - ax) + (d1 - 2.0 * (ax - ay)) * d1;
-                let t_far = 2.0 * d2 * (ax - 2.0 * ay) + ((4.0 * d2 - ay) * ay + d2 * d2);
-                let t = if h <= 2.0 * ay { t_near } else { t_far };
-                let k = h - t / (2.0 * h);
-                let r = if ay <= ax * HYPOT_EPS { ax + ay } else { k };
-                e[l] = T::of(r);
-                special[l] = !(finite & (ax <= HYPOT_LARGE) & (ay >= HYPOT_TINY));
-            }
-        }
-    }
-    if special.contains(&true) {
-        for l in 0..W {
-            if special[l] {
-                e[l] = x[l].hypot(y[l]);
-            }
-        }
+        e[l] = (x[l] * x[l] + y[l] * y[l]).sqrt();
     }
     e
 }
 
-/// glibc's `__hypot` thresholds: above `LARGE` or below `TINY` it scales its inputs (those
-/// lanes call libm), below `EPS` times the larger input the smaller one is negligible.
-const HYPOT_LARGE: f64 = 6.703903964971299e153; // 0x1p+511
-const HYPOT_TINY: f64 = 6.717876107567089e-139; // 0x1p-459
-const HYPOT_EPS: f64 = 5.551115123125783e-17; // 0x1p-54
-
-/// Whether [`hypot_lanes`] gives libm's bits on this machine, checked once per precision
-/// on a fixed set of inputs (scales across the exponent range, ratios near 1 and near
-/// glibc's thresholds, both branches of its kernel); where not (another libm), the step
-/// calls libm for every edge and stays the port's bits, only slower.
-pub fn hypot_lanes_match_libm<T: Real>() -> bool {
-    static F32: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    static F64: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    let cell = match T::PRECISION {
-        crate::model::real::Precision::F32 => &F32,
-        crate::model::real::Precision::F64 => &F64,
-    };
-    *cell.get_or_init(check_hypot_lanes::<T>)
-}
-
-fn check_hypot_lanes<T: Real>() -> bool {
-    const W: usize = 8;
-    // A fixed xorshift sequence: mantissas, exponents, signs and ratios.
-    let mut state = 0x9e37_79b9_7f4a_7c15u64;
-    let mut next = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        state
-    };
-    let unit = |r: u64| (r >> 11) as f64 / (1u64 << 53) as f64;
-    for round in 0..4096 {
-        let (mut x, mut y) = ([T::zero(); W], [T::zero(); W]);
-        for l in 0..W {
-            let scale = 2f64.powi((next() % 120) as i32 - 60);
-            let ratio = match round % 4 {
-                0 => unit(next()),
-                1 => 1.0 - unit(next()) * 1e-3,
-                2 => 2f64.powi(-((next() % 60) as i32)) * (1.0 + unit(next())),
-                _ => 0.5 + 0.01 * (unit(next()) - 0.5),
-            };
-            let sx = if next() & 1 == 0 { 1.0 } else { -1.0 };
-            let a = scale * (1.0 + unit(next()));
-            x[l] = T::of(sx * a);
-            y[l] = T::of(a * ratio);
-            if next() & 1 == 0 {
-                (x[l], y[l]) = (y[l], x[l]);
-            }
-        }
-        let e = hypot_lanes(&x, &y, true);
-        for l in 0..W {
-            if bytemuck::bytes_of(&e[l]) != bytemuck::bytes_of(&x[l].hypot(y[l])) {
-                return false;
-            }
-        }
-    }
-    true
-}
-
-/// `a_j` of every edge of the polygon `(x, y)`, as the port's assembly forms it
-/// (`hypot`, then `recip`): before the first step of a call.
+/// `a_j = 1/|h_j|` of every edge of the polygon `(x, y)` ([`edge_lengths`]): before the
+/// first step of a call.
 pub fn prepare<T: Real, const W: usize>(x: &[Row<T, W>], y: &[Row<T, W>], s: &mut Scratch<T, W>) {
     let n = x.len();
     s.reserve(n);
     for j in 0..n {
         let p = if j == 0 { n - 1 } else { j - 1 };
+        let (mut ex, mut ey) = ([T::zero(); W], [T::zero(); W]);
         for l in 0..W {
-            let e = (x[j][l] - x[p][l]).hypot(y[j][l] - y[p][l]);
-            s.a[j][l] = e.recip();
+            ex[l] = x[j][l] - x[p][l];
+            ey[l] = y[j][l] - y[p][l];
+        }
+        let e = edge_lengths(&ex, &ey);
+        for l in 0..W {
+            s.a[j][l] = e[l].recip();
         }
     }
 }
@@ -534,7 +435,6 @@ fn final_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
     o: &[Row<T, W>; 2],
     last: &[Row<T, W>; 2],
     acc: &mut Acc<T, W>,
-    lanes_hypot: bool,
     j: usize,
 ) {
     let u = &s.g[j];
@@ -572,7 +472,7 @@ fn final_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
         ex[l] = nx - px[l];
         ey[l] = ny - py[l];
     }
-    let e = hypot_lanes(&ex, &ey, lanes_hypot);
+    let e = edge_lengths(&ex, &ey);
     let aj = &mut s.a[j];
     for l in 0..W {
         let el = e[l];
@@ -599,8 +499,6 @@ fn final_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
 /// `tau`: per lane exactly `kernels::diffusion::step` on plain positions. Lanes with
 /// `active` false, and lanes whose solve fails (`failed`), keep their polygon. [`prepare`]
 /// must have filled `a_j` of the current polygon; they are updated to the new one.
-/// `lanes_hypot`: [`hypot_lanes_match_libm`] (the edge lengths by the lane version of
-/// libm's `hypot`, else by libm itself).
 #[inline(always)]
 pub fn step<T: Real, const W: usize>(
     x: &mut [Row<T, W>],
@@ -608,7 +506,6 @@ pub fn step<T: Real, const W: usize>(
     s: &mut Scratch<T, W>,
     tau: &Row<T, W>,
     active: &[bool; W],
-    lanes_hypot: bool,
 ) -> StepOut<T, W> {
     let n = x.len();
     assert!(n >= 3 && y.len() == n && s.a.len() >= n);
@@ -707,12 +604,12 @@ pub fn step<T: Real, const W: usize>(
         min_edge: [T::infinity(); W],
         max_edge: [zero; W],
     };
-    let (ap, acc, lh) = (&apply, &mut acc, lanes_hypot);
-    final_node::<T, W, true, false>(x, y, s, ap, &o, &last, acc, lh, 0);
+    let (ap, acc) = (&apply, &mut acc);
+    final_node::<T, W, true, false>(x, y, s, ap, &o, &last, acc, 0);
     for j in 1..n - 1 {
-        final_node::<T, W, false, false>(x, y, s, ap, &o, &last, acc, lh, j);
+        final_node::<T, W, false, false>(x, y, s, ap, &o, &last, acc, j);
     }
-    final_node::<T, W, false, true>(x, y, s, ap, &o, &last, acc, lh, n - 1);
+    final_node::<T, W, false, true>(x, y, s, ap, &o, &last, acc, n - 1);
 
     let half = T::of(0.5);
     let mut area = [zero; W];

@@ -12,7 +12,7 @@
 //!
 //! Mean curvature flow and forced flow share chunks; area-preserving curves and
 //! curve-diffusion curves have chunks of their own (`Kind`). Curve diffusion takes its
-//! own step ([`diffusion`]: the 3x3-block system, bit for bit the scalar port per lane,
+//! own step ([`diffusion`]: the 3x3-block system, the scalar port's operations per lane,
 //! `22 W J` values of scratch a chunk).
 //!
 //! Within a `J` group curves are ordered by their number of steps, so a chunk's lanes
@@ -444,10 +444,7 @@ fn advance_impl<T: Real, const W: usize>(
             Kind::AreaPreserving => {
                 step::step::<T, W, true>(x, y, &mut scratch.bgn, tau, force, &active)
             }
-            Kind::Diffusion => {
-                let lanes_hypot = diffusion::hypot_lanes_match_libm::<T>();
-                diffusion::step(x, y, &mut scratch.diffusion, tau, &active, lanes_hypot)
-            }
+            Kind::Diffusion => diffusion::step(x, y, &mut scratch.diffusion, tau, &active),
         };
         for l in 0..W {
             if !active[l] {
