@@ -1,0 +1,132 @@
+"""The sweep level: bgn_ensemble.run against the `bgn run` binary, bit for bit."""
+
+import csv
+import os
+import pathlib
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import bgn_ensemble as bgn
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+SWEEP = """
+t_end = 0.02
+lambda = 1.0
+output_every = 0.005
+
+[[curves]]
+shape = "circle"
+radius = [0.3, 0.6]
+nodes = [16, 24]
+
+[[curves]]
+shape = "flower"
+radius = 1.0
+petals = 5
+amplitude = [0.1, 0.2]
+nodes = 32
+"""
+
+
+def bgn_binary():
+    """The CLI: $BGN_BIN, else target/{release,debug}/bgn of this checkout."""
+    if os.environ.get("BGN_BIN"):
+        return os.environ["BGN_BIN"]
+    for p in ["target/release/bgn", "target/debug/bgn"]:
+        if (ROOT / p).is_file():
+            return str(ROOT / p)
+    pytest.skip("no bgn binary (build it with `cargo build`, or set BGN_BIN)")
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    return rows[0], rows[1:]
+
+
+@pytest.fixture(scope="module")
+def cli_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    (d / "sweep.toml").write_text(SWEEP)
+    subprocess.run(
+        [bgn_binary(), "run", "sweep.toml", "--backend", "cpu", "--precision", "f64", "--out", "out", "--quiet"],
+        cwd=d, check=True,
+    )
+    return d
+
+
+@pytest.mark.parametrize("table", ["summary", "timeseries", "final_polygons"])
+def test_run_equals_the_cli_bit_for_bit(cli_run, table):
+    res = bgn.run(str(cli_run / "sweep.toml"), backend="cpu", precision="f64", progress=False)
+    header, rows = read_csv(cli_run / "out" / f"{table}.csv")
+    cols = getattr(res, table)
+    assert list(cols) == header
+    for k, name in enumerate(header):
+        got = cols[name]
+        assert len(got) == len(rows), name
+        want = [r[k] for r in rows]
+        if got.dtype == object:
+            assert [("" if g is None else str(g)) for g in got] == want, name
+        elif got.dtype == np.uint64:
+            assert [int(g) for g in got] == [int(w) for w in want], name
+        elif got.dtype == np.float64:
+            # The CSV writes the shortest representation that reads back exactly (repr).
+            parsed = np.array([float(w) if w != "" else np.nan for w in want])
+            np.testing.assert_array_equal(got, parsed, err_msg=name)
+        else:
+            assert [str(g).lower() for g in got] == [w.lower() for w in want], name
+    if table == "summary":
+        assert len(rows) == 6 and set(res.summary["status"]) <= {"done", "extinct"}
+        assert res.manifest["complete"] is True
+
+
+def test_text_dict_and_out(tmp_path, cli_run):
+    by_text = bgn.run(SWEEP, backend="cpu", precision="f64", progress=False)
+    sweep = {
+        "t_end": 0.02, "lambda": 1.0, "output_every": 0.005,
+        "curves": [
+            {"shape": "circle", "radius": [0.3, 0.6], "nodes": [16, 24]},
+            {"shape": "flower", "radius": 1.0, "petals": 5, "amplitude": [0.1, 0.2], "nodes": 32},
+        ],
+    }
+    out = tmp_path / "py-out"
+    by_dict = bgn.run(sweep, backend="cpu", precision="f64", out=out, progress=False)
+    np.testing.assert_array_equal(by_text.summary["area"], by_dict.summary["area"])
+    assert by_text.out is None
+    assert (out / "summary.csv").read_bytes() == (cli_run / "out" / "summary.csv").read_bytes()
+    assert (out / "manifest.json").is_file()
+
+
+def test_progress_callback():
+    calls = []
+    bgn.run(SWEEP, backend="cpu", precision="f64", progress=lambda *a: calls.append(a))
+    assert calls and calls[-1][0] == calls[-1][1] == 6  # every curve finished at the end
+    assert all(0 <= c[2] <= c[3] for c in calls)
+
+
+def test_progress_callback_exception_stops_the_run():
+    def boom(*a):
+        raise RuntimeError("stop here")
+
+    with pytest.raises(RuntimeError, match="stop here"):
+        bgn.run(SWEEP, backend="cpu", precision="f64", progress=boom)
+
+
+def test_sweep_errors_carry_the_cli_message(tmp_path):
+    bad = SWEEP.replace("radius = [0.3, 0.6]", "radius = -1.0")
+    p = tmp_path / "bad.toml"
+    p.write_text(bad)
+    with pytest.raises(ValueError) as e:
+        bgn.run(str(p), backend="cpu", progress=False)
+    msg = str(e.value)
+    assert msg.startswith(f"{p}: line 8, column ") and "key `curves[0].radius`" in msg, msg
+    if shutil.which(bgn_binary()) or os.path.isfile(bgn_binary()):
+        cli = subprocess.run([bgn_binary(), "run", str(p), "--out", str(tmp_path / "o")],
+                             capture_output=True, text=True)
+        assert cli.returncode == 2 and msg in cli.stderr, cli.stderr
+    with pytest.raises(ValueError, match=r"^<sweep>: line 1, column 9: TOML syntax error"):
+        bgn.run("t_end = = 1\n", progress=False)
