@@ -39,7 +39,10 @@ def bgn_binary():
     for p in ["target/release/bgn", "target/debug/bgn"]:
         if (ROOT / p).is_file():
             return str(ROOT / p)
-    pytest.skip("no bgn binary (build it with `cargo build`, or set BGN_BIN)")
+    why = "no bgn binary (build it with `cargo build`, or set BGN_BIN)"
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"{why}: under CI=true a missing binary is a failure, not a skip")
+    pytest.skip(why)
 
 
 def read_csv(path):
