@@ -358,15 +358,7 @@ fn poisoned_curves_do_not_touch_their_neighbours() {
         // for bit, through all the steps its chunk still takes.
         for (i, c) in kinds.chars().enumerate() {
             if c == 'n' || c == 's' {
-                let same = ens
-                    .batch
-                    .curve(i)
-                    .iter()
-                    .zip(fast.batch.curve(i))
-                    .all(|(p, q)| {
-                        let a = p.map(|v| precision_round(precision, v));
-                        a[0].to_bits() == q[0].to_bits() && a[1].to_bits() == q[1].to_bits()
-                    });
+                let same = kept_input(&ens, &fast, i, precision);
                 assert!(same, "{precision}: frozen curve {i} ({c}) moved");
             }
         }
@@ -400,6 +392,19 @@ fn poisoned_curves_do_not_touch_their_neighbours() {
             "{precision}: healthy curves depend on their lane"
         );
     }
+}
+
+/// Whether curve `i` of `after` is its input in `before`, rounded to `precision`, bit for bit.
+fn kept_input(before: &Ensemble, after: &Ensemble, i: usize, precision: Precision) -> bool {
+    before
+        .batch
+        .curve(i)
+        .iter()
+        .zip(after.batch.curve(i))
+        .all(|(p, q)| {
+            let a = p.map(|v| precision_round(precision, v));
+            a[0].to_bits() == q[0].to_bits() && a[1].to_bits() == q[1].to_bits()
+        })
 }
 
 /// Curve-diffusion curves take W-lane chunks of their own (`backend::batched::diffusion`),
@@ -498,15 +503,7 @@ fn curve_diffusion_chunks_match_the_reference() {
             let s = &fast.states[i];
             if failing.contains(&i) {
                 assert_eq!((s.status, s.status_step), (Status::Singular, 1), "{i}");
-                let kept = ens
-                    .batch
-                    .curve(i)
-                    .iter()
-                    .zip(fast.batch.curve(i))
-                    .all(|(p, q)| {
-                        let a = p.map(|v| precision_round(precision, v));
-                        a[0].to_bits() == q[0].to_bits() && a[1].to_bits() == q[1].to_bits()
-                    });
+                let kept = kept_input(&ens, &fast, i, precision);
                 assert!(kept, "{precision}: failed curve {i} moved");
             } else {
                 assert_eq!(s.status, Status::Done, "{precision} curve {i}: {s:?}");
