@@ -184,24 +184,35 @@ def test_ctrl_c_raises_keyboard_interrupt_and_keeps_the_state():
 
 def test_gil_is_released_while_the_solver_runs():
     xy, offsets = big_batch()
-    ticks = []
-    stop = threading.Event()
 
-    def tick():
-        while not stop.is_set():
-            ticks.append(time.monotonic())
-            time.sleep(0.01)
+    def run_with_a_ticker(steps):
+        ticks = []
+        stop = threading.Event()
 
-    t = threading.Thread(target=tick)
-    started = time.monotonic()
-    t.start()
-    try:
-        bgn.step_batch(xy, offsets, 1e-7, 2000, backend="cpu", precision="f64")
-    finally:
-        took = time.monotonic() - started
-        stop.set()
-        t.join()
+        def tick():
+            while not stop.is_set():
+                ticks.append(time.monotonic())
+                time.sleep(0.01)
+
+        t = threading.Thread(target=tick)
+        started = time.monotonic()
+        t.start()
+        try:
+            bgn.step_batch(xy, offsets, 1e-7, steps, backend="cpu", precision="f64")
+        finally:
+            took = time.monotonic() - started
+            stop.set()
+            t.join()
+        return started, took, ticks
+
+    # The run must last long enough to tell: grow it until it takes 0.3 s, whatever the
+    # machine's speed (2,000 steps take 0.1-0.3 s on a 2-core machine).
+    steps = 2000
+    started, took, ticks = run_with_a_ticker(steps)
+    while took < 0.3 and steps < 2_000_000:
+        steps *= 4
+        started, took, ticks = run_with_a_ticker(steps)
     # With the GIL held for the whole call the thread could not tick during it.
     during = [x for x in ticks if x < started + took - 0.05]
-    assert took > 0.3, f"the run took {took:.2f} s: too short to tell"
+    assert took > 0.3, f"{steps} steps took {took:.2f} s: too short to tell"
     assert len(during) >= 5, f"{len(during)} ticks in {took:.2f} s"
