@@ -363,6 +363,55 @@ fn slices_of_steps_and_stops_between_outputs_change_no_number() {
     }
 }
 
+/// A batch loaded once and advanced from outside in parts ([`Solver::load`],
+/// [`Solver::advance_loaded`]: the Python `Solver`'s loop) ends in the bits of one run, on
+/// every backend. The host copy of the positions is wiped after loading: the engine must
+/// step the batch it holds, not the host's (an implementation that loaded again would end
+/// in garbage), and reading positions back between parts must not disturb it.
+#[test]
+fn a_resident_batch_advanced_in_parts_equals_one_run() {
+    let mut backends = vec![
+        (Backend::Reference, Precision::F64),
+        (Backend::Cpu, Precision::F64),
+        (Backend::Cpu, Precision::F32),
+    ];
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1");
+    match Solver::new(Backend::Gpu, Precision::F32) {
+        Ok(_) => backends.push((Backend::Gpu, Precision::F32)),
+        Err(e) => {
+            assert!(!ci, "CI: no GPU adapter: {e}");
+            eprintln!("SKIP the GPU case: no adapter ({e})");
+        }
+    }
+    for (backend, precision) in backends {
+        let mut plain = flowers();
+        Solver::new(backend, precision)
+            .unwrap()
+            .run(&mut plain, &RunConfig::default())
+            .unwrap();
+        let mut parts = flowers();
+        let mut solver = Solver::new(backend, precision).unwrap();
+        solver
+            .load(&parts, &bgn_ensemble::model::record::Limits::default())
+            .unwrap();
+        let wiped: Vec<[f64; 2]> = vec![[0.0, 0.0]; parts.batch.total_nodes()];
+        parts.batch.points_mut().copy_from_slice(&wiped);
+        let end: Vec<u64> = parts.params.iter().map(|p| p.steps).collect();
+        for part in [1, 37, 60] {
+            let stop: Vec<u64> = end.iter().map(|&e| e.min(part)).collect();
+            assert!(!solver.advance_loaded(&mut parts, &stop).unwrap());
+            assert!(parts.states.iter().zip(&stop).all(|(s, &st)| s.step == st));
+            solver.fetch_positions(&mut parts).unwrap();
+        }
+        assert!(!solver.advance_loaded(&mut parts, &end).unwrap());
+        solver.fetch_positions(&mut parts).unwrap();
+        assert_eq!(
+            parts, plain,
+            "{backend} {precision}: parts of a resident batch differ from one run"
+        );
+    }
+}
+
 /// Ctrl-C in the middle of the only output interval of a run stops it there (it used to
 /// wait for the end), and `--resume` then gives the files of an uninterrupted run.
 #[cfg(unix)]

@@ -227,6 +227,9 @@ class Solver:
     that has not failed or vanished; ``advance(a)`` then ``advance(b)`` gives the same
     numbers as ``step_batch(..., a + b)``. After a ``KeyboardInterrupt`` the solver keeps
     the state the curves reached, and the next ``advance`` also takes the steps left.
+
+    The batch is loaded into the backend once (on the GPU: uploaded once) and stays there:
+    ``advance`` steps it in place and only ``positions()`` reads the polygons back.
     """
 
     def __init__(self, xy, offsets, tau, backend=None, precision=None):
@@ -237,7 +240,8 @@ class Solver:
         self._inner.advance(steps)
 
     def positions(self):
-        """The current node positions: a new float64 array of shape ``(N, 2)``."""
+        """The current node positions: a new float64 array of shape ``(N, 2)``, read back
+        from the backend (once per ``advance``, however often it is called)."""
         return self._inner.positions()
 
     def states(self) -> dict:

@@ -15,7 +15,8 @@ use std::path::{Path, PathBuf};
 
 use bgn_ensemble::backend::default_backend;
 use bgn_ensemble::backend::solver::Flow;
-use bgn_ensemble::model::state::MAX_STEPS;
+use bgn_ensemble::model::record::Limits;
+use bgn_ensemble::model::state::{CurveState, MAX_STEPS};
 use bgn_ensemble::run::columns::{Columns, FINAL_POLYGONS, SNAPSHOTS, Schema, TIMESERIES, Values};
 use bgn_ensemble::run::ensemble::{ChunkSize, Plan, Shard};
 use bgn_ensemble::run::limits::{self, Budget, DEFAULT_MAX_NODE_STEPS};
@@ -48,34 +49,45 @@ fn python_asks_to_stop() -> bool {
     })
 }
 
-/// `&mut` access to the solver and ensemble for the run with the GIL released.
+/// `&mut` access to the solver and ensemble, and the job to do with them, for the run
+/// with the GIL released.
 ///
 /// `Python::detach` asks for `Send` because the closure could in principle run elsewhere;
 /// it runs on this thread, synchronously, and touches no Python object (the only Python
 /// access, [`python_asks_to_stop`], takes the GIL itself). The engines are not declared
 /// `Send` (a `Box<dyn Engine>`), which is all that stops the compiler from seeing this.
-struct OnThisThread<'a>(&'a mut Solver, &'a mut Ensemble);
+struct OnThisThread<'a, F>(&'a mut Solver, &'a mut Ensemble, F);
 // SAFETY: see the type's comment: the value never leaves the calling thread.
-unsafe impl Send for OnThisThread<'_> {}
+unsafe impl<F> Send for OnThisThread<'_, F> {}
 
-/// Runs every curve of `ens` to its `params.steps` with the GIL released; a signal
+/// Runs `job` (returning whether it was stopped) with the GIL released; a signal
 /// handler's exception stops it (curves keep their state) and is raised.
-fn run(py: Python<'_>, solver: &mut Solver, ens: &mut Ensemble) -> PyResult<()> {
+fn detached<F>(py: Python<'_>, solver: &mut Solver, ens: &mut Ensemble, job: F) -> PyResult<()>
+where
+    F: FnOnce(&mut Solver, &mut Ensemble) -> bgn_ensemble::model::error::Result<bool>,
+{
     solver.set_interrupt(python_asks_to_stop);
     PENDING.with(|p| p.borrow_mut().take());
-    let both = OnThisThread(solver, ens);
-    let report = py.detach(move || {
-        let both = both;
-        both.0.run(both.1, &RunConfig::default())
+    let all = OnThisThread(solver, ens, job);
+    let stopped = py.detach(move || {
+        let all = all;
+        (all.2)(all.0, all.1)
     });
-    let report = report.map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    let stopped = stopped.map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
     if let Some(e) = PENDING.with(|p| p.borrow_mut().take()) {
         return Err(e);
     }
-    if report.stopped {
+    if stopped {
         return Err(PyKeyboardInterrupt::new_err("the run was interrupted"));
     }
     Ok(())
+}
+
+/// Runs every curve of `ens` to its `params.steps` with the GIL released (see [`detached`]).
+fn run(py: Python<'_>, solver: &mut Solver, ens: &mut Ensemble) -> PyResult<()> {
+    detached(py, solver, ens, |solver, ens| {
+        solver.run(ens, &RunConfig::default()).map(|r| r.stopped)
+    })
 }
 
 /// The backend named (`None`: a hardware GPU if there is one, else `cpu`, as `bgn run`).
@@ -240,19 +252,14 @@ fn positions<'py>(py: Python<'py>, batch: &Batch<f64>) -> Bound<'py, PyArray2<f6
 
 /// Per-curve state, column by column: `status` (a list of labels, made an object array by
 /// the Python side), `step`, `status_step` and the diagnostics.
-fn states<'py>(py: Python<'py>, ens: &Ensemble) -> PyResult<Bound<'py, PyDict>> {
+fn states<'py>(py: Python<'py>, s: &[CurveState]) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    let s = &ens.states;
     let labels: Vec<&str> = s.iter().map(|s| s.status.label()).collect();
     d.set_item("status", PyList::new(py, labels)?)?;
-    let u = |f: fn(&bgn_ensemble::model::state::CurveState) -> u64| {
-        PyArray1::from_vec(py, s.iter().map(f).collect())
-    };
+    let u = |f: fn(&CurveState) -> u64| PyArray1::from_vec(py, s.iter().map(f).collect());
     d.set_item("step", u(|s| s.step))?;
     d.set_item("status_step", u(|s| s.status_step))?;
-    let f = |f: fn(&bgn_ensemble::model::state::CurveState) -> f64| {
-        PyArray1::from_vec(py, s.iter().map(f).collect())
-    };
+    let f = |f: fn(&CurveState) -> f64| PyArray1::from_vec(py, s.iter().map(f).collect());
     d.set_item("area0", f(|s| s.area0))?;
     d.set_item("area", f(|s| s.area))?;
     d.set_item("length", f(|s| s.length))?;
@@ -281,7 +288,7 @@ fn step<'py>(
     if steps > 0 {
         run(py, &mut solver, &mut ens)?;
     }
-    Ok((positions(py, &ens.batch), states(py, &ens)?))
+    Ok((positions(py, &ens.batch), states(py, &ens.states)?))
 }
 
 /// See `bgn_ensemble.step_batch` (python/bgn_ensemble/__init__.py).
@@ -316,10 +323,21 @@ fn step_batch_full<'py>(
 
 /// See `bgn_ensemble.Solver`. `unsendable`: a solver (a GPU device, CPU workers) stays on
 /// the thread that made it.
+///
+/// The batch is loaded into the engine once (on the GPU: uploaded) and stays there: every
+/// `advance` steps it where it is, and `positions()` reads it back only when asked. The
+/// engine knows each curve's end as `params.steps`, which is set to [`MAX_STEPS`] so that no
+/// curve is ever finished by the engine; `asked` (the steps asked for so far) is the end the
+/// user means, and a running curve that reached it is shown as `done`, as a run to that end
+/// would show it.
 #[pyclass(unsendable, name = "Solver", module = "bgn_ensemble._bgn_ensemble")]
 struct PySolver {
     solver: Solver,
     ens: Ensemble,
+    /// Steps asked for so far (the sum of `advance`'s arguments).
+    asked: u64,
+    /// Whether `ens.batch` holds the engine's current positions.
+    fetched: bool,
 }
 
 #[pymethods]
@@ -333,47 +351,68 @@ impl PySolver {
         backend: Option<&str>,
         precision: Option<&str>,
     ) -> PyResult<Self> {
-        let ens = ensemble(xy, offsets, tau, 0)?;
+        let ens = ensemble(xy, offsets, tau, MAX_STEPS)?;
         let b = self::backend(backend)?;
         let p = self::precision(precision, b)?;
-        let solver = Solver::new(b, p).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-        Ok(PySolver { solver, ens })
+        let runtime = |e: bgn_ensemble::model::error::Error| PyRuntimeError::new_err(e.to_string());
+        let mut solver = Solver::new(b, p).map_err(runtime)?;
+        solver.load(&ens, &Limits::default()).map_err(runtime)?;
+        Ok(PySolver {
+            solver,
+            ens,
+            asked: 0,
+            fetched: true,
+        })
     }
 
     /// Takes `steps` more steps on every curve that is still running (a curve done at
-    /// the end of the last call goes on; a failed or extinct one stays frozen).
+    /// the end of the last call goes on; a failed or extinct one stays frozen; one stopped
+    /// by an interrupt also takes the steps it had left).
     fn advance(&mut self, py: Python<'_>, steps: u64) -> PyResult<()> {
         if steps == 0 {
             return Ok(());
         }
-        let ens = &mut self.ens;
-        for (curve, p) in ens.params.iter_mut().enumerate() {
-            let to = p.steps.saturating_add(steps);
-            if to > MAX_STEPS {
-                return Err(PyValueError::new_err(format!(
-                    "curve {curve}: {to} steps in all is over the limit of {MAX_STEPS} steps \
-                     per curve"
-                )));
-            }
-            p.steps = to;
+        let to = self.asked.saturating_add(steps);
+        if to > MAX_STEPS {
+            return Err(PyValueError::new_err(format!(
+                "{to} steps in all is over the limit of {MAX_STEPS} steps per curve"
+            )));
         }
-        for s in &mut ens.states {
-            if s.status == Status::Done {
-                s.status = Status::Running;
-                s.status_step = 0;
-            }
-        }
-        run(py, &mut self.solver, &mut self.ens)
+        self.asked = to;
+        self.fetched = false;
+        let stop = vec![to; self.ens.len()];
+        detached(py, &mut self.solver, &mut self.ens, move |solver, ens| {
+            solver.advance_loaded(ens, &stop)
+        })
     }
 
-    /// The current polygons as a new (N, 2) float64 array.
-    fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        positions(py, &self.ens.batch)
+    /// The current polygons as a new (N, 2) float64 array (read back from the engine).
+    fn positions<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        if !self.fetched {
+            self.solver
+                .fetch_positions(&mut self.ens)
+                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+            self.fetched = true;
+        }
+        Ok(positions(py, &self.ens.batch))
     }
 
     /// The per-curve state (see `bgn_ensemble.Solver.states`).
     fn states<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        states(py, &self.ens)
+        let shown: Vec<CurveState> = self
+            .ens
+            .states
+            .iter()
+            .map(|s| {
+                let mut s = *s;
+                if self.asked > 0 && s.status == Status::Running && s.step == self.asked {
+                    s.status = Status::Done;
+                    s.status_step = s.step;
+                }
+                s
+            })
+            .collect();
+        states(py, &shown)
     }
 
     #[getter]

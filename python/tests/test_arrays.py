@@ -1,6 +1,7 @@
 """The array level: step_batch, step_batch_full and Solver against an independent BGN
 step written here in NumPy (SPEC §2), error messages and Ctrl-C."""
 
+import os
 import threading
 import time
 import _thread
@@ -53,8 +54,21 @@ def batch():
     return curves, xy, offsets
 
 
-@pytest.mark.parametrize("backend", ["cpu", "reference"])
+def need_gpu():
+    """Skips a GPU test where no adapter can run it, except under CI=true (lavapipe is
+    installed there), where that is a failure."""
+    try:
+        bgn.Solver(ellipse(8, 1.0, 1.0), np.array([0, 8]), 1e-3, backend="gpu", precision="f64")
+    except RuntimeError as e:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"no GPU with f64 under CI=true: {e}")
+        pytest.skip(f"no GPU with f64: {e}")
+
+
+@pytest.mark.parametrize("backend", ["cpu", "reference", "gpu"])
 def test_step_batch_matches_an_independent_bgn_step(backend):
+    if backend == "gpu":
+        need_gpu()
     curves, xy, offsets = batch()
     taus = np.array([1e-3, 5e-4, 2e-3])
     steps = 10
@@ -99,6 +113,23 @@ def test_solver_advance_in_parts_equals_one_call():
     st = s.states()
     np.testing.assert_array_equal(st["step"], [30, 30, 30])
     assert list(st["status"]) == ["done"] * 3
+
+
+@pytest.mark.parametrize("precision", ["f32", "f64"])
+def test_gpu_solver_resident_in_parts_equals_one_call(precision):
+    # The GPU Solver keeps its batch on the device between advance calls; reading the
+    # positions back between them changes nothing either.
+    need_gpu()
+    _, xy, offsets = batch()
+    one = bgn.step_batch(xy, offsets, 1e-3, 30, backend="gpu", precision=precision)
+    s = bgn.Solver(xy, offsets, 1e-3, backend="gpu", precision=precision)
+    s.advance(10)
+    mid = s.positions()
+    assert np.max(np.abs(mid - xy)) > 1e-4
+    s.advance(5)
+    s.advance(15)
+    np.testing.assert_array_equal(s.positions(), one)
+    assert list(s.states()["status"]) == ["done"] * 3
 
 
 def test_extinct_curve_is_reported_and_frozen():

@@ -296,6 +296,30 @@ impl Solver {
         self.engine.take_profile()
     }
 
+    /// Hands `ens` to the engine (on the GPU: uploads it) for [`Solver::advance_loaded`], so
+    /// that a loop driven from outside the crate (the Python `Solver`) steps a resident
+    /// batch without loading it again. `ens.batch` is stale from then on until
+    /// [`Solver::fetch_positions`]; `ens.states` stays current.
+    pub fn load(&mut self, ens: &Ensemble, limits: &Limits) -> Result<()> {
+        self.engine.load(ens, limits)
+    }
+
+    /// Advances every running curve of the batch last loaded (by [`Solver::load`] or a run)
+    /// until it has completed `stop[i]` steps or is frozen, with `ens.states` current after.
+    /// With an interrupt set ([`Solver::set_interrupt`]) it goes in slices and returns
+    /// `true` when asked to stop.
+    pub fn advance_loaded(&mut self, ens: &mut Ensemble, stop: &[u64]) -> Result<bool> {
+        match self.interrupt {
+            None => self.engine.advance(stop, &mut ens.states).map(|()| false),
+            Some(asked) => self.advance_in_slices(stop, ens, asked),
+        }
+    }
+
+    /// Writes the loaded batch's current polygons into `ens.batch`.
+    pub fn fetch_positions(&mut self, ens: &mut Ensemble) -> Result<()> {
+        self.engine.positions(&mut ens.batch)
+    }
+
     /// Runs every curve to its end time, stopping at each output time for the observer.
     pub fn run_observed(
         &mut self,
@@ -326,14 +350,9 @@ impl Solver {
             .then(|| ens.states.iter().map(|s| s.step).collect());
         for &t in &times {
             let stop: Vec<u64> = (0..ens.len()).map(|i| ens.steps_at(i, t)).collect();
-            match self.interrupt {
-                None => self.engine.advance(&stop, &mut ens.states)?,
-                Some(asked) => {
-                    if self.advance_in_slices(&stop, ens, asked)? {
-                        stopped = true;
-                        break;
-                    }
-                }
+            if self.advance_loaded(ens, &stop)? {
+                stopped = true;
+                break;
             }
             let checked = match &mut before {
                 Some(b) => {
