@@ -133,3 +133,59 @@ def test_sweep_errors_carry_the_cli_message(tmp_path):
         assert cli.returncode == 2 and msg in cli.stderr, cli.stderr
     with pytest.raises(ValueError, match=r"^<sweep>: line 1, column 9: TOML syntax error"):
         bgn.run("t_end = = 1\n", progress=False)
+
+
+def optional(module):
+    """An optional dependency: imported, or the test skips, except under CI=true, where
+    .ci/run installs it and a missing one is a failure."""
+    if os.environ.get("CI") == "true":
+        return __import__(module)
+    return pytest.importorskip(module)
+
+
+def test_to_pandas_groups_the_summary(cli_run):
+    optional("pandas")
+    res = bgn.run(SWEEP, backend="cpu", precision="f64", progress=False)
+    df = res.to_pandas()
+    assert list(df.columns) == list(res.summary)
+    assert len(df) == 6
+    # The columns keep their values and types: the same numbers as the NumPy arrays.
+    np.testing.assert_array_equal(df["area"].to_numpy(), res.summary["area"])
+    by_shape = df.groupby("shape")["area"].count()
+    assert by_shape.to_dict() == {"circle": 4, "flower": 2}
+    ts = res.to_pandas("timeseries")
+    assert len(ts) == len(res.timeseries["t"]) and len(ts) > 6
+
+
+def test_progress_true_draws_a_tqdm_bar(capsys):
+    optional("tqdm")
+    bgn.run(SWEEP, backend="cpu", precision="f64", progress=True)
+    err = capsys.readouterr().err
+    # The bar's last state: every curve finished at t = t_end.
+    assert "6/6 curves" in err and "100%" in err, err
+
+
+def test_ctrl_c_stops_a_run_with_keyboard_interrupt():
+    import _thread
+    import threading
+    import time
+
+    # Circles of radius 30 (they vanish at t = 450) at J = 512 with tau = 1 / J^2 to
+    # t = 50: 16 curves x 1.3e7 steps x 512 nodes = 1e11 node-steps, minutes of work.
+    long = """
+t_end = 50.0
+lambda = 1.0
+
+[[curves]]
+shape = "circle"
+radius = { from = 30.0, to = 31.5, count = 16 }
+nodes = 512
+"""
+    timer = threading.Timer(0.5, _thread.interrupt_main)
+    started = time.monotonic()
+    timer.start()
+    with pytest.raises(KeyboardInterrupt):
+        bgn.run(long, backend="cpu", precision="f64", progress=False)
+    took = time.monotonic() - started
+    timer.join()
+    assert took < 5.0, f"stopped {took:.1f} s after the start (0.5 s after: the interrupt)"
