@@ -664,9 +664,10 @@ fn slurm_array_merges_by_itself_and_survives_stops_and_requeues() {
 
     // The merged result appears by itself.
     let merged2 = run2.join("merged");
+    // 20-30 s on a quiet 2-core machine; a loaded one (CI building beside it) took over 60.
     wait_for(
         "the merge after the requeues",
-        Duration::from_secs(60),
+        Duration::from_secs(150),
         || {
             cluster.check_daemons();
             complete(&merged2) && cluster.queue_empty()

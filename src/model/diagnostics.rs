@@ -55,6 +55,33 @@ pub fn curvature(p: &[[f64; 2]]) -> Vec<f64> {
         .collect()
 }
 
+/// `max_j |kappa_j|` of [`curvature`], NaN when a `kappa_j` is NaN (a zero-length edge),
+/// without the vector and with each edge's length computed once: the same operations on
+/// the same operands, so the same bits (the loader of a sweep measures every initial
+/// polygon with it).
+pub fn max_abs_curvature(p: &[[f64; 2]]) -> f64 {
+    let n = p.len();
+    if n == 0 {
+        return 0.0;
+    }
+    let mut h0 = edge(p, 0);
+    let mut l0 = h0.0.hypot(h0.1);
+    let mut max = 0.0f64;
+    for j in 0..n {
+        let h1 = edge(p, (j + 1) % n);
+        let l1 = h1.0.hypot(h1.1);
+        let t = (h0.0 / l0 - h1.0 / l1, h0.1 / l0 - h1.1 / l1);
+        let w = (0.5 * (h0.1 + h1.1), -0.5 * (h0.0 + h1.0));
+        let k = (w.0 * t.0 + w.1 * t.1) / (w.0 * w.0 + w.1 * w.1);
+        // A NaN stays: no later |kappa| compares above it.
+        if k.abs() > max || k.is_nan() {
+            max = k.abs();
+        }
+        (h0, l0) = (h1, l1);
+    }
+    max
+}
+
 /// Manifold distance `|Omega_1 Δ Omega_2|` (paper, after Assumption 2.1): the area of the
 /// symmetric difference of the regions enclosed by two simple closed polygons.
 ///
@@ -80,7 +107,7 @@ pub fn manifold_distance(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
 mod tests {
     use super::*;
     use crate::model::shapes::Shape;
-    use std::f64::consts::PI;
+    use std::f64::consts::{PI, TAU};
 
     fn circle(r: f64, c: [f64; 2], n: usize) -> Vec<[f64; 2]> {
         Shape::Circle {
@@ -106,6 +133,39 @@ mod tests {
         for k in curvature(&p) {
             assert!((k - 0.5).abs() < 0.5 * (PI / 64.0).powi(2), "{k}");
         }
+    }
+
+    /// The allocation-free maximum equals the maximum over [`curvature`], bit for bit,
+    /// NaN (a repeated node) included.
+    #[test]
+    fn max_abs_curvature_equals_the_maximum_of_curvature() {
+        let mut polygons: Vec<Vec<[f64; 2]>> = vec![circle(2.0, [1.0, -3.0], 64)];
+        for n in [3usize, 5, 17, 64] {
+            polygons.push(
+                (0..n)
+                    .map(|j| {
+                        let t = TAU * j as f64 / n as f64;
+                        let r = 1.0 + 0.3 * (3.0 * t).cos() + 0.05 * (7.0 * t + 0.4).sin();
+                        [r * t.cos(), r * t.sin()]
+                    })
+                    .collect(),
+            );
+        }
+        let mut repeated = circle(1.0, [0.0, 0.0], 8);
+        repeated[3] = repeated[2];
+        polygons.push(repeated);
+        for p in &polygons {
+            let by_vector = curvature(p).into_iter().fold(0.0f64, |m, k| {
+                if k.abs() > m || k.is_nan() {
+                    k.abs()
+                } else {
+                    m
+                }
+            });
+            let max = max_abs_curvature(p);
+            assert_eq!(max.to_bits(), by_vector.to_bits(), "J = {}", p.len());
+        }
+        assert!(max_abs_curvature(polygons.last().unwrap()).is_nan());
     }
 
     #[test]

@@ -157,6 +157,11 @@ impl Shape {
     pub fn sample(&self, nodes: usize) -> Vec<[f64; 2]> {
         // A star's coefficients once per polygon, not once per node (a seeded generator).
         let coeffs = self.star_coefficients();
+        if let Shape::Star { .. } = self
+            && let Some(p) = star_from_table(nodes, &coeffs)
+        {
+            return p;
+        }
         (0..nodes)
             .map(|j| self.eval_with(j as f64 / nodes as f64, &coeffs).0)
             .collect()
@@ -193,6 +198,84 @@ impl Shape {
     }
 }
 
+/// The sines and cosines a star's nodes need, `sin_cos(k theta_j)` for `k = 0..=modes`
+/// (`k = 0` stands for `theta_j` itself) at `theta_j = 2 pi j / nodes`: the same for every
+/// star with that many nodes, so a sweep of a million stars computes them once per thread
+/// instead of `nodes (modes + 1)` times per curve (they were most of its loading time).
+/// Each value is computed by the very expression [`Shape::eval_with`] uses, so a polygon
+/// sampled from the table has the same bits as one sampled directly (a test checks it).
+struct StarTrig {
+    nodes: usize,
+    modes: usize,
+    /// `(sin, cos)` of `k theta_j` at `j * (modes + 1) + k`.
+    sc: Vec<(f64, f64)>,
+}
+
+impl StarTrig {
+    fn new(nodes: usize, modes: usize) -> Self {
+        let mut sc = Vec::with_capacity(nodes * (modes + 1));
+        for j in 0..nodes {
+            let th = TAU * (j as f64 / nodes as f64);
+            sc.push(th.sin_cos());
+            for m in 0..modes {
+                let k = (m + 1) as f64;
+                sc.push((k * th).sin_cos());
+            }
+        }
+        StarTrig { nodes, modes, sc }
+    }
+}
+
+/// Tables kept per thread (the sweep's loader samples on rayon's threads): a few node
+/// counts, each at most [`STAR_TRIG_MAX`] entries (a larger star is sampled directly).
+const STAR_TRIG_TABLES: usize = 4;
+const STAR_TRIG_MAX: usize = 1 << 16;
+
+thread_local! {
+    static STAR_TRIG: std::cell::RefCell<Vec<StarTrig>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// A star's nodal interpolant from the thread's [`StarTrig`] table, or `None` when the
+/// table would be too large.
+fn star_from_table(nodes: usize, coeffs: &[(f64, f64)]) -> Option<Vec<[f64; 2]>> {
+    let modes = coeffs.len();
+    if nodes.saturating_mul(modes + 1) > STAR_TRIG_MAX {
+        return None;
+    }
+    STAR_TRIG.with(|tables| {
+        let mut tables = tables.borrow_mut();
+        let at = match tables
+            .iter()
+            .position(|t| t.nodes == nodes && t.modes >= modes)
+        {
+            Some(at) => at,
+            None => {
+                tables.retain(|t| t.nodes != nodes);
+                if tables.len() == STAR_TRIG_TABLES {
+                    tables.remove(0);
+                }
+                tables.push(StarTrig::new(nodes, modes));
+                tables.len() - 1
+            }
+        };
+        let t = &tables[at];
+        let row = t.modes + 1;
+        Some(
+            t.sc.chunks_exact(row)
+                .map(|sc| {
+                    let (s, c) = sc[0];
+                    // As in `eval_with`: the same terms added in the same order.
+                    let mut r = 1.0;
+                    for ((a, b), &(sk, ck)) in coeffs.iter().zip(&sc[1..]) {
+                        r += a * ck + b * sk;
+                    }
+                    [r * c, r * s]
+                })
+                .collect(),
+        )
+    })
+}
+
 fn polar(r: f64, dr: f64, c: f64, s: f64) -> ([f64; 2], [f64; 2]) {
     ([r * c, r * s], [dr * c - TAU * r * s, dr * s + TAU * r * c])
 }
@@ -204,6 +287,43 @@ pub use crate::model::polygon_file::{parse_polygon_csv, read_polygon_csv};
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A star sampled through the per-thread table has the bits of one sampled node by
+    /// node with `eval`, whatever order the node counts and mode counts come in (tables
+    /// are reused, replaced by one with more modes, evicted), and beyond the table's size.
+    #[test]
+    fn star_samples_from_the_table_equal_direct_evaluation() {
+        let cases = [
+            (64, 4),
+            (128, 6),
+            (64, 2),
+            (64, 8),
+            (7, 1),
+            (192, 4),
+            (3, 5),
+            (64, 4),
+        ];
+        let big = STAR_TRIG_MAX / 4 + 1;
+        for (seed, &(nodes, modes)) in cases.iter().chain(&[(big, 3)]).enumerate() {
+            let star = Shape::Star {
+                seed: seed as u64,
+                modes: modes as u32,
+                amplitude: 0.4,
+            };
+            let direct: Vec<[f64; 2]> = (0..nodes)
+                .map(|j| star.eval(j as f64 / nodes as f64).0)
+                .collect();
+            let sampled = star.sample(nodes);
+            assert!(
+                sampled
+                    .iter()
+                    .zip(&direct)
+                    .all(|(a, b)| a[0].to_bits() == b[0].to_bits()
+                        && a[1].to_bits() == b[1].to_bits()),
+                "J = {nodes}, modes = {modes}: the table changed a bit"
+            );
+        }
+    }
 
     /// The analytic derivative of every shape agrees with a centred difference.
     #[test]

@@ -486,20 +486,6 @@ impl ChunkSize {
     }
 }
 
-/// Maximum `|kappa_j|` of a polygon's discrete curvature (for the `t = 0` rows; later rows
-/// take the curvature that the step recovers, SPEC §2).
-fn initial_curvature(p: &[[f64; 2]]) -> f64 {
-    crate::model::diagnostics::curvature(p)
-        .into_iter()
-        .fold(0.0, |m, k| {
-            if k.abs() > m || k.is_nan() {
-                k.abs()
-            } else {
-                m
-            }
-        })
-}
-
 /// Runs one shard of a plan, chunk after chunk; `write` gets every chunk when it has
 /// finished (or stopped) and may drop it afterwards. With `saved`, continues an
 /// interrupted run from the state it saved: its first chunk is the interrupted one, and
@@ -592,7 +578,8 @@ pub fn run(
             let p = plan.curves[i].params.expect("valid curves have parameters");
             let state = CurveState::initial(&polygon);
             let mut row = SeriesRow::of(&state, &p);
-            row.max_curvature = initial_curvature(&polygon);
+            // The t = 0 row; later rows take the curvature the step recovers (SPEC §2).
+            row.max_curvature = crate::model::diagnostics::max_abs_curvature(&polygon);
             let snapshots = snap_ids.binary_search(&i).is_ok().then(|| {
                 vec![Snapshot {
                     t: 0.0,
