@@ -1,57 +1,89 @@
 //! One curve-diffusion step (SPEC §7) of a chunk of `W` curves with the same node count,
-//! lane = curve: the scalar port `kernels::diffusion::step` on every lane at once.
+//! lane = curve: the elimination of the scalar port `kernels::diffusion::step`, written
+//! out per lane and rearranged to do less work, in two sweeps.
 //!
-//! Unlike the mean-curvature step ([`super::step`]), nothing is rearranged: every lane
-//! performs the port's operations in the port's order. The forward sweep runs the port's
-//! own helpers (`assemble_node`, `coupling`, `mul`, `mul_tn`, `adjugate`, ..., generic
-//! over `kernels::diffusion::Arith`) on [`Lanes`], a row of `W` values whose every
-//! operation is one IEEE operation per lane (SIMD instructions over the lanes); the pivot
-//! test is `pivot_inverse`'s, per lane, and a failed pivot only marks its lane. The 3x3
-//! Schur complement of node 0, one per lane and step, is solved by the port's
-//! `solve_border` lane by lane; the back substitution and the last sweep are lane loops as
-//! in [`super::step`]. Only the edge lengths differ from the port, by rounding, as in
-//! [`super::step`]: `sqrt(dx^2 + dy^2)` ([`edge_lengths`]) where the port calls `hypot`;
-//! they and `a_j = 1/|h_j|` of the new polygon, computed for its diagnostics, are kept for
-//! the next step's assembly. A lane's result depends on its own data only, bit for bit,
-//! whatever its neighbours hold; a lane whose solve failed, or that is not `active`, keeps
-//! its polygon exactly.
+//! As in [`super::step`], every node's work is one loop `for l in 0..W` over the lanes
+//! whose body is straight-line code (a lane's choices are selects), which LLVM turns into
+//! SIMD instructions over the lanes; nothing mixes lanes, so a lane's result depends on its
+//! own data only, bit for bit, whatever its neighbours hold and whatever the instruction
+//! set (add, mul, div and sqrt are correctly rounded; Rust never fuses into an FMA). A
+//! lane whose solve failed, or that is not `active`, keeps its polygon exactly.
 //!
-//! Per node the scratch holds what the back substitution needs: `S_j^{-1}`, `g_j` (then
-//! `u_j`), `c_j` and `a_j`: 22 rows of `W` values (`22 W J` values a chunk: 352 KiB at
-//! `J = 256` in f64 with `W = 8`). Recomputing the forward sweep instead of storing `c_j`
-//! was not tried.
+//! The algebra is the port's (module documentation of `kernels::diffusion`); the results
+//! differ from it by rounding only, because the same quantities are formed with fewer
+//! operations:
+//! - the forward sweep keeps `S_j^{-1}` (symmetric: six entries), `S_j^{-1} g_j` and
+//!   `S_j^{-1} c_j` rather than `g_j` and `c_j`. Then `E_j S_{j-1}^{-1} g_{j-1}` and
+//!   `E_j S_{j-1}^{-1} c_{j-1}` are a diagonal scaling of what node `j-1` kept (`E_j` is
+//!   diagonal), `S_j = D_j - E_j S_{j-1}^{-1} E_j` needs six products, the border's
+//!   `c_j^T S_j^{-1} c_j` is symmetric (six entries), and the back substitution is
+//!   `u_j = S_j^{-1} g_j - (S_j^{-1} c_j) u_0 - S_j^{-1} (E_{j+1} u_{j+1})`;
+//! - `S_j^{-1}` is the symmetric adjugate over the determinant (one division per node,
+//!   where the port's pivot test divides three more times). The pivot test is the port's
+//!   in another form: with `alpha = S_00 > 0`, the complement of `alpha` is negative
+//!   definite exactly when the cofactor `S_00 S_11 - S_01^2 = alpha g_00` is negative and
+//!   `det S = alpha det G` is positive, so a pivot fails where `alpha` is not positive and
+//!   finite, that cofactor not negative, or `det S` not positive and finite (an infinite
+//!   entry makes `det S` infinite or NaN);
+//! - the back substitution and the last sweep (`kernels::update::apply`) are one sweep,
+//!   from node `J-1` down to node 1: the new `X_j` and the new edge `j+1` (from the new
+//!   `X_j` to the new `X_{j+1}`) right after `u_j`, so the diagnostics' sums run over the
+//!   edges in the opposite order;
+//! - edge lengths are `sqrt(dx^2 + dy^2)` ([`edge_lengths`]) where the port calls `hypot`,
+//!   as in [`super::step`], and they and `a_j = 1/|h_j|` of the new polygon, computed for
+//!   its diagnostics, are kept for the next step's assembly.
+//!
+//! The 3x3 Schur complement of node 0, one per lane and step, is solved by the port's
+//! `solve_border` lane by lane, with its singularity test.
+//!
+//! Per node the scratch holds one [`Elim`], node-major: 18 rows of `W` values (`18 W J`
+//! values a chunk: 288 KiB at `J = 256` in f64 with `W = 8`), written by the forward sweep
+//! and read once by the backward one, in the opposite order.
 
 #![allow(
     clippy::needless_range_loop,
-    reason = "one lane loop per node, as in the port"
+    reason = "one lane loop per node, as in super::step"
 )]
 
 use super::step::{Row, StepOut};
-use crate::kernels::diffusion::{
-    Arith, Mat3, adjugate, assemble_node, coupling, mul, mul_tn, mul_tn_vec, mul_vec, scaled,
-    solve_border,
-};
+use crate::kernels::diffusion::{Arith, Mat3, assemble_node, solve_border};
 use crate::model::real::Real;
+
+/// What the forward sweep leaves at node `j` for the backward sweep.
+#[derive(Clone, Copy)]
+pub struct Elim<T, const W: usize> {
+    /// `S_j^{-1}`: entries 00, 01, 02, 11, 12, 22.
+    p: [Row<T, W>; 6],
+    /// `S_j^{-1} g_j`.
+    ig: [Row<T, W>; 3],
+    /// `S_j^{-1} c_j`, row-major.
+    ic: [Row<T, W>; 9],
+}
+
+impl<T: Real, const W: usize> Elim<T, W> {
+    fn zero() -> Self {
+        let z = [T::zero(); W];
+        Elim {
+            p: [z; 6],
+            ig: [z; 3],
+            ic: [z; 9],
+        }
+    }
+}
 
 /// Per-node scratch of one chunk, reused across steps (and across chunks of one thread).
 pub struct Scratch<T, const W: usize> {
     /// `a_j = 1/|h_j|` of the current polygon (edge `j` joins `X_{j-1}`, `X_j`).
     a: Vec<Row<T, W>>,
-    /// `S_j^{-1}`, row-major.
-    sinv: Vec<[Row<T, W>; 9]>,
-    /// `g_j` of the forward sweep, then `u_j = (kappa_j, d_j)`.
-    g: Vec<[Row<T, W>; 3]>,
-    /// The coupling `c_j` to node 0, row-major.
-    c: Vec<[Row<T, W>; 9]>,
+    /// The forward sweep's blocks, node by node (entry 0 unused).
+    elim: Vec<Elim<T, W>>,
 }
 
 impl<T: Real, const W: usize> Default for Scratch<T, W> {
     fn default() -> Self {
         Scratch {
             a: Vec::new(),
-            sinv: Vec::new(),
-            g: Vec::new(),
-            c: Vec::new(),
+            elim: Vec::new(),
         }
     }
 }
@@ -59,34 +91,17 @@ impl<T: Real, const W: usize> Default for Scratch<T, W> {
 impl<T: Real, const W: usize> Scratch<T, W> {
     /// Makes room for `n` nodes.
     pub fn reserve(&mut self, n: usize) {
-        let z = [T::zero(); W];
         if self.a.len() < n {
-            self.a.resize(n, z);
-            self.sinv.resize(n, [z; 9]);
-            self.g.resize(n, [z; 3]);
-            self.c.resize(n, [z; 9]);
+            self.a.resize(n, [T::zero(); W]);
+            self.elim.resize(n, Elim::zero());
         }
     }
 }
 
+/// `|x| < inf` written as `x * 0 == 0` (false for NaN and infinities).
 #[inline(always)]
-fn load9<T: Real, const W: usize>(r: &[Row<T, W>; 9], l: usize) -> Mat3<T> {
-    let mut m = [[T::zero(); 3]; 3];
-    for i in 0..3 {
-        for k in 0..3 {
-            m[i][k] = r[3 * i + k][l];
-        }
-    }
-    m
-}
-
-#[inline(always)]
-fn store9<T: Copy, const W: usize>(r: &mut [Row<T, W>; 9], l: usize, m: &Mat3<T>) {
-    for i in 0..3 {
-        for k in 0..3 {
-            r[3 * i + k][l] = m[i][k];
-        }
-    }
+fn finite<T: Real>(x: T) -> bool {
+    x * T::zero() == T::zero()
 }
 
 /// `sqrt(x^2 + y^2)` of every lane: the edge lengths, formed as the mean-curvature step
@@ -121,55 +136,34 @@ pub fn prepare<T: Real, const W: usize>(x: &[Row<T, W>], y: &[Row<T, W>], s: &mu
     }
 }
 
-/// The port's `assemble_edges` for lane `l` of node `j` (previous `jp`, next `jn`) from
-/// the kept `a_j`: `(D_j, r_j)` (its `a` is `a_j` itself).
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn assemble_lane<T: Real, const W: usize>(
-    x: &[Row<T, W>],
-    y: &[Row<T, W>],
-    a: &[Row<T, W>],
-    tau: T,
-    jp: usize,
-    j: usize,
-    jn: usize,
-    l: usize,
-) -> (Mat3<T>, [T; 3]) {
-    // X::diff(prev, here), X::diff(here, next) of plain positions.
-    let h0 = [x[j][l] - x[jp][l], y[j][l] - y[jp][l]];
-    let h1 = [x[jn][l] - x[j][l], y[jn][l] - y[j][l]];
-    let node = assemble_node(h0, h1, a[j][l], a[jn][l], tau);
-    (node.diag, node.rhs)
-}
-
-/// The running sums of row 0: `sum c_j^T S_j^{-1} c_j` and `sum c_j^T S_j^{-1} g_j`.
+/// The running sums of row 0: `sum c_j^T S_j^{-1} c_j` (symmetric: 00, 01, 02, 11, 12,
+/// 22) and `sum c_j^T S_j^{-1} g_j`.
 struct Border<T, const W: usize> {
-    m: [Row<T, W>; 9],
+    m: [Row<T, W>; 6],
     q: [Row<T, W>; 3],
 }
 
-/// What the forward sweep carries from node `j-1` to node `j`, and leaves at each node for
-/// the back substitution: `S_j^{-1}`, `g_j`, `c_j` (row-major).
-#[derive(Clone, Copy)]
-struct Block<T, const W: usize> {
-    sinv: [Row<T, W>; 9],
-    g: [Row<T, W>; 3],
-    c: [Row<T, W>; 9],
+/// The rows one node's assembly reads: positions of nodes `j-1`, `j`, `j+1`, and `a_j`,
+/// `a_{j+1}`, `a_0`.
+struct NodeRows<'a, T, const W: usize> {
+    x: [&'a Row<T, W>; 3],
+    y: [&'a Row<T, W>; 3],
+    a: [&'a Row<T, W>; 3],
 }
 
 /// The forward sweep at node `j` (`kernels::diffusion::solve`), with `C_1 = E_1` at
-/// `j = 1` (`FIRST`) and `E_0` added at `j = n-1` (`LAST`). The lane loop reads node
-/// `j-1`'s block `prev` and writes node `j`'s to `cur`, the two halves of one array on
-/// the stack, then stores it: with no store to the heap inside the loop, LLVM vectorises
-/// it without run-time overlap checks (which it gives up on for this many blocks).
+/// `j = 1` (`FIRST`, nothing eliminated) and `E_0` added at `j = n-1` (`LAST`). The lane
+/// loop reads node `j-1`'s block `prev` and writes node `j`'s to `cur`, two blocks on the
+/// stack, and the block is then stored: with no store to the heap inside the loop, LLVM
+/// vectorises it without run-time overlap checks.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
     x: &[Row<T, W>],
     y: &[Row<T, W>],
     s: &mut Scratch<T, W>,
-    prev: &Block<T, W>,
-    cur: &mut Block<T, W>,
+    prev: &Elim<T, W>,
+    cur: &mut Elim<T, W>,
     border: &mut Border<T, W>,
     tau: &Row<T, W>,
     bad: &mut [bool; W],
@@ -183,23 +177,13 @@ fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
         a: [&a[j], &a[jn], &a[0]],
     };
     forward_lanes::<T, W, FIRST, LAST>(&node, tau, prev, cur, border, bad);
-    s.sinv[j] = cur.sinv;
-    s.g[j] = cur.g;
-    s.c[j] = cur.c;
+    s.elim[j] = *cur;
 }
 
-/// The rows one node's assembly reads: positions of nodes `j-1`, `j`, `j+1`, and `a_j`,
-/// `a_{j+1}`, `a_0`.
-struct NodeRows<'a, T, const W: usize> {
-    x: [&'a Row<T, W>; 3],
-    y: [&'a Row<T, W>; 3],
-    a: [&'a Row<T, W>; 3],
-}
-
-/// A row of `W` lanes as one value: every operation is one IEEE operation per lane (a
-/// loop over the lanes that LLVM turns into SIMD instructions), so the port's helpers
-/// (`kernels::diffusion::Arith`) run on `W` curves at once with each lane's operations and
-/// their order exactly the port's.
+/// A row of `W` lanes as one value: every operation is one IEEE operation per lane, a
+/// loop over the lanes that LLVM's SLP vectoriser turns into SIMD instructions. (A single
+/// lane loop around a whole node's work, as in [`super::step`], is left scalar by the loop
+/// vectoriser's cost model in f64: too large a body.)
 #[derive(Clone, Copy)]
 struct Lanes<T, const W: usize>(Row<T, W>);
 
@@ -247,172 +231,133 @@ impl<T: Real, const W: usize> Arith for Lanes<T, W> {
     }
 }
 
-/// A block of rows as a matrix of lanes.
-#[inline(always)]
-fn mat<T: Real, const W: usize>(r: &[Row<T, W>; 9]) -> Mat3<Lanes<T, W>> {
-    [
-        [Lanes(r[0]), Lanes(r[1]), Lanes(r[2])],
-        [Lanes(r[3]), Lanes(r[4]), Lanes(r[5])],
-        [Lanes(r[6]), Lanes(r[7]), Lanes(r[8])],
-    ]
-}
+type L<T, const W: usize> = Lanes<T, W>;
 
-#[inline(always)]
-fn unmat<T: Real, const W: usize>(m: &Mat3<Lanes<T, W>>) -> [Row<T, W>; 9] {
-    [
-        m[0][0].0, m[0][1].0, m[0][2].0, m[1][0].0, m[1][1].0, m[1][2].0, m[2][0].0, m[2][1].0,
-        m[2][2].0,
-    ]
-}
-
-/// `kernels::diffusion::pivot_inverse` on lanes: the inverse as it forms it, and the
-/// lanes whose pivot fails its test marked in `bad`.
-#[inline(always)]
-fn pivot_inverse_lanes<T: Real, const W: usize>(
-    s: &Mat3<Lanes<T, W>>,
-    bad: &mut [bool; W],
-) -> Mat3<Lanes<T, W>> {
-    let alpha = s[0][0];
-    let g00 = s[1][1] - s[0][1] * s[1][0] / alpha;
-    let g01 = s[1][2] - s[0][1] * s[2][0] / alpha;
-    let g11 = s[2][2] - s[0][2] * s[2][0] / alpha;
-    let det_g = g00 * g11 - g01 * g01;
-    let (adj, det) = adjugate(s);
-    let zero = T::zero();
-    let finite = |x: T| x * zero == zero;
-    for l in 0..W {
-        let (a, g, d, dt) = (alpha.0[l], g00.0[l], det_g.0[l], det.0[l]);
-        let ok_alpha = (a > zero) & finite(a);
-        let ok_g = (g < zero) & (d > zero) & finite(d);
-        let ok_det = finite(dt) & (dt > zero);
-        bad[l] |= !(ok_alpha & ok_g & ok_det);
-    }
-    // recip(det) is 1 / det.
-    scaled(&adj, Lanes([T::one(); W]) / det)
-}
-
-/// The lane loop of [`forward_node`], as operations on whole rows ([`Lanes`]).
+/// The lane operations of [`forward_node`], on whole rows ([`Lanes`]).
 #[inline(always)]
 fn forward_lanes<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
     node: &NodeRows<'_, T, W>,
     tau: &Row<T, W>,
-    prev: &Block<T, W>,
-    cur: &mut Block<T, W>,
+    prev: &Elim<T, W>,
+    cur: &mut Elim<T, W>,
     border: &mut Border<T, W>,
     bad: &mut [bool; W],
 ) {
-    let zero = Lanes([T::zero(); W]);
-    let z3 = [zero; 3];
-    let ([xp, xj, xn], [yp, yj, yn], [aj, an, a0]) = (node.x, node.y, node.a);
+    let zero = T::zero();
+    let z = Lanes([zero; W]);
+    let ([xp, xj, xn], [yp, yj, yn], [ajr, anr, a0r]) = (node.x, node.y, node.a);
     let (xp, xj, xn) = (Lanes(*xp), Lanes(*xj), Lanes(*xn));
     let (yp, yj, yn) = (Lanes(*yp), Lanes(*yj), Lanes(*yn));
-    let (aj, an, a0) = (Lanes(*aj), Lanes(*an), Lanes(*a0));
-    let tl = Lanes(*tau);
+    let (aj, an) = (Lanes(*ajr), Lanes(*anr));
+    let t = Lanes(*tau);
     // assemble_edges from the kept a_j, with X::diff of plain positions.
-    let h0 = [xj - xp, yj - yp];
-    let h1 = [xn - xj, yn - yj];
-    let nd = assemble_node(h0, h1, aj, an, tl);
-    let ej = coupling(aj, tl);
-    let mut sj = nd.diag;
+    let nd = assemble_node([xj - xp, yj - yp], [xn - xj, yn - yj], aj, an, t);
+    let d = nd.diag;
+    let mut sm = [d[0][0], d[0][1], d[0][2], d[1][1], d[1][2], d[2][2]];
     let mut g = nd.rhs;
-    let mut cj: Mat3<Lanes<T, W>> = [z3; 3];
+    // E_j = diag(e0, e1, e1).
+    let (e0, e1) = (-(t * aj), aj);
+    let mut c: Mat3<L<T, W>> = [[z; 3]; 3];
     if FIRST {
-        cj = [
-            [ej[0], zero, zero],
-            [zero, ej[1], zero],
-            [zero, zero, ej[2]],
-        ];
+        c[0][0] = e0;
+        c[1][1] = e1;
+        c[2][2] = e1;
+    } else {
+        // S_j = D_j - E_j P E_j, g_j = r_j - E_j (P g), c_j = C_j - E_j (P c), with
+        // P = S_{j-1}^{-1} and P g, P c what node j-1 kept.
+        let (f00, f01, f11) = (e0 * e0, e0 * e1, e1 * e1);
+        let f = [f00, f01, f01, f11, f11, f11];
+        for k in 0..6 {
+            sm[k] = sm[k] - Lanes(prev.p[k]) * f[k];
+        }
+        let e = [e0, e1, e1];
+        let ne = [-e0, -e1, -e1];
+        for i in 0..3 {
+            g[i] = g[i] - e[i] * Lanes(prev.ig[i]);
+            for k in 0..3 {
+                c[i][k] = ne[i] * Lanes(prev.ic[3 * i + k]);
+            }
+        }
     }
     if LAST {
-        let e0 = coupling(a0, tl);
-        for k in 0..3 {
-            cj[k][k] = cj[k][k] + e0[k];
-        }
+        let a0 = Lanes(*a0r);
+        c[0][0] = c[0][0] + -(t * a0);
+        c[1][1] = c[1][1] + a0;
+        c[2][2] = c[2][2] + a0;
     }
-    if !FIRST {
-        // E_j S_{j-1}^{-1} (E_j diagonal: row i scaled by e_i).
-        let p = mat(&prev.sinv);
-        let mut ep = [z3; 3];
-        for i in 0..3 {
-            for k in 0..3 {
-                ep[i][k] = ej[i] * p[i][k];
-            }
-        }
-        let gp = [Lanes(prev.g[0]), Lanes(prev.g[1]), Lanes(prev.g[2])];
-        let pg = mul_vec(&ep, gp);
-        let pc = mul(&ep, &mat(&prev.c));
-        for i in 0..3 {
-            g[i] = g[i] - pg[i];
-            for k in 0..3 {
-                sj[i][k] = sj[i][k] - ep[i][k] * ej[k];
-                cj[i][k] = cj[i][k] - pc[i][k];
-            }
-        }
-    }
-    let inv = pivot_inverse_lanes(&sj, bad);
-    let ic = mul(&inv, &cj);
-    let ig = mul_vec(&inv, g);
-    let mc = mul_tn(&cj, &ic);
-    let qg = mul_tn_vec(&cj, ig);
-    let Border { m, q } = border;
-    for i in 0..3 {
-        q[i] = (Lanes(q[i]) + qg[i]).0;
-        for k in 0..3 {
-            m[3 * i + k] = (Lanes(m[3 * i + k]) + mc[i][k]).0;
-        }
-    }
-    cur.sinv = unmat(&inv);
-    cur.c = unmat(&cj);
-    cur.g = [g[0].0, g[1].0, g[2].0];
-}
-
-/// Back substitution at node `j`: `u_j = S_j^{-1} (g_j - c_j u_0 - E_{j+1} u_{j+1})`,
-/// without the last term at `j = n-1` (`LAST`).
-#[inline(always)]
-fn back_node<T: Real, const W: usize, const LAST: bool>(
-    s: &mut Scratch<T, W>,
-    tau: &Row<T, W>,
-    u0: &[Row<T, W>; 3],
-    j: usize,
-) {
-    let (g_here, g_next) = s.g.split_at_mut(j + 1);
-    let un = if LAST { u0 } else { &g_next[0] };
-    let an = &s.a[if LAST { j } else { j + 1 }];
-    back_lanes::<T, W, LAST>(&s.sinv[j], &s.c[j], un, an, tau, u0, &mut g_here[j]);
-}
-
-/// The lane loop of [`back_node`] (its blocks as arguments, as in [`forward_lanes`]).
-#[inline(always)]
-fn back_lanes<T: Real, const W: usize, const LAST: bool>(
-    sinv: &[Row<T, W>; 9],
-    c: &[Row<T, W>; 9],
-    un: &[Row<T, W>; 3],
-    an: &Row<T, W>,
-    tau: &Row<T, W>,
-    u0: &[Row<T, W>; 3],
-    gj: &mut [Row<T, W>; 3],
-) {
-    let mut out = [[T::zero(); W]; 3];
+    // The symmetric adjugate, the pivot test, the inverse.
+    let [s00, s01, s02, s11, s12, s22] = sm;
+    let adj = [
+        s11 * s22 - s12 * s12,
+        s02 * s12 - s01 * s22,
+        s01 * s12 - s02 * s11,
+        s00 * s22 - s02 * s02,
+        s01 * s02 - s00 * s12,
+        s00 * s11 - s01 * s01,
+    ];
+    let det = s00 * adj[0] + s01 * adj[1] + s02 * adj[2];
     for l in 0..W {
-        let u0l = [u0[0][l], u0[1][l], u0[2][l]];
-        let cu = mul_vec(&load9(c, l), u0l);
-        let mut v = [gj[0][l] - cu[0], gj[1][l] - cu[1], gj[2][l] - cu[2]];
-        if !LAST {
-            let en = coupling(an[l], tau[l]);
-            for i in 0..3 {
-                v[i] -= en[i] * un[i][l];
-            }
-        }
-        let u = mul_vec(&load9(sinv, l), v);
-        for i in 0..3 {
-            out[i][l] = u[i];
+        let (a, m, dt) = (s00.0[l], adj[5].0[l], det.0[l]);
+        let ok = (a > zero) & finite(a) & (m < zero) & (dt > zero) & finite(dt);
+        bad[l] |= !ok;
+    }
+    let rd = Lanes([T::one(); W]) / det;
+    let p = [
+        adj[0] * rd,
+        adj[1] * rd,
+        adj[2] * rd,
+        adj[3] * rd,
+        adj[4] * rd,
+        adj[5] * rd,
+    ];
+    let pm = [[p[0], p[1], p[2]], [p[1], p[3], p[4]], [p[2], p[4], p[5]]];
+    let mut ic: Mat3<L<T, W>> = [[z; 3]; 3];
+    for i in 0..3 {
+        for k in 0..3 {
+            ic[i][k] = if FIRST {
+                pm[i][k] * c[k][k]
+            } else {
+                pm[i][0] * c[0][k] + pm[i][1] * c[1][k] + pm[i][2] * c[2][k]
+            };
         }
     }
-    *gj = out;
+    let mut ig = [z; 3];
+    for i in 0..3 {
+        ig[i] = pm[i][0] * g[0] + pm[i][1] * g[1] + pm[i][2] * g[2];
+    }
+    // Border: c^T (P c) and c^T (P g).
+    const UPPER: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
+    for (k, &(r, q)) in UPPER.iter().enumerate() {
+        let v = if FIRST {
+            c[r][r] * ic[r][q]
+        } else {
+            c[0][r] * ic[0][q] + c[1][r] * ic[1][q] + c[2][r] * ic[2][q]
+        };
+        border.m[k] = (Lanes(border.m[k]) + v).0;
+    }
+    for i in 0..3 {
+        let v = if FIRST {
+            c[i][i] * ig[i]
+        } else {
+            c[0][i] * ig[0] + c[1][i] * ig[1] + c[2][i] * ig[2]
+        };
+        border.q[i] = (Lanes(border.q[i]) + v).0;
+    }
+    for k in 0..6 {
+        cur.p[k] = p[k].0;
+    }
+    for i in 0..3 {
+        cur.ig[i] = ig[i].0;
+        for k in 0..3 {
+            cur.ic[3 * i + k] = ic[i][k].0;
+        }
+    }
 }
 
 /// Running diagnostics of the new polygon (`kernels::update::apply`) and the curvature's
-/// maximum, per lane, with the port's NaN-propagating updates written as selects.
+/// maximum, per lane, with the port's NaN-propagating updates written as selects (whose
+/// results do not depend on the order of the edges).
+#[derive(Clone, Copy)]
 struct Acc<T, const W: usize> {
     max_k: Row<T, W>,
     area: Row<T, W>,
@@ -421,84 +366,148 @@ struct Acc<T, const W: usize> {
     max_edge: Row<T, W>,
 }
 
-/// One node of the last sweep: `|kappa_j|` into the maximum, `X_j <- X_j + d_j` where
-/// the lane applies, and the edge from the new `X_{j-1}` to the new `X_j` into the sums,
-/// with `o` the new `X_0` (written at node 0, `FIRST`, whose edge starts at `last`, the
-/// new `X_{n-1}`, written at node `n-1`, `LAST`).
+/// The `kappa`, edge and area terms of one node of the last sweep, for lane `l`: `kappa`
+/// into the maximum, and the edge from `(px, py)` to `(qx, qy)` (new positions), whose
+/// `1/|h|` is returned, into the sums, the area relative to the new `X_0` `(ox, oy)`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn final_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
+fn accumulate<T: Real, const W: usize>(
+    acc: &mut Acc<T, W>,
+    l: usize,
+    kappa: T,
+    p: [T; 2],
+    q: [T; 2],
+    o: [T; 2],
+) -> T {
+    let k = kappa.abs();
+    acc.max_k[l] = if (k > acc.max_k[l]) | kappa.is_nan() {
+        k
+    } else {
+        acc.max_k[l]
+    };
+    let (ex, ey) = (q[0] - p[0], q[1] - p[1]);
+    let el = (ex * ex + ey * ey).sqrt();
+    // FloatSums::sums_add_edge with a = p, b = q.
+    let uu = [p[0] - o[0], p[1] - o[1]];
+    let ww = [q[0] - o[0], q[1] - o[1]];
+    acc.area[l] += uu[0] * ww[1] - uu[1] * ww[0];
+    acc.length[l] += el;
+    acc.min_edge[l] = if (el < acc.min_edge[l]) | el.is_nan() {
+        el
+    } else {
+        acc.min_edge[l]
+    };
+    acc.max_edge[l] = if (el > acc.max_edge[l]) | el.is_nan() {
+        el
+    } else {
+        acc.max_edge[l]
+    };
+    el.recip()
+}
+
+/// What the backward sweep carries from node `j+1` to node `j`: `u_{j+1}` and the new
+/// `X_{j+1}`.
+#[derive(Clone, Copy)]
+struct Carry<T, const W: usize> {
+    u: [Row<T, W>; 3],
+    x: [Row<T, W>; 2],
+}
+
+/// The backward sweep at node `j` (`n-1 > j >= 1`; `LAST` at `j = n-1`, whose next node
+/// is node 0, with no `E_{j+1}` term): `u_j`, then the last sweep's work at node `j`:
+/// `X_j <- X_j + d_j` where the lane applies, `|kappa_j|` and the new edge `j+1` (from the
+/// new `X_j` to `carry.x`) into the diagnostics, and `a_{j+1}` of the new polygon (after
+/// `E_{j+1}` used the old one).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn backward_node<T: Real, const W: usize, const LAST: bool>(
     x: &mut [Row<T, W>],
     y: &mut [Row<T, W>],
     s: &mut Scratch<T, W>,
-    apply: &[bool; W],
+    tau: &Row<T, W>,
+    u0: &[Row<T, W>; 3],
     o: &[Row<T, W>; 2],
-    last: &[Row<T, W>; 2],
+    apply: &[bool; W],
+    carry: &mut Carry<T, W>,
     acc: &mut Acc<T, W>,
     j: usize,
 ) {
-    let u = &s.g[j];
-    let (x_before, x_here) = x.split_at_mut(j);
-    let (y_before, y_here) = y.split_at_mut(j);
-    let (px, py) = if FIRST {
-        (&last[0], &last[1])
-    } else {
-        (&x_before[j - 1], &y_before[j - 1])
-    };
-    let (xj, yj) = (&mut x_here[0], &mut y_here[0]);
-    let (mut ex, mut ey) = ([T::zero(); W], [T::zero(); W]);
+    let jn = if LAST { 0 } else { j + 1 };
+    let b = &s.elim[j];
+    let an = s.a[jn];
+    let (mut xj, mut yj) = (x[j], y[j]);
+    let mut a_new = [T::zero(); W];
+    backward_lanes::<T, W, LAST>(
+        b, &an, tau, u0, o, apply, carry, acc, &mut xj, &mut yj, &mut a_new,
+    );
+    x[j] = xj;
+    y[j] = yj;
+    s.a[jn] = a_new;
+}
+
+/// The lane operations of [`backward_node`]: `u_j` on whole rows ([`Lanes`]), the last
+/// sweep's selects and sums in a lane loop.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn backward_lanes<T: Real, const W: usize, const LAST: bool>(
+    b: &Elim<T, W>,
+    an: &Row<T, W>,
+    tau: &Row<T, W>,
+    u0: &[Row<T, W>; 3],
+    o: &[Row<T, W>; 2],
+    apply: &[bool; W],
+    carry: &mut Carry<T, W>,
+    acc: &mut Acc<T, W>,
+    xj: &mut Row<T, W>,
+    yj: &mut Row<T, W>,
+    a_new: &mut Row<T, W>,
+) {
+    let w = [Lanes(u0[0]), Lanes(u0[1]), Lanes(u0[2])];
+    let mut u = [Lanes([T::zero(); W]); 3];
+    for i in 0..3 {
+        let ic = [
+            Lanes(b.ic[3 * i]),
+            Lanes(b.ic[3 * i + 1]),
+            Lanes(b.ic[3 * i + 2]),
+        ];
+        u[i] = Lanes(b.ig[i]) - (ic[0] * w[0] + ic[1] * w[1] + ic[2] * w[2]);
+    }
+    if !LAST {
+        // - S_j^{-1} E_{j+1} u_{j+1}, with the old a_{j+1}.
+        let a = Lanes(*an);
+        let un = [Lanes(carry.u[0]), Lanes(carry.u[1]), Lanes(carry.u[2])];
+        let t = [-(Lanes(*tau) * a) * un[0], a * un[1], a * un[2]];
+        let p = b.p.map(Lanes);
+        let pt = [
+            p[0] * t[0] + p[1] * t[1] + p[2] * t[2],
+            p[1] * t[0] + p[3] * t[1] + p[4] * t[2],
+            p[2] * t[0] + p[4] * t[1] + p[5] * t[2],
+        ];
+        for i in 0..3 {
+            u[i] = u[i] - pt[i];
+        }
+    }
     for l in 0..W {
-        let kappa = u[0][l];
-        let k = kappa.abs();
-        acc.max_k[l] = if (k > acc.max_k[l]) | kappa.is_nan() {
-            k
-        } else {
-            acc.max_k[l]
-        };
-        let (nx, ny) = if FIRST {
-            (o[0][l], o[1][l])
-        } else if LAST {
-            (last[0][l], last[1][l])
-        } else {
-            let (hx, hy) = (xj[l], yj[l]);
-            let (mx, my) = (hx + u[1][l], hy + u[2][l]);
-            (
-                if apply[l] { mx } else { hx },
-                if apply[l] { my } else { hy },
-            )
-        };
+        let (hx, hy) = (xj[l], yj[l]);
+        let (mx, my) = (hx + u[1].0[l], hy + u[2].0[l]);
+        let nx = if apply[l] { mx } else { hx };
+        let ny = if apply[l] { my } else { hy };
+        let q = [carry.x[0][l], carry.x[1][l]];
+        let oo = [o[0][l], o[1][l]];
+        a_new[l] = accumulate(acc, l, u[0].0[l], [nx, ny], q, oo);
         xj[l] = nx;
         yj[l] = ny;
-        ex[l] = nx - px[l];
-        ey[l] = ny - py[l];
+        carry.x[0][l] = nx;
+        carry.x[1][l] = ny;
     }
-    let e = edge_lengths(&ex, &ey);
-    let aj = &mut s.a[j];
-    for l in 0..W {
-        let el = e[l];
-        aj[l] = el.recip();
-        // FloatSums::sums_add_edge with a = the new X_{j-1}, b = the new X_j.
-        let uu = [px[l] - o[0][l], py[l] - o[1][l]];
-        let ww = [xj[l] - o[0][l], yj[l] - o[1][l]];
-        acc.area[l] += uu[0] * ww[1] - uu[1] * ww[0];
-        acc.length[l] += el;
-        acc.min_edge[l] = if (el < acc.min_edge[l]) | el.is_nan() {
-            el
-        } else {
-            acc.min_edge[l]
-        };
-        acc.max_edge[l] = if (el > acc.max_edge[l]) | el.is_nan() {
-            el
-        } else {
-            acc.max_edge[l]
-        };
-    }
+    carry.u = [u[0].0, u[1].0, u[2].0];
 }
 
 /// One curve-diffusion step of the chunk `(x, y)` (node-major, lane = curve) with per-lane
-/// `tau`: per lane exactly `kernels::diffusion::step` on plain positions. Lanes with
-/// `active` false, and lanes whose solve fails (`failed`), keep their polygon. [`prepare`]
-/// must have filled `a_j` of the current polygon; they are updated to the new one.
+/// `tau`: per lane `kernels::diffusion::step` on plain positions, up to rounding. Lanes
+/// with `active` false, and lanes whose solve fails (`failed`), keep their polygon.
+/// [`prepare`] must have filled `a_j` of the current polygon; they are updated to the new
+/// one.
 #[inline(always)]
 pub fn step<T: Real, const W: usize>(
     x: &mut [Row<T, W>],
@@ -508,7 +517,7 @@ pub fn step<T: Real, const W: usize>(
     active: &[bool; W],
 ) -> StepOut<T, W> {
     let n = x.len();
-    assert!(n >= 3 && y.len() == n && s.a.len() >= n);
+    assert!(n >= 3 && y.len() == n && s.a.len() >= n && s.elim.len() >= n);
     let y = &mut y[..n];
     let zero = T::zero();
 
@@ -516,26 +525,25 @@ pub fn step<T: Real, const W: usize>(
     let mut diag0 = [[zero; W]; 9];
     let mut rhs0 = [[zero; W]; 3];
     for l in 0..W {
-        let (d, r) = assemble_lane(x, y, &s.a, tau[l], n - 1, 0, 1, l);
-        store9(&mut diag0, l, &d);
+        let h0 = [x[0][l] - x[n - 1][l], y[0][l] - y[n - 1][l]];
+        let h1 = [x[1][l] - x[0][l], y[1][l] - y[0][l]];
+        let nd = assemble_node(h0, h1, s.a[0][l], s.a[1][l], tau[l]);
         for i in 0..3 {
-            rhs0[i][l] = r[i];
+            rhs0[i][l] = nd.rhs[i];
+            for k in 0..3 {
+                diag0[3 * i + k][l] = nd.diag[i][k];
+            }
         }
     }
 
     let mut bad = [false; W];
     let mut border = Border {
-        m: [[zero; W]; 9],
+        m: [[zero; W]; 6],
         q: [[zero; W]; 3],
-    };
-    let block = Block {
-        sinv: [[zero; W]; 9],
-        g: [[zero; W]; 3],
-        c: [[zero; W]; 9],
     };
     // Node j's block is b0 for even j, b1 for odd j; two nodes per round, so that each
     // call sees a fixed pair.
-    let mut blocks = [block; 2];
+    let mut blocks = [Elim::zero(); 2];
     let [b0, b1] = &mut blocks;
     let (bd, bads) = (&mut border, &mut bad);
     forward_node::<T, W, true, false>(x, y, s, b0, b1, bd, tau, bads, 1, 2);
@@ -558,8 +566,14 @@ pub fn step<T: Real, const W: usize>(
     // Row 0: the 3x3 Schur complement, lane by lane.
     let mut u0 = [[zero; W]; 3];
     for l in 0..W {
-        let (d0, m) = (load9(&diag0, l), load9(&border.m, l));
-        let s0: Mat3<T> = std::array::from_fn(|i| std::array::from_fn(|k| d0[i][k] - m[i][k]));
+        let m = &border.m;
+        let ml = [
+            [m[0][l], m[1][l], m[2][l]],
+            [m[1][l], m[3][l], m[4][l]],
+            [m[2][l], m[4][l], m[5][l]],
+        ];
+        let s0: Mat3<T> =
+            std::array::from_fn(|i| std::array::from_fn(|k| diag0[3 * i + k][l] - ml[i][k]));
         let r0: [T; 3] = std::array::from_fn(|i| rhs0[i][l] - border.q[i][l]);
         match solve_border(&s0, r0) {
             Ok(u) => {
@@ -570,30 +584,15 @@ pub fn step<T: Real, const W: usize>(
             Err(_) => bad[l] = true,
         }
     }
-    s.g[0] = u0;
-
-    back_node::<T, W, true>(s, tau, &u0, n - 1);
-    for j in (1..n - 1).rev() {
-        back_node::<T, W, false>(s, tau, &u0, j);
-    }
 
     let mut apply = [false; W];
     for l in 0..W {
         apply[l] = active[l] && !bad[l];
     }
-    // Last sweep (kernels::update::apply): the new X_{n-1} first, for edge 0.
-    let (mut xl, mut yl) = (x[n - 1], y[n - 1]);
-    let ul = s.g[n - 1];
-    for l in 0..W {
-        let (nx, ny) = (xl[l] + ul[1][l], yl[l] + ul[2][l]);
-        xl[l] = if apply[l] { nx } else { xl[l] };
-        yl[l] = if apply[l] { ny } else { yl[l] };
-    }
-    let last = [xl, yl];
+    // The new X_0.
     let mut o = [x[0], y[0]];
-    let u0r = s.g[0];
     for l in 0..W {
-        let (nx, ny) = (o[0][l] + u0r[1][l], o[1][l] + u0r[2][l]);
+        let (nx, ny) = (o[0][l] + u0[1][l], o[1][l] + u0[2][l]);
         o[0][l] = if apply[l] { nx } else { o[0][l] };
         o[1][l] = if apply[l] { ny } else { o[1][l] };
     }
@@ -604,12 +603,26 @@ pub fn step<T: Real, const W: usize>(
         min_edge: [T::infinity(); W],
         max_edge: [zero; W],
     };
-    let (ap, acc) = (&apply, &mut acc);
-    final_node::<T, W, true, false>(x, y, s, ap, &o, &last, acc, 0);
-    for j in 1..n - 1 {
-        final_node::<T, W, false, false>(x, y, s, ap, &o, &last, acc, j);
+    // Backward sweep from node n-1 (whose next node is the new X_0) down to node 1.
+    let mut carry = Carry {
+        u: [[zero; W]; 3],
+        x: o,
+    };
+    let (ap, cr, ac) = (&apply, &mut carry, &mut acc);
+    backward_node::<T, W, true>(x, y, s, tau, &u0, &o, ap, cr, ac, n - 1);
+    for j in (1..n - 1).rev() {
+        backward_node::<T, W, false>(x, y, s, tau, &u0, &o, ap, cr, ac, j);
     }
-    final_node::<T, W, false, true>(x, y, s, ap, &o, &last, acc, n - 1);
+    // Node 0: kappa_0 and edge 1, from the new X_0 to the new X_1.
+    let mut a1 = [zero; W];
+    for l in 0..W {
+        let oo = [o[0][l], o[1][l]];
+        let q = [carry.x[0][l], carry.x[1][l]];
+        a1[l] = accumulate(&mut acc, l, u0[0][l], oo, q, oo);
+    }
+    s.a[1] = a1;
+    x[0] = o[0];
+    y[0] = o[1];
 
     let half = T::of(0.5);
     let mut area = [zero; W];
