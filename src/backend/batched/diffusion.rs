@@ -152,18 +152,15 @@ struct NodeRows<'a, T, const W: usize> {
 }
 
 /// The forward sweep at node `j` (`kernels::diffusion::solve`), with `C_1 = E_1` at
-/// `j = 1` (`FIRST`, nothing eliminated) and `E_0` added at `j = n-1` (`LAST`). The lane
-/// loop reads node `j-1`'s block `prev` and writes node `j`'s to `cur`, two blocks on the
-/// stack, and the block is then stored: with no store to the heap inside the loop, LLVM
-/// vectorises it without run-time overlap checks.
+/// `j = 1` (`FIRST`, nothing eliminated) and `E_0` added at `j = n-1` (`LAST`): reads
+/// node `j-1`'s block and writes node `j`'s in place (a block is 18 rows; a copy through
+/// the stack was a `memmove` call per node).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
     x: &[Row<T, W>],
     y: &[Row<T, W>],
     s: &mut Scratch<T, W>,
-    prev: &Elim<T, W>,
-    cur: &mut Elim<T, W>,
     border: &mut Border<T, W>,
     tau: &Row<T, W>,
     bad: &mut [bool; W],
@@ -176,8 +173,8 @@ fn forward_node<T: Real, const W: usize, const FIRST: bool, const LAST: bool>(
         y: [&y[j - 1], &y[j], &y[jn]],
         a: [&a[j], &a[jn], &a[0]],
     };
-    forward_lanes::<T, W, FIRST, LAST>(&node, tau, prev, cur, border, bad);
-    s.elim[j] = *cur;
+    let (before, here) = s.elim.split_at_mut(j);
+    forward_lanes::<T, W, FIRST, LAST>(&node, tau, &before[j - 1], &mut here[0], border, bad);
 }
 
 /// A row of `W` lanes as one value: every operation is one IEEE operation per lane, a
@@ -477,7 +474,14 @@ fn backward_lanes<T: Real, const W: usize, const LAST: bool>(
         let a = Lanes(*an);
         let un = [Lanes(carry.u[0]), Lanes(carry.u[1]), Lanes(carry.u[2])];
         let t = [-(Lanes(*tau) * a) * un[0], a * un[1], a * un[2]];
-        let p = b.p.map(Lanes);
+        let p = [
+            Lanes(b.p[0]),
+            Lanes(b.p[1]),
+            Lanes(b.p[2]),
+            Lanes(b.p[3]),
+            Lanes(b.p[4]),
+            Lanes(b.p[5]),
+        ];
         let pt = [
             p[0] * t[0] + p[1] * t[1] + p[2] * t[2],
             p[1] * t[0] + p[3] * t[1] + p[4] * t[2],
@@ -541,27 +545,12 @@ pub fn step<T: Real, const W: usize>(
         m: [[zero; W]; 6],
         q: [[zero; W]; 3],
     };
-    // Node j's block is b0 for even j, b1 for odd j; two nodes per round, so that each
-    // call sees a fixed pair.
-    let mut blocks = [Elim::zero(); 2];
-    let [b0, b1] = &mut blocks;
     let (bd, bads) = (&mut border, &mut bad);
-    forward_node::<T, W, true, false>(x, y, s, b0, b1, bd, tau, bads, 1, 2);
-    let mut j = 2;
-    while j + 1 < n - 1 {
-        forward_node::<T, W, false, false>(x, y, s, b1, b0, bd, tau, bads, j, j + 1);
-        forward_node::<T, W, false, false>(x, y, s, b0, b1, bd, tau, bads, j + 1, j + 2);
-        j += 2;
+    forward_node::<T, W, true, false>(x, y, s, bd, tau, bads, 1, 2);
+    for j in 2..n - 1 {
+        forward_node::<T, W, false, false>(x, y, s, bd, tau, bads, j, j + 1);
     }
-    if j < n - 1 {
-        forward_node::<T, W, false, false>(x, y, s, b1, b0, bd, tau, bads, j, j + 1);
-        j += 1;
-    }
-    if j % 2 == 0 {
-        forward_node::<T, W, false, true>(x, y, s, b1, b0, bd, tau, bads, n - 1, 0);
-    } else {
-        forward_node::<T, W, false, true>(x, y, s, b0, b1, bd, tau, bads, n - 1, 0);
-    }
+    forward_node::<T, W, false, true>(x, y, s, bd, tau, bads, n - 1, 0);
 
     // Row 0: the 3x3 Schur complement, lane by lane.
     let mut u0 = [[zero; W]; 3];
