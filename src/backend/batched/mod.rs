@@ -12,8 +12,8 @@
 //!
 //! Mean curvature flow and forced flow share chunks; area-preserving curves and
 //! curve-diffusion curves have chunks of their own (`Kind`). Curve diffusion takes its
-//! own step ([`diffusion`]: the 3x3-block system, the scalar port's operations per lane,
-//! `22 W J` values of scratch a chunk).
+//! own step ([`diffusion`]: the 3x3-block system, the port's elimination with fewer
+//! operations per lane, `19 W J` values of scratch a chunk).
 //!
 //! Within a `J` group curves are ordered by their number of steps, so a chunk's lanes
 //! finish at about the same time; a lane that is frozen (done, failed, extinct) or has
