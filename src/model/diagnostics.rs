@@ -82,6 +82,58 @@ pub fn max_abs_curvature(p: &[[f64; 2]]) -> f64 {
     max
 }
 
+/// [`measure`](crate::model::record::measure) of a polygon with its [`max_abs_curvature`],
+/// in one pass with one `hypot` per edge (the two computed each edge's length once each):
+/// the same bits as the two (a test checks it). The loader of a sweep measures every
+/// initial polygon with it.
+pub fn measure_with_curvature(p: &[[f64; 2]]) -> crate::model::record::StepDiagnostics<f64> {
+    let n = p.len();
+    let (mut area, mut length) = (0.0f64, 0.0f64);
+    let (mut min_edge, mut max_edge) = (f64::INFINITY, 0.0f64);
+    let mut max = 0.0f64;
+    let mut first = ((0.0, 0.0), 0.0);
+    let mut prev = ((0.0, 0.0), 0.0);
+    let mut kappa = |h0: (f64, f64), l0: f64, h1: (f64, f64), l1: f64| {
+        let t = (h0.0 / l0 - h1.0 / l1, h0.1 / l0 - h1.1 / l1);
+        let w = (0.5 * (h0.1 + h1.1), -0.5 * (h0.0 + h1.0));
+        let k = (w.0 * t.0 + w.1 * t.1) / (w.0 * w.0 + w.1 * w.1);
+        if k.abs() > max || k.is_nan() {
+            max = k.abs();
+        }
+    };
+    for j in 0..n {
+        let a = p[(j + n - 1) % n];
+        let b = p[j];
+        area += a[0] * b[1] - a[1] * b[0];
+        let h = (b[0] - a[0], b[1] - a[1]);
+        let e = h.0.hypot(h.1);
+        length += e;
+        if e < min_edge || e.is_nan() {
+            min_edge = e;
+        }
+        if e > max_edge || e.is_nan() {
+            max_edge = e;
+        }
+        // kappa_{j-1} joins edges j-1 and j: node order, as in `max_abs_curvature`.
+        if j == 0 {
+            first = (h, e);
+        } else {
+            kappa(prev.0, prev.1, h, e);
+        }
+        prev = (h, e);
+    }
+    if n > 0 {
+        kappa(prev.0, prev.1, first.0, first.1);
+    }
+    crate::model::record::StepDiagnostics {
+        area: area * 0.5,
+        length,
+        min_edge,
+        max_edge,
+        max_curvature: max,
+    }
+}
+
 /// Manifold distance `|Omega_1 Δ Omega_2|` (paper, after Assumption 2.1): the area of the
 /// symmetric difference of the regions enclosed by two simple closed polygons.
 ///
@@ -166,6 +218,14 @@ mod tests {
             assert_eq!(max.to_bits(), by_vector.to_bits(), "J = {}", p.len());
         }
         assert!(max_abs_curvature(polygons.last().unwrap()).is_nan());
+        for p in &polygons {
+            let two = crate::model::record::measure(p, max_abs_curvature(p));
+            let one = measure_with_curvature(p);
+            let bits = |d: &crate::model::record::StepDiagnostics<f64>| {
+                [d.area, d.length, d.min_edge, d.max_edge, d.max_curvature].map(f64::to_bits)
+            };
+            assert_eq!(bits(&one), bits(&two), "J = {}", p.len());
+        }
     }
 
     #[test]

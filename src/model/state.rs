@@ -96,7 +96,12 @@ mod status_serde {
 impl CurveState {
     /// The state of a curve before its first step.
     pub fn initial(polygon: &[[f64; 2]]) -> Self {
-        let d = measure(polygon, 0.0);
+        Self::initial_measured(&measure(polygon, 0.0))
+    }
+
+    /// The state of a curve before its first step from its polygon's measures
+    /// (`d.max_curvature` is not kept: a state's curvature is that of its last step).
+    pub fn initial_measured(d: &StepDiagnostics<f64>) -> Self {
         CurveState {
             step: 0,
             status: Status::Running,

@@ -576,10 +576,11 @@ pub fn run(
                     .map_err(|e| format!("invalid input: polygon {e}"))?;
             }
             let p = plan.curves[i].params.expect("valid curves have parameters");
-            let state = CurveState::initial(&polygon);
+            let measured = crate::model::diagnostics::measure_with_curvature(&polygon);
+            let state = CurveState::initial_measured(&measured);
             let mut row = SeriesRow::of(&state, &p);
             // The t = 0 row; later rows take the curvature the step recovers (SPEC §2).
-            row.max_curvature = crate::model::diagnostics::max_abs_curvature(&polygon);
+            row.max_curvature = measured.max_curvature;
             let snapshots = snap_ids.binary_search(&i).is_ok().then(|| {
                 vec![Snapshot {
                     t: 0.0,
