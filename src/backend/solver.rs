@@ -8,6 +8,8 @@
 
 use std::time::{Duration, Instant};
 
+use rayon::prelude::*;
+
 use crate::backend::reference::ReferenceEngine;
 use crate::backend::{Backend, Engine};
 use crate::model::error::{Error, Result};
@@ -244,10 +246,14 @@ impl Solver {
             return Ok(false);
         }
         self.engine.positions(&mut ens.batch)?;
-        for i in watched {
-            if crate::model::curve::first_self_intersection(ens.batch.curve(i)).is_some() {
-                ens.states[i].fail_self_intersection();
-            }
+        // On all cores: one curve's test takes O(J log J) and there may be many curves.
+        let batch = &ens.batch;
+        let crossed: Vec<usize> = watched
+            .into_par_iter()
+            .filter(|&i| crate::model::curve::first_self_intersection(batch.curve(i)).is_some())
+            .collect();
+        for i in crossed {
+            ens.states[i].fail_self_intersection();
         }
         Ok(true)
     }

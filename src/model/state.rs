@@ -201,6 +201,19 @@ impl Ensemble {
     /// An ensemble of validated curves, each with its own `tau` and end time.
     pub fn new(batch: Batch<f64>, params: Vec<CurveParams>) -> Result<Self> {
         assert_eq!(batch.len(), params.len(), "one CurveParams per curve");
+        let states = batch.iter().map(CurveState::initial).collect();
+        Self::with_states(batch, params, states)
+    }
+
+    /// An ensemble whose states the caller has already: measured initial states (the
+    /// sweep loader measures each polygon in parallel) or saved ones (a resumed run).
+    pub fn with_states(
+        batch: Batch<f64>,
+        params: Vec<CurveParams>,
+        states: Vec<CurveState>,
+    ) -> Result<Self> {
+        assert_eq!(batch.len(), params.len(), "one CurveParams per curve");
+        assert_eq!(batch.len(), states.len(), "one CurveState per curve");
         for (curve, p) in params.iter().enumerate() {
             if !(p.tau.is_finite() && p.tau > 0.0) {
                 return Err(Error::Tau {
@@ -209,7 +222,6 @@ impl Ensemble {
                 });
             }
         }
-        let states = batch.iter().map(CurveState::initial).collect();
         Ok(Ensemble {
             batch,
             params,

@@ -656,8 +656,7 @@ pub fn run(
             series.push(st.series);
             snaps.push(st.snapshots);
         }
-        let mut ens = Ensemble::new(batch, params)?;
-        ens.states = states;
+        let mut ens = Ensemble::with_states(batch, params, states)?;
 
         let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
         let invalid = chunk_ids.len() - valid.len();

@@ -14,6 +14,8 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::path::{Path, PathBuf};
 
+use rayon::prelude::*;
+
 use crate::backend::Backend;
 use crate::backend::solver::{Flow, Solver};
 use crate::model::real::{Positions, Precision};
@@ -122,6 +124,48 @@ impl Writers {
     /// Writes a block to its table (if selected), counts the statuses of a summary block
     /// and feeds the plots' sample.
     fn write(&mut self, block: &Columns) -> Result<(), OutputError> {
+        self.account(block);
+        let Some((_, w)) = self
+            .tables
+            .iter_mut()
+            .find(|(s, _)| std::ptr::eq(*s, block.schema))
+        else {
+            return Ok(());
+        };
+        w.write(block)
+    }
+
+    /// Writes one chunk's blocks as [`Self::write`] does, but each table on a thread of its
+    /// own: the tables are separate files, and a million curves' final polygons take about
+    /// as long to encode as all the rest. Each table gets its blocks in order, so the files
+    /// are the same bytes.
+    fn write_chunk(&mut self, blocks: &[Columns]) -> Result<(), OutputError> {
+        for b in blocks {
+            self.account(b);
+        }
+        std::thread::scope(|scope| {
+            let running: Vec<_> = self
+                .tables
+                .iter_mut()
+                .filter_map(|(schema, w)| {
+                    let mine: Vec<&Columns> = blocks
+                        .iter()
+                        .filter(|b| std::ptr::eq(b.schema, *schema))
+                        .collect();
+                    (!mine.is_empty())
+                        .then(|| scope.spawn(move || mine.into_iter().try_for_each(|b| w.write(b))))
+                })
+                .collect();
+            running.into_iter().try_for_each(|t| {
+                t.join()
+                    .unwrap_or_else(|_| Err(OutputError::Merge("a table writer panicked".into())))
+            })
+        })
+    }
+
+    /// The bookkeeping of a block besides its table: a summary block's statuses are
+    /// counted, a block of a table that is written feeds the plots' sample.
+    fn account(&mut self, block: &Columns) {
         if is_summary(block.schema) {
             let col = block.schema.index("status").unwrap_or(0);
             let id_col = block.schema.index("curve_id").unwrap_or(0);
@@ -145,26 +189,32 @@ impl Writers {
             }
             self.curves += block.len() as u64;
         }
-        let Some((_, w)) = self
-            .tables
-            .iter_mut()
-            .find(|(s, _)| std::ptr::eq(*s, block.schema))
-        else {
-            return Ok(());
-        };
-        w.write(block)?;
-        if let Some(s) = self.sample.as_mut() {
+        if self.writes(block.schema)
+            && let Some(s) = self.sample.as_mut()
+        {
             s.feed(block);
         }
-        Ok(())
     }
 
     /// Completes every table file; returns their records by file name.
     fn finish(self) -> Result<(BTreeMap<String, TableRecord>, Option<Sample>), OutputError> {
+        // The footers and the flushes to disk of all tables at once (the final polygons of a
+        // million curves are 0.9 GB to sync).
+        let format = self.format;
+        let finished: Vec<_> = std::thread::scope(|scope| {
+            let running: Vec<_> = self
+                .tables
+                .into_iter()
+                .map(|(schema, w)| scope.spawn(move || (schema, w.finish())))
+                .collect();
+            running.into_iter().map(|t| t.join()).collect()
+        });
         let mut records = BTreeMap::new();
-        for (schema, w) in self.tables {
-            let (rows, bytes) = w.finish()?;
-            records.insert(file_name(schema, self.format), TableRecord { bytes, rows });
+        for t in finished {
+            let (schema, done) =
+                t.map_err(|_| OutputError::Merge("a table writer panicked".into()))?;
+            let (rows, bytes) = done?;
+            records.insert(file_name(schema, format), TableRecord { bytes, rows });
         }
         Ok((records, self.sample))
     }
@@ -309,31 +359,50 @@ fn series_block<'a>(curves: impl Iterator<Item = (usize, &'a [SeriesRow])>) -> C
     b
 }
 
-/// `final_polygons` rows of curves with their polygons, in blocks of at most
-/// [`POLYGON_BLOCK`] rows (a curve may span two blocks), each handed to `out`.
-fn polygon_blocks<'a>(
-    curves: impl Iterator<Item = (usize, &'a [[f64; 2]])>,
-    out: &mut dyn FnMut(Columns) -> Result<(), OutputError>,
-) -> Result<(), OutputError> {
-    let mut b = Columns::new(&FINAL_POLYGONS, 0);
-    for (id, poly) in curves {
-        for (j, p) in poly.iter().enumerate() {
-            b.u64s(0).push(id as u64);
-            b.u64s(1).push(j as u64);
-            b.f64s(2).push(p[0]);
-            b.f64s(3).push(p[1]);
-            if b.len() == POLYGON_BLOCK {
-                out(std::mem::replace(
-                    &mut b,
-                    Columns::new(&FINAL_POLYGONS, POLYGON_BLOCK),
-                ))?;
+/// `final_polygons` rows of curves with their polygons, in blocks of [`POLYGON_BLOCK`]
+/// rows (the last one shorter; a curve may span two blocks). The blocks are built in
+/// parallel, each from its own range of rows, and come out in row order: the same blocks
+/// as one pass over the curves would make.
+fn polygon_blocks(curves: &[(usize, &[[f64; 2]])]) -> Vec<Columns> {
+    // `starts[k]`: the first row of curve k.
+    let mut starts = Vec::with_capacity(curves.len() + 1);
+    let mut rows = 0usize;
+    for (_, p) in curves {
+        starts.push(rows);
+        rows += p.len();
+    }
+    starts.push(rows);
+    (0..rows.div_ceil(POLYGON_BLOCK))
+        .into_par_iter()
+        .map(|block| {
+            let (lo, hi) = (
+                block * POLYGON_BLOCK,
+                ((block + 1) * POLYGON_BLOCK).min(rows),
+            );
+            let n = hi - lo;
+            let (mut ids, mut nodes) = (Vec::with_capacity(n), Vec::with_capacity(n));
+            let (mut xs, mut ys) = (Vec::with_capacity(n), Vec::with_capacity(n));
+            // The curve holding row `lo`, then the curves after it up to row `hi`.
+            let mut k = starts.partition_point(|&s| s <= lo) - 1;
+            let mut row = lo;
+            while row < hi {
+                let (id, poly) = curves[k];
+                let (a, b) = (row - starts[k], (hi - starts[k]).min(poly.len()));
+                ids.extend(std::iter::repeat_n(id as u64, b - a));
+                nodes.extend((a..b).map(|j| j as u64));
+                xs.extend(poly[a..b].iter().map(|p| p[0]));
+                ys.extend(poly[a..b].iter().map(|p| p[1]));
+                row += b - a;
+                k += 1;
             }
-        }
-    }
-    if !b.is_empty() {
-        out(b)?;
-    }
-    Ok(())
+            let mut c = Columns::new(&FINAL_POLYGONS, 0);
+            *c.u64s(0) = ids;
+            *c.u64s(1) = nodes;
+            *c.f64s(2) = xs;
+            *c.f64s(3) = ys;
+            c
+        })
+        .collect()
 }
 
 /// `snapshots` rows of curves with their snapshots.
@@ -380,42 +449,52 @@ fn state_block<'a>(curves: impl Iterator<Item = (usize, &'a CurveState)>) -> Col
 fn chunk_blocks(outputs: Outputs, plan: &Plan, ch: &Chunk<'_>) -> Vec<Columns> {
     let e = ch.ensemble;
     let interrupted = ch.interrupted_at.is_some();
-    let mut blocks = Vec::new();
-    if outputs.snapshots {
-        let snaps = ch
-            .valid
-            .iter()
-            .zip(ch.snapshots)
-            .filter_map(|(&i, s)| s.as_ref().map(|s| (i, s.as_slice())));
-        blocks.push(snapshot_block(snaps));
-    }
-    let index: BTreeMap<usize, usize> = ch.valid.iter().enumerate().map(|(k, &i)| (i, k)).collect();
-    blocks.push(summary_block(
-        plan,
-        ch.ids,
-        |i| index.get(&i).map(|&k| &e.states[k]),
-        ch.rejected,
-        interrupted,
-    ));
-    if outputs.timeseries {
-        let series = ch
-            .valid
-            .iter()
-            .zip(ch.series)
-            .map(|(&i, s)| (i, s.as_slice()));
-        blocks.push(series_block(series));
-    }
-    if outputs.final_polygons {
-        let polys = ch
-            .valid
-            .iter()
-            .enumerate()
-            .map(|(k, &i)| (i, e.batch.curve(k)));
-        let _ = polygon_blocks(polys, &mut |b| {
-            blocks.push(b);
-            Ok(())
-        });
-    }
+    // The final polygons (most of the rows, built in parallel themselves) beside the other
+    // tables.
+    let (mut blocks, polygons) = rayon::join(
+        || {
+            let mut blocks = Vec::new();
+            if outputs.snapshots {
+                let snaps = ch
+                    .valid
+                    .iter()
+                    .zip(ch.snapshots)
+                    .filter_map(|(&i, s)| s.as_ref().map(|s| (i, s.as_slice())));
+                blocks.push(snapshot_block(snaps));
+            }
+            let index: BTreeMap<usize, usize> =
+                ch.valid.iter().enumerate().map(|(k, &i)| (i, k)).collect();
+            blocks.push(summary_block(
+                plan,
+                ch.ids,
+                |i| index.get(&i).map(|&k| &e.states[k]),
+                ch.rejected,
+                interrupted,
+            ));
+            if outputs.timeseries {
+                let series = ch
+                    .valid
+                    .iter()
+                    .zip(ch.series)
+                    .map(|(&i, s)| (i, s.as_slice()));
+                blocks.push(series_block(series));
+            }
+            blocks
+        },
+        || {
+            if !outputs.final_polygons {
+                return Vec::new();
+            }
+            let polys: Vec<(usize, &[[f64; 2]])> = ch
+                .valid
+                .iter()
+                .enumerate()
+                .map(|(k, &i)| (i, e.batch.curve(k)))
+                .collect();
+            polygon_blocks(&polys)
+        },
+    );
+    blocks.extend(polygons);
     blocks
 }
 
@@ -431,9 +510,7 @@ impl Background {
         let (queue, jobs) = std::sync::mpsc::sync_channel::<Vec<Columns>>(1);
         let thread = std::thread::spawn(move || {
             for blocks in jobs {
-                for b in &blocks {
-                    w.write(b)?;
-                }
+                w.write_chunk(&blocks)?;
             }
             Ok(w)
         });
@@ -478,17 +555,13 @@ impl Drop for Background {
 /// Saves an interrupted chunk's exact state in `resume/` (always CSV: floats round-trip).
 fn save_chunk(dir: &mut OutDir, ch: &Chunk<'_>) -> Result<(), OutputError> {
     let e = ch.ensemble;
-    let mut polygons = Vec::new();
-    polygon_blocks(
-        ch.valid
-            .iter()
-            .enumerate()
-            .map(|(k, &i)| (i, e.batch.curve(k))),
-        &mut |b| {
-            polygons.push(b);
-            Ok(())
-        },
-    )?;
+    let curves: Vec<(usize, &[[f64; 2]])> = ch
+        .valid
+        .iter()
+        .enumerate()
+        .map(|(k, &i)| (i, e.batch.curve(k)))
+        .collect();
+    let polygons = polygon_blocks(&curves);
     let tables = [
         (
             &STATE,
@@ -739,7 +812,16 @@ pub fn run(
         let saved_ref = &mut saved_chunk;
         let outputs = info.outputs;
         let mut write = |ch: &Chunk<'_>| -> Result<(), RunError> {
-            bg.send(chunk_blocks(outputs, plan, ch))?;
+            let building = std::time::Instant::now();
+            let blocks = chunk_blocks(outputs, plan, ch);
+            let built = building.elapsed();
+            let waiting = std::time::Instant::now();
+            bg.send(blocks)?;
+            log::debug!(
+                "chunk rows: built in {:.2} s, then {:.2} s waiting for the writer",
+                built.as_secs_f64(),
+                waiting.elapsed().as_secs_f64()
+            );
             if ch.interrupted_at.is_some() {
                 save_chunk(dir_ref, ch)?;
                 *saved_ref = true;
@@ -1259,4 +1341,46 @@ pub fn merge(dirs: &[PathBuf], out: &mut OutDir) -> Result<Vec<PathBuf>, OutputE
     stale.push(RESUME.to_string());
     let stale: Vec<&str> = stale.iter().map(String::as_str).collect();
     out.commit(&stale, &text)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Blocks built in parallel from row ranges hold every row once, in order, in blocks of
+    /// exactly POLYGON_BLOCK rows but the last, also where a curve spans two blocks and
+    /// where curves are of different sizes.
+    #[test]
+    fn polygon_blocks_cut_rows_in_order() {
+        let sizes = [1000usize, 3, 77, 1 << 17, 5000];
+        let polys: Vec<Vec<[f64; 2]>> = (0..100)
+            .map(|k| {
+                let n = sizes[k % sizes.len()];
+                (0..n).map(|j| [k as f64, j as f64 + 0.5]).collect()
+            })
+            .collect();
+        let curves: Vec<(usize, &[[f64; 2]])> = polys
+            .iter()
+            .enumerate()
+            .map(|(k, p)| (10 * k + 1, p.as_slice()))
+            .collect();
+        let total: usize = polys.iter().map(Vec::len).sum();
+        let blocks = polygon_blocks(&curves);
+        assert_eq!(blocks.len(), total.div_ceil(POLYGON_BLOCK));
+        let mut expected = curves
+            .iter()
+            .flat_map(|&(id, p)| p.iter().enumerate().map(move |(j, q)| (id, j, *q)));
+        for (b, block) in blocks.iter().enumerate() {
+            let want = POLYGON_BLOCK.min(total - b * POLYGON_BLOCK);
+            assert_eq!(block.len(), want, "block {b}");
+            for r in 0..block.len() {
+                let (id, j, q) = expected.next().expect("no more rows than curves have");
+                assert_eq!(block.curve_id(r), id as u64);
+                assert!(matches!(block.cell(1, r), Cell::U64(n) if n == j as u64));
+                assert!(matches!(block.cell(2, r), Cell::F64(x) if x == q[0]));
+                assert!(matches!(block.cell(3, r), Cell::F64(y) if y == q[1]));
+            }
+        }
+        assert!(expected.next().is_none(), "every row is written");
+    }
 }
