@@ -32,13 +32,13 @@ const CSVS: [&str; 4] = [
     "snapshots.csv",
 ];
 
-/// 48 curves at J = 128 with a small time step (lambda = 0.02): one of 4 shards takes about
-/// five seconds on one thread (at lambda = 0.05, two: a requeue sometimes came after the
-/// task had finished), with an output time every 1/40 of the run (where a stop takes
-/// effect).
+/// 48 curves at J = 128 with a small time step (lambda = 0.008): one of 4 shards takes about
+/// five seconds on one thread (a requeue must come while a task runs; at lambda = 0.02 a
+/// shard took 2 s on a quiet machine, and task 3 finished before Slurm requeued it), with
+/// an output time every 1/40 of the run (where a stop takes effect).
 const SWEEP: &str = r#"
 t_end = 0.1
-lambda = 0.02
+lambda = 0.008
 output_every = 0.0025
 backend = "cpu"
 
