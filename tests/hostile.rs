@@ -303,11 +303,10 @@ fn flowers() -> Ensemble {
     Ensemble::new(batch, params).unwrap()
 }
 
-/// Advancing in interruptible slices changes no bit, on every backend, and a run stopped
-/// between output times and continued from its state ends in the same bits as one never
-/// stopped (what `bgn run --resume` relies on).
-#[test]
-fn slices_of_steps_and_stops_between_outputs_change_no_number() {
+/// The reference (f64), the fast CPU backend (f64, f32) and the GPU (f32, its default
+/// positions); without an adapter the GPU is left out with a message, except under
+/// `CI=true`, where that fails the test.
+fn every_backend() -> Vec<(Backend, Precision)> {
     let mut backends = vec![
         (Backend::Reference, Precision::F64),
         (Backend::Cpu, Precision::F64),
@@ -321,6 +320,15 @@ fn slices_of_steps_and_stops_between_outputs_change_no_number() {
             eprintln!("SKIP the GPU case: no adapter ({e})");
         }
     }
+    backends
+}
+
+/// Advancing in interruptible slices changes no bit, on every backend, and a run stopped
+/// between output times and continued from its state ends in the same bits as one never
+/// stopped (what `bgn run --resume` relies on).
+#[test]
+fn slices_of_steps_and_stops_between_outputs_change_no_number() {
+    let backends = every_backend();
     let cfg = RunConfig {
         output_times: vec![0.01, 0.03],
         ..RunConfig::default()
@@ -370,19 +378,7 @@ fn slices_of_steps_and_stops_between_outputs_change_no_number() {
 /// in garbage), and reading positions back between parts must not disturb it.
 #[test]
 fn a_resident_batch_advanced_in_parts_equals_one_run() {
-    let mut backends = vec![
-        (Backend::Reference, Precision::F64),
-        (Backend::Cpu, Precision::F64),
-        (Backend::Cpu, Precision::F32),
-    ];
-    let ci = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1");
-    match Solver::new(Backend::Gpu, Precision::F32) {
-        Ok(_) => backends.push((Backend::Gpu, Precision::F32)),
-        Err(e) => {
-            assert!(!ci, "CI: no GPU adapter: {e}");
-            eprintln!("SKIP the GPU case: no adapter ({e})");
-        }
-    }
+    let backends = every_backend();
     for (backend, precision) in backends {
         let mut plain = flowers();
         Solver::new(backend, precision)

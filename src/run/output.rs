@@ -359,6 +359,16 @@ fn series_block<'a>(curves: impl Iterator<Item = (usize, &'a [SeriesRow])>) -> C
     b
 }
 
+/// The `(curve_id, polygon)` of every valid curve of a chunk.
+fn chunk_polygons<'a>(ch: &Chunk<'a>) -> Vec<(usize, &'a [[f64; 2]])> {
+    let e = ch.ensemble;
+    ch.valid
+        .iter()
+        .enumerate()
+        .map(|(k, &i)| (i, e.batch.curve(k)))
+        .collect()
+}
+
 /// `final_polygons` rows of curves with their polygons, in blocks of [`POLYGON_BLOCK`]
 /// rows (the last one shorter; a curve may span two blocks). The blocks are built in
 /// parallel, each from its own range of rows, and come out in row order: the same blocks
@@ -485,13 +495,7 @@ fn chunk_blocks(outputs: Outputs, plan: &Plan, ch: &Chunk<'_>) -> Vec<Columns> {
             if !outputs.final_polygons {
                 return Vec::new();
             }
-            let polys: Vec<(usize, &[[f64; 2]])> = ch
-                .valid
-                .iter()
-                .enumerate()
-                .map(|(k, &i)| (i, e.batch.curve(k)))
-                .collect();
-            polygon_blocks(&polys)
+            polygon_blocks(&chunk_polygons(ch))
         },
     );
     blocks.extend(polygons);
@@ -555,13 +559,7 @@ impl Drop for Background {
 /// Saves an interrupted chunk's exact state in `resume/` (always CSV: floats round-trip).
 fn save_chunk(dir: &mut OutDir, ch: &Chunk<'_>) -> Result<(), OutputError> {
     let e = ch.ensemble;
-    let curves: Vec<(usize, &[[f64; 2]])> = ch
-        .valid
-        .iter()
-        .enumerate()
-        .map(|(k, &i)| (i, e.batch.curve(k)))
-        .collect();
-    let polygons = polygon_blocks(&curves);
+    let polygons = polygon_blocks(&chunk_polygons(ch));
     let tables = [
         (
             &STATE,
