@@ -236,6 +236,11 @@ impl Cluster {
 
     /// Requeues a task and lets it start at once (Slurm delays a requeued job by about two
     /// minutes: its BeginTime).
+    /// Lets a task submitted with `--hold` be scheduled.
+    fn release(&self, task: &str) {
+        run(self.slurm("scontrol").args(["release", task]));
+    }
+
     fn requeue(&self, task: &str) {
         run(self.slurm("scontrol").args(["requeue", task]));
         wait_for(
@@ -607,8 +612,15 @@ fn slurm_array_merges_by_itself_and_survives_stops_and_requeues() {
 
     // 2. Stops and requeues, into a run directory named by BGN_RUN_DIR.
     let t = Instant::now();
-    let args2 = ["--array=1-4", script, "sweep.toml"];
+    // Submitted held: task 3 is released only once 1 and 2 have been stopped, so that it
+    // has just started when it is requeued (released with the others, it could start as
+    // soon as 1 or 2 stopped and finish before the test got to it, a shard being a few
+    // seconds of work).
+    let args2 = ["--array=1-4", "--hold", script, "sweep.toml"];
     let job = cluster.sbatch(&work, &args2, &[("BGN_RUN_DIR", "stopped")]);
+    for k in [1, 2, 4] {
+        cluster.release(&format!("{job}_{k}"));
+    }
     let run2 = work.join("stopped");
     let log_of =
         |k: usize| fs::read_to_string(work.join(format!("bgn-{job}_{k}.log"))).unwrap_or_default();
@@ -649,9 +661,10 @@ fn slurm_array_merges_by_itself_and_survives_stops_and_requeues() {
             log_of(k)
         );
     }
-    // Task 3 (started on a CPU that 1 or 2 left): requeued while it runs (Slurm sends
-    // SIGTERM to every process, bgn stops cleanly); then 1 and 2 are requeued.
+    // Task 3 (released now, it starts on a CPU that 1 or 2 left): requeued while it runs
+    // (Slurm sends SIGTERM to every process, bgn stops cleanly); then 1 and 2 are requeued.
     let t3 = format!("{job}_3");
+    cluster.release(&t3);
     wait_for("task 3 running", Duration::from_secs(30), || running(3));
     cluster.requeue(&t3);
     assert!(
