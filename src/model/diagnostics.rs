@@ -55,36 +55,10 @@ pub fn curvature(p: &[[f64; 2]]) -> Vec<f64> {
         .collect()
 }
 
-/// `max_j |kappa_j|` of [`curvature`], NaN when a `kappa_j` is NaN (a zero-length edge),
-/// without the vector and with each edge's length computed once: the same operations on
-/// the same operands, so the same bits (the loader of a sweep measures every initial
-/// polygon with it).
-pub fn max_abs_curvature(p: &[[f64; 2]]) -> f64 {
-    let n = p.len();
-    if n == 0 {
-        return 0.0;
-    }
-    let mut h0 = edge(p, 0);
-    let mut l0 = h0.0.hypot(h0.1);
-    let mut max = 0.0f64;
-    for j in 0..n {
-        let h1 = edge(p, (j + 1) % n);
-        let l1 = h1.0.hypot(h1.1);
-        let t = (h0.0 / l0 - h1.0 / l1, h0.1 / l0 - h1.1 / l1);
-        let w = (0.5 * (h0.1 + h1.1), -0.5 * (h0.0 + h1.0));
-        let k = (w.0 * t.0 + w.1 * t.1) / (w.0 * w.0 + w.1 * w.1);
-        // A NaN stays: no later |kappa| compares above it.
-        if k.abs() > max || k.is_nan() {
-            max = k.abs();
-        }
-        (h0, l0) = (h1, l1);
-    }
-    max
-}
-
-/// [`measure`](crate::model::record::measure) of a polygon with its [`max_abs_curvature`],
-/// in one pass with one `hypot` per edge (the two computed each edge's length once each):
-/// the same bits as the two (a test checks it). The loader of a sweep measures every
+/// [`measure`](crate::model::record::measure) of a polygon with `max_j |kappa_j|` of
+/// [`curvature`] (NaN when a `kappa_j` is NaN: a zero-length edge), in one pass with one
+/// `hypot` per edge and no vector: the same operations on the same operands, so the same
+/// bits (a test checks it). The loader of a sweep measures every
 /// initial polygon with it.
 pub fn measure_with_curvature(p: &[[f64; 2]]) -> crate::model::record::StepDiagnostics<f64> {
     let n = p.len();
@@ -114,7 +88,7 @@ pub fn measure_with_curvature(p: &[[f64; 2]]) -> crate::model::record::StepDiagn
         if e > max_edge || e.is_nan() {
             max_edge = e;
         }
-        // kappa_{j-1} joins edges j-1 and j: node order, as in `max_abs_curvature`.
+        // kappa_{j-1} joins edges j-1 and j: node order, as in `curvature`.
         if j == 0 {
             first = (h, e);
         } else {
@@ -187,10 +161,10 @@ mod tests {
         }
     }
 
-    /// The allocation-free maximum equals the maximum over [`curvature`], bit for bit,
-    /// NaN (a repeated node) included.
+    /// The one-pass measure equals `measure` with the maximum over [`curvature`], bit for
+    /// bit, NaN (a repeated node) included.
     #[test]
-    fn max_abs_curvature_equals_the_maximum_of_curvature() {
+    fn measure_with_curvature_equals_measure_and_the_maximum_of_curvature() {
         let mut polygons: Vec<Vec<[f64; 2]>> = vec![circle(2.0, [1.0, -3.0], 64)];
         for n in [3usize, 5, 17, 64] {
             polygons.push(
@@ -207,6 +181,7 @@ mod tests {
         repeated[3] = repeated[2];
         polygons.push(repeated);
         for p in &polygons {
+            // A NaN stays: no later |kappa| compares above it.
             let by_vector = curvature(p).into_iter().fold(0.0f64, |m, k| {
                 if k.abs() > m || k.is_nan() {
                     k.abs()
@@ -214,18 +189,18 @@ mod tests {
                     m
                 }
             });
-            let max = max_abs_curvature(p);
-            assert_eq!(max.to_bits(), by_vector.to_bits(), "J = {}", p.len());
-        }
-        assert!(max_abs_curvature(polygons.last().unwrap()).is_nan());
-        for p in &polygons {
-            let two = crate::model::record::measure(p, max_abs_curvature(p));
+            let two = crate::model::record::measure(p, by_vector);
             let one = measure_with_curvature(p);
             let bits = |d: &crate::model::record::StepDiagnostics<f64>| {
                 [d.area, d.length, d.min_edge, d.max_edge, d.max_curvature].map(f64::to_bits)
             };
             assert_eq!(bits(&one), bits(&two), "J = {}", p.len());
         }
+        assert!(
+            measure_with_curvature(polygons.last().unwrap())
+                .max_curvature
+                .is_nan()
+        );
     }
 
     #[test]
