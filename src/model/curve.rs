@@ -128,15 +128,21 @@ pub fn signed_area(p: &[[f64; 2]]) -> f64 {
     let Some(&o) = p.first() else {
         return 0.0;
     };
-    let n = p.len();
-    (0..n)
-        .map(|j| {
-            let a = p[(j + n - 1) % n];
-            let b = p[j];
-            (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-        })
+    previous_and_next(p)
+        .map(|(a, b)| (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
         .sum::<f64>()
         / 2.0
+}
+
+/// `(X_{j-1}, X_j)` for j = 0..n, with `X_{-1} = X_{n-1}`: the ends of edge j (SPEC §1),
+/// without an index modulo n per node.
+fn previous_and_next(p: &[[f64; 2]]) -> impl Iterator<Item = ([f64; 2], [f64; 2])> + '_ {
+    let n = p.len();
+    p.last()
+        .into_iter()
+        .chain(&p[..n.saturating_sub(1)])
+        .copied()
+        .zip(p.iter().copied())
 }
 
 /// Reverses the orientation of a polygon in place, keeping node 0 first
@@ -187,15 +193,12 @@ fn check_nodes(p: &[[f64; 2]]) -> Result<(), CurveProblem> {
         });
     }
     // Edge j joins X_{j-1} to X_j (SPEC §1).
-    for edge in 0..n {
-        let from = (edge + n - 1) % n;
-        if p[from] == p[edge] {
-            return Err(CurveProblem::ZeroLengthEdge {
-                edge,
-                from,
-                to: edge,
-            });
-        }
+    if let Some(edge) = previous_and_next(p).position(|(a, b)| a == b) {
+        return Err(CurveProblem::ZeroLengthEdge {
+            edge,
+            from: (edge + n - 1) % n,
+            to: edge,
+        });
     }
     Ok(())
 }

@@ -61,23 +61,25 @@ pub fn curvature(p: &[[f64; 2]]) -> Vec<f64> {
 /// bits (a test checks it). The loader of a sweep measures every
 /// initial polygon with it.
 pub fn measure_with_curvature(p: &[[f64; 2]]) -> crate::model::record::StepDiagnostics<f64> {
-    let n = p.len();
     let (mut area, mut length) = (0.0f64, 0.0f64);
     let (mut min_edge, mut max_edge) = (f64::INFINITY, 0.0f64);
     let mut max = 0.0f64;
-    let mut first = ((0.0, 0.0), 0.0);
-    let mut prev = ((0.0, 0.0), 0.0);
-    let mut kappa = |h0: (f64, f64), l0: f64, h1: (f64, f64), l1: f64| {
-        let t = (h0.0 / l0 - h1.0 / l1, h0.1 / l0 - h1.1 / l1);
+    // An edge `h` with its unit tangent `h / |h|` (each quotient once, for both of the
+    // curvatures the edge takes part in).
+    type Edge = ((f64, f64), (f64, f64));
+    let mut kappa = |(h0, t0): Edge, (h1, t1): Edge| {
+        let t = (t0.0 - t1.0, t0.1 - t1.1);
         let w = (0.5 * (h0.1 + h1.1), -0.5 * (h0.0 + h1.0));
         let k = (w.0 * t.0 + w.1 * t.1) / (w.0 * w.0 + w.1 * w.1);
         if k.abs() > max || k.is_nan() {
             max = k.abs();
         }
     };
-    for j in 0..n {
-        let a = p[(j + n - 1) % n];
-        let b = p[j];
+    let mut first: Edge = ((0.0, 0.0), (0.0, 0.0));
+    let mut prev = first;
+    // Edge j joins X_{j-1} to X_j, X_{-1} = X_{n-1} (SPEC §1).
+    let mut a = p.last().copied().unwrap_or([0.0; 2]);
+    for (j, &b) in p.iter().enumerate() {
         area += a[0] * b[1] - a[1] * b[0];
         let h = (b[0] - a[0], b[1] - a[1]);
         let e = h.0.hypot(h.1);
@@ -88,16 +90,18 @@ pub fn measure_with_curvature(p: &[[f64; 2]]) -> crate::model::record::StepDiagn
         if e > max_edge || e.is_nan() {
             max_edge = e;
         }
+        let edge = (h, (h.0 / e, h.1 / e));
         // kappa_{j-1} joins edges j-1 and j: node order, as in `curvature`.
         if j == 0 {
-            first = (h, e);
+            first = edge;
         } else {
-            kappa(prev.0, prev.1, h, e);
+            kappa(prev, edge);
         }
-        prev = (h, e);
+        prev = edge;
+        a = b;
     }
-    if n > 0 {
-        kappa(prev.0, prev.1, first.0, first.1);
+    if !p.is_empty() {
+        kappa(prev, first);
     }
     crate::model::record::StepDiagnostics {
         area: area * 0.5,

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use rayon::prelude::*;
 
 use crate::run::columns::{Cell, Columns, Kind, Schema, write_cell};
-use crate::run::tables::{OutputError, format_err, io_err, split_csv_line};
+use crate::run::tables::{OutputError, SyncBehind, format_err, io_err, split_csv_line};
 
 /// Rows formatted by one task.
 const BLOCK_ROWS: usize = 8192;
@@ -25,12 +25,16 @@ pub struct CsvWriter {
     out: BufWriter<File>,
     schema: &'static Schema,
     rows: u64,
+    /// Bytes written so far (header included).
+    bytes: u64,
+    behind: SyncBehind,
 }
 
 impl CsvWriter {
     /// Creates `path` (replacing any file there) and writes the header.
     pub fn create(path: &Path, schema: &'static Schema) -> Result<CsvWriter, OutputError> {
         let file = File::create(path).map_err(io_err(path))?;
+        let behind = SyncBehind::new(&file, path)?;
         let mut out = BufWriter::with_capacity(1 << 20, file);
         let mut head = schema.names().join(",");
         head.push('\n');
@@ -40,6 +44,8 @@ impl CsvWriter {
             out,
             schema,
             rows: 0,
+            bytes: head.len() as u64,
+            behind,
         })
     }
 
@@ -58,7 +64,9 @@ impl CsvWriter {
                 self.out
                     .write_all(t.as_bytes())
                     .map_err(io_err(&self.path))?;
+                self.bytes += t.len() as u64;
             }
+            self.behind.written(self.bytes);
         }
         self.rows += n as u64;
         Ok(())
@@ -71,6 +79,7 @@ impl CsvWriter {
             .out
             .into_inner()
             .map_err(|e| io_err(&path)(e.into_error()))?;
+        self.behind.finish()?;
         file.sync_all().map_err(io_err(&path))?;
         let bytes = file.metadata().map_err(io_err(&path))?.len();
         Ok((self.rows, bytes))

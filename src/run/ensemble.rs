@@ -349,19 +349,21 @@ pub struct Saved {
 }
 
 /// One chunk of consecutive curves of a shard, finished or stopped: what the writer needs.
-pub struct Chunk<'a> {
+/// The writer owns it, so that its rows can be built and written while the next chunk
+/// runs.
+pub struct Chunk {
     /// The chunk's curves, ascending ids, invalid ones included.
-    pub ids: &'a [usize],
+    pub ids: Vec<usize>,
     /// The valid curves of the chunk, in id order (`valid[k]` is curve `k` of `ensemble`).
-    pub valid: &'a [usize],
+    pub valid: Vec<usize>,
     /// Curves whose polygon failed its checks when the chunk was built, with the reason
     /// (`invalid input: polygon ...`), in id order.
-    pub rejected: &'a [(usize, String)],
-    pub ensemble: &'a Ensemble,
+    pub rejected: Vec<(usize, String)>,
+    pub ensemble: Ensemble,
     /// Per valid curve: its diagnostics at `t = 0` and every output time it ran to.
-    pub series: &'a [Vec<SeriesRow>],
+    pub series: Vec<Vec<SeriesRow>>,
     /// Per valid curve: its snapshots, for the plotted curves only.
-    pub snapshots: &'a [Option<Vec<Snapshot>>],
+    pub snapshots: Vec<Option<Vec<Snapshot>>>,
     /// Output times the chunk recorded (for a later resume).
     pub checkpoints: usize,
     /// `Some(t)` when the run stopped at output time `t` before the chunk finished.
@@ -498,7 +500,7 @@ pub fn run(
     size: ChunkSize,
     saved: Option<Saved>,
     observe: &mut dyn FnMut(&Progress) -> Flow,
-    write: &mut dyn FnMut(&Chunk<'_>) -> Result<(), RunError>,
+    write: &mut dyn FnMut(Chunk) -> Result<(), RunError>,
 ) -> Result<Outcome, RunError> {
     let all = plan.shard_ids(shard);
     let start = saved
@@ -544,241 +546,263 @@ pub fn run(
     let mut chunk_stopped = false;
     let mut resume_from = None;
     let mut stopped_checkpoints = 0;
-    let chunks = ranges.len();
-    for (c, range) in ranges.into_iter().enumerate() {
-        let chunk_ids = &ids[range.clone()];
-        if report.stopped {
-            pending.extend_from_slice(&ids[range.start..]);
-            resume_from = pending.first().copied();
-            break;
+    // The chunk's curves: the saved state, or the initial polygons (sampled, checked
+    // and measured in parallel). A polygon that fails its checks here is rejected
+    // like an invalid file polygon.
+    struct Start {
+        polygon: Vec<[f64; 2]>,
+        state: CurveState,
+        series: Vec<SeriesRow>,
+        snapshots: Option<Vec<Snapshot>>,
+    }
+    let fresh = |i: usize| -> Result<Start, String> {
+        let polygon = plan.polygon(i)?;
+        // A file polygon was checked by the plan; a smooth one is star-shaped.
+        if let ShapeSpec::Smooth { .. } = plan.curves[i].spec.shape {
+            validate_star_shaped(&polygon).map_err(|e| format!("invalid input: polygon {e}"))?;
         }
-        let first_chunk = c == 0 && resumed > 0;
-        let building = std::time::Instant::now();
-        let planned: Vec<usize> = chunk_ids
+        let p = plan.curves[i].params.expect("valid curves have parameters");
+        let measured = crate::model::diagnostics::measure_with_curvature(&polygon);
+        let state = CurveState::initial_measured(&measured);
+        let mut row = SeriesRow::of(&state, &p);
+        // The t = 0 row; later rows take the curvature the step recovers (SPEC §2).
+        row.max_curvature = measured.max_curvature;
+        let snapshots = snap_ids.binary_search(&i).is_ok().then(|| {
+            vec![Snapshot {
+                t: 0.0,
+                points: polygon.clone(),
+            }]
+        });
+        Ok(Start {
+            polygon,
+            state,
+            series: vec![row],
+            snapshots,
+        })
+    };
+    // The valid curves of a chunk, and their starts (for a chunk that is not resumed).
+    let valid_of = |chunk_ids: &[usize]| -> Vec<usize> {
+        chunk_ids
             .iter()
             .copied()
             .filter(|&i| plan.curves[i].is_valid())
-            .collect();
-        // The chunk's curves: the saved state, or the initial polygons (sampled, checked
-        // and measured in parallel). A polygon that fails its checks here is rejected
-        // like an invalid file polygon.
-        struct Start {
-            polygon: Vec<[f64; 2]>,
-            state: CurveState,
-            series: Vec<SeriesRow>,
-            snapshots: Option<Vec<Snapshot>>,
-        }
-        let fresh = |i: usize| -> Result<Start, String> {
-            let polygon = plan.polygon(i)?;
-            // A file polygon was checked by the plan; a smooth one is star-shaped.
-            if let ShapeSpec::Smooth { .. } = plan.curves[i].spec.shape {
-                validate_star_shaped(&polygon)
-                    .map_err(|e| format!("invalid input: polygon {e}"))?;
-            }
-            let p = plan.curves[i].params.expect("valid curves have parameters");
-            let measured = crate::model::diagnostics::measure_with_curvature(&polygon);
-            let state = CurveState::initial_measured(&measured);
-            let mut row = SeriesRow::of(&state, &p);
-            // The t = 0 row; later rows take the curvature the step recovers (SPEC §2).
-            row.max_curvature = measured.max_curvature;
-            let snapshots = snap_ids.binary_search(&i).is_ok().then(|| {
-                vec![Snapshot {
-                    t: 0.0,
-                    points: polygon.clone(),
-                }]
-            });
-            Ok(Start {
-                polygon,
-                state,
-                series: vec![row],
-                snapshots,
-            })
-        };
-        let started: Vec<Result<Start, String>> = if first_chunk {
-            planned
-                .iter()
-                .map(|&i| {
-                    let c = &plan.curves[i];
-                    let Some(r) = saved_curves.remove(&i) else {
-                        // Not saved: rejected when the chunk was built, so again now.
-                        return match fresh(i) {
-                            Err(why) => Ok(Err(why)),
-                            Ok(_) => Err(RunError::Resume(format!(
-                                "the saved state has no curve {i}"
-                            ))),
-                        };
-                    };
-                    if r.polygon.len() != c.nodes {
-                        return Err(RunError::Resume(format!(
-                            "curve {i} has {} saved nodes, the sweep gives {}",
-                            r.polygon.len(),
-                            c.nodes
-                        )));
-                    }
-                    let want = snap_ids.binary_search(&i).is_ok();
-                    Ok(Ok(Start {
-                        polygon: r.polygon,
-                        state: r.state,
-                        series: r.series,
-                        snapshots: want.then_some(r.snapshots),
-                    }))
-                })
-                .collect::<Result<_, RunError>>()?
-        } else {
-            planned.par_iter().map(|&i| fresh(i)).collect()
-        };
-        if first_chunk && let Some(&i) = saved_curves.keys().next() {
-            return Err(RunError::Resume(format!(
-                "curve {i} was saved as valid but is not valid now"
-            )));
-        }
-        let mut valid = Vec::with_capacity(planned.len());
-        let mut rejected = Vec::new();
-        let mut starts = Vec::with_capacity(planned.len());
-        for (st, &i) in started.into_iter().zip(&planned) {
-            match st {
-                Ok(st) => {
-                    valid.push(i);
-                    starts.push(st);
-                }
-                Err(why) => rejected.push((i, why)),
-            }
-        }
-        let mut batch = Batch::<f64>::new();
-        let mut params = Vec::with_capacity(valid.len());
-        let mut states = Vec::with_capacity(valid.len());
-        let mut series = Vec::with_capacity(valid.len());
-        let mut snaps = Vec::with_capacity(valid.len());
-        for (st, &i) in starts.into_iter().zip(&valid) {
-            batch.push_unchecked(&st.polygon);
-            params.push(plan.curves[i].params.expect("valid curves have parameters"));
-            states.push(st.state);
-            series.push(st.series);
-            snaps.push(st.snapshots);
-        }
-        let mut ens = Ensemble::with_states(batch, params, states)?;
-
-        let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
-        let invalid = chunk_ids.len() - valid.len();
-        let chunk_skip = if first_chunk { skip } else { 0 };
-        let cfg = RunConfig {
-            output_times: outputs.clone(),
-            positions_at_outputs: snaps.iter().any(Option::is_some),
-            limits: plan.sweep.settings.limits,
-        };
-        let mut prev_running: Vec<bool> = ens
-            .states
-            .iter()
-            .map(|s| s.status == Status::Running)
-            .collect();
-        let mut checkpoints = 0usize;
-        let mut last_t = 0.0;
-        let mut record = |cp: &Checkpoint| -> Flow {
-            checkpoints += 1;
-            last_t = cp.t;
-            let e = cp.ensemble;
-            // Output times an interrupted chunk had recorded are passed again, without
-            // rows and without the observer (a stop there would repeat the last one).
-            if checkpoints <= chunk_skip {
-                return Flow::Continue;
-            }
-            {
-                for (i, running) in prev_running.iter_mut().enumerate() {
-                    if !*running {
-                        continue;
-                    }
-                    let s = &e.states[i];
-                    *running = s.status == Status::Running;
-                    // Output times closer than the curve's `tau` meet it at the same
-                    // step: one row per step (deduplicated against the step grid).
-                    let row = SeriesRow::of(s, &e.params[i]);
-                    if series[i].last().is_some_and(|last| last.t == row.t) {
-                        continue;
-                    }
-                    series[i].push(row);
-                    if let Some(sn) = snaps[i].as_mut() {
-                        sn.push(Snapshot {
-                            t: s.t(&e.params[i]),
-                            points: e.batch.curve(i).to_vec(),
-                        });
-                    }
-                }
-            }
-            let work_done: u64 = e.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
-            observe(&Progress {
-                t: cp.t,
-                t_end: t_last,
-                finished: finished_before + invalid + e.states.len() - e.running(),
-                curves: ids.len(),
-                work_done: work_before + work_done,
-                work_total,
-                chunk: c + 1,
-                chunks,
-            })
-        };
-        let built = building.elapsed();
-        let solving = std::time::Instant::now();
-        let stopped = if ens.is_empty() {
-            false
-        } else {
-            let r = solver.run_observed(&mut ens, &cfg, &mut record)?;
-            report.wall += r.wall;
-            report.node_steps += r.node_steps;
-            report.device = r.device;
-            r.stopped
-        };
-        let chunk_interrupted = (stopped && ens.running() > 0).then_some(last_t);
-        let steps: u64 = ens.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
-        node_steps += steps;
-        let solved = solving.elapsed();
-        let writing = std::time::Instant::now();
-        write(&Chunk {
-            ids: chunk_ids,
-            valid: &valid,
-            rejected: &rejected,
-            ensemble: &ens,
-            series: &series,
-            snapshots: &snaps,
-            checkpoints,
-            interrupted_at: chunk_interrupted,
-        })?;
-        log::debug!(
-            "chunk {}/{chunks}: {} curves built in {:.2} s, solved in {:.2} s, written in {:.2} s",
-            c + 1,
-            chunk_ids.len(),
-            built.as_secs_f64(),
-            solved.as_secs_f64(),
-            writing.elapsed().as_secs_f64()
-        );
-        finished_before += chunk_ids.len();
-        work_before += plan.work(chunk_ids);
-        if stopped {
-            report.stopped = true;
-            interrupted_at = Some(last_t);
-            if chunk_interrupted.is_some() {
-                chunk_stopped = true;
-                resume_from = chunk_ids.first().copied();
-                stopped_checkpoints = checkpoints;
-                pending.extend_from_slice(&ids[range.end..]);
+            .collect()
+    };
+    let build = |chunk_ids: &[usize]| {
+        let planned = valid_of(chunk_ids);
+        let started: Vec<Result<Start, String>> = planned.par_iter().map(|&i| fresh(i)).collect();
+        (planned, started)
+    };
+    let chunks = ranges.len();
+    std::thread::scope(|scope| -> Result<Outcome, RunError> {
+        // The next chunk is sampled, checked and measured while this one runs (on the same
+        // threads: it fills what the solver's serial parts leave idle).
+        let mut next: Option<std::thread::ScopedJoinHandle<'_, _>> = None;
+        for (c, range) in ranges.iter().cloned().enumerate() {
+            let chunk_ids = &ids[range.clone()];
+            if report.stopped {
+                pending.extend_from_slice(&ids[range.start..]);
+                resume_from = pending.first().copied();
                 break;
             }
+            let first_chunk = c == 0 && resumed > 0;
+            let building = std::time::Instant::now();
+            let (planned, started) = if first_chunk {
+                let planned = valid_of(chunk_ids);
+                let started: Vec<Result<Start, String>> = planned
+                    .iter()
+                    .map(|&i| {
+                        let c = &plan.curves[i];
+                        let Some(r) = saved_curves.remove(&i) else {
+                            // Not saved: rejected when the chunk was built, so again now.
+                            return match fresh(i) {
+                                Err(why) => Ok(Err(why)),
+                                Ok(_) => Err(RunError::Resume(format!(
+                                    "the saved state has no curve {i}"
+                                ))),
+                            };
+                        };
+                        if r.polygon.len() != c.nodes {
+                            return Err(RunError::Resume(format!(
+                                "curve {i} has {} saved nodes, the sweep gives {}",
+                                r.polygon.len(),
+                                c.nodes
+                            )));
+                        }
+                        let want = snap_ids.binary_search(&i).is_ok();
+                        Ok(Ok(Start {
+                            polygon: r.polygon,
+                            state: r.state,
+                            series: r.series,
+                            snapshots: want.then_some(r.snapshots),
+                        }))
+                    })
+                    .collect::<Result<_, RunError>>()?;
+                (planned, started)
+            } else if let Some(built) = next.take() {
+                built
+                    .join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+            } else {
+                build(chunk_ids)
+            };
+            if let Some(r) = ranges.get(c + 1) {
+                let next_ids = &ids[r.clone()];
+                next = Some(scope.spawn(move || build(next_ids)));
+            }
+            if first_chunk && let Some(&i) = saved_curves.keys().next() {
+                return Err(RunError::Resume(format!(
+                    "curve {i} was saved as valid but is not valid now"
+                )));
+            }
+            let mut valid = Vec::with_capacity(planned.len());
+            let mut rejected = Vec::new();
+            let mut starts = Vec::with_capacity(planned.len());
+            for (st, &i) in started.into_iter().zip(&planned) {
+                match st {
+                    Ok(st) => {
+                        valid.push(i);
+                        starts.push(st);
+                    }
+                    Err(why) => rejected.push((i, why)),
+                }
+            }
+            let mut batch = Batch::<f64>::new();
+            let mut params = Vec::with_capacity(valid.len());
+            let mut states = Vec::with_capacity(valid.len());
+            let mut series = Vec::with_capacity(valid.len());
+            let mut snaps = Vec::with_capacity(valid.len());
+            for (st, &i) in starts.into_iter().zip(&valid) {
+                batch.push_unchecked(&st.polygon);
+                params.push(plan.curves[i].params.expect("valid curves have parameters"));
+                states.push(st.state);
+                series.push(st.series);
+                snaps.push(st.snapshots);
+            }
+            let mut ens = Ensemble::with_states(batch, params, states)?;
+
+            let nodes: Vec<u64> = (0..ens.len()).map(|i| ens.batch.nodes(i) as u64).collect();
+            let invalid = chunk_ids.len() - valid.len();
+            let chunk_skip = if first_chunk { skip } else { 0 };
+            let cfg = RunConfig {
+                output_times: outputs.clone(),
+                positions_at_outputs: snaps.iter().any(Option::is_some),
+                limits: plan.sweep.settings.limits,
+            };
+            let mut prev_running: Vec<bool> = ens
+                .states
+                .iter()
+                .map(|s| s.status == Status::Running)
+                .collect();
+            let mut checkpoints = 0usize;
+            let mut last_t = 0.0;
+            let mut record = |cp: &Checkpoint| -> Flow {
+                checkpoints += 1;
+                last_t = cp.t;
+                let e = cp.ensemble;
+                // Output times an interrupted chunk had recorded are passed again, without
+                // rows and without the observer (a stop there would repeat the last one).
+                if checkpoints <= chunk_skip {
+                    return Flow::Continue;
+                }
+                {
+                    for (i, running) in prev_running.iter_mut().enumerate() {
+                        if !*running {
+                            continue;
+                        }
+                        let s = &e.states[i];
+                        *running = s.status == Status::Running;
+                        // Output times closer than the curve's `tau` meet it at the same
+                        // step: one row per step (deduplicated against the step grid).
+                        let row = SeriesRow::of(s, &e.params[i]);
+                        if series[i].last().is_some_and(|last| last.t == row.t) {
+                            continue;
+                        }
+                        series[i].push(row);
+                        if let Some(sn) = snaps[i].as_mut() {
+                            sn.push(Snapshot {
+                                t: s.t(&e.params[i]),
+                                points: e.batch.curve(i).to_vec(),
+                            });
+                        }
+                    }
+                }
+                let work_done: u64 = e.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
+                observe(&Progress {
+                    t: cp.t,
+                    t_end: t_last,
+                    finished: finished_before + invalid + e.states.len() - e.running(),
+                    curves: ids.len(),
+                    work_done: work_before + work_done,
+                    work_total,
+                    chunk: c + 1,
+                    chunks,
+                })
+            };
+            let built = building.elapsed();
+            let solving = std::time::Instant::now();
+            let stopped = if ens.is_empty() {
+                false
+            } else {
+                let r = solver.run_observed(&mut ens, &cfg, &mut record)?;
+                report.wall += r.wall;
+                report.node_steps += r.node_steps;
+                report.device = r.device;
+                r.stopped
+            };
+            let chunk_interrupted = (stopped && ens.running() > 0).then_some(last_t);
+            let steps: u64 = ens.states.iter().zip(&nodes).map(|(s, n)| s.step * n).sum();
+            node_steps += steps;
+            let solved = solving.elapsed();
+            let writing = std::time::Instant::now();
+            write(Chunk {
+                ids: chunk_ids.to_vec(),
+                valid,
+                rejected,
+                ensemble: ens,
+                series,
+                snapshots: snaps,
+                checkpoints,
+                interrupted_at: chunk_interrupted,
+            })?;
+            log::debug!(
+                "chunk {}/{chunks}: {} curves built in {:.2} s, solved in {:.2} s, written in {:.2} s",
+                c + 1,
+                chunk_ids.len(),
+                built.as_secs_f64(),
+                solved.as_secs_f64(),
+                writing.elapsed().as_secs_f64()
+            );
+            finished_before += chunk_ids.len();
+            work_before += plan.work(chunk_ids);
+            if stopped {
+                report.stopped = true;
+                interrupted_at = Some(last_t);
+                if chunk_interrupted.is_some() {
+                    chunk_stopped = true;
+                    resume_from = chunk_ids.first().copied();
+                    stopped_checkpoints = checkpoints;
+                    pending.extend_from_slice(&ids[range.end..]);
+                    break;
+                }
+            }
         }
-    }
-    // A stop after the last curve of the shard finished leaves nothing to resume.
-    if pending.is_empty() && !chunk_stopped {
-        interrupted_at = None;
-        resume_from = None;
-    }
-    Ok(Outcome {
-        shard,
-        ids: ids.to_vec(),
-        interrupted_at,
-        pending,
-        resume_from,
-        checkpoints: stopped_checkpoints,
-        chunks,
-        report,
-        node_steps,
+        // A stop after the last curve of the shard finished leaves nothing to resume.
+        if pending.is_empty() && !chunk_stopped {
+            interrupted_at = None;
+            resume_from = None;
+        }
+        Ok(Outcome {
+            shard,
+            ids: ids.to_vec(),
+            interrupted_at,
+            pending,
+            resume_from,
+            checkpoints: stopped_checkpoints,
+            chunks,
+            report,
+            node_steps,
+        })
     })
 }
 

@@ -360,8 +360,8 @@ fn series_block<'a>(curves: impl Iterator<Item = (usize, &'a [SeriesRow])>) -> C
 }
 
 /// The `(curve_id, polygon)` of every valid curve of a chunk.
-fn chunk_polygons<'a>(ch: &Chunk<'a>) -> Vec<(usize, &'a [[f64; 2]])> {
-    let e = ch.ensemble;
+fn chunk_polygons(ch: &Chunk) -> Vec<(usize, &[[f64; 2]])> {
+    let e = &ch.ensemble;
     ch.valid
         .iter()
         .enumerate()
@@ -456,8 +456,8 @@ fn state_block<'a>(curves: impl Iterator<Item = (usize, &'a CurveState)>) -> Col
 /// One chunk's rows as blocks, in the order they are written: snapshots first (the plots'
 /// sample needs to know the snapshot curves before their summary rows), then summary,
 /// timeseries and final polygons; only the tables in `outputs` (and always the summary).
-fn chunk_blocks(outputs: Outputs, plan: &Plan, ch: &Chunk<'_>) -> Vec<Columns> {
-    let e = ch.ensemble;
+fn chunk_blocks(outputs: Outputs, plan: &Plan, ch: &Chunk) -> Vec<Columns> {
+    let e = &ch.ensemble;
     let interrupted = ch.interrupted_at.is_some();
     // The final polygons (most of the rows, built in parallel themselves) beside the other
     // tables.
@@ -468,7 +468,7 @@ fn chunk_blocks(outputs: Outputs, plan: &Plan, ch: &Chunk<'_>) -> Vec<Columns> {
                 let snaps = ch
                     .valid
                     .iter()
-                    .zip(ch.snapshots)
+                    .zip(&ch.snapshots)
                     .filter_map(|(&i, s)| s.as_ref().map(|s| (i, s.as_slice())));
                 blocks.push(snapshot_block(snaps));
             }
@@ -476,16 +476,16 @@ fn chunk_blocks(outputs: Outputs, plan: &Plan, ch: &Chunk<'_>) -> Vec<Columns> {
                 ch.valid.iter().enumerate().map(|(k, &i)| (i, k)).collect();
             blocks.push(summary_block(
                 plan,
-                ch.ids,
+                &ch.ids,
                 |i| index.get(&i).map(|&k| &e.states[k]),
-                ch.rejected,
+                &ch.rejected,
                 interrupted,
             ));
             if outputs.timeseries {
                 let series = ch
                     .valid
                     .iter()
-                    .zip(ch.series)
+                    .zip(&ch.series)
                     .map(|(&i, s)| (i, s.as_slice()));
                 blocks.push(series_block(series));
             }
@@ -502,19 +502,35 @@ fn chunk_blocks(outputs: Outputs, plan: &Plan, ch: &Chunk<'_>) -> Vec<Columns> {
     blocks
 }
 
-/// Writes blocks on a thread of its own while the solver runs the next chunk (formatting
-/// and compressing overlap the computation); at most one chunk's blocks wait for it.
-struct Background {
-    queue: Option<std::sync::mpsc::SyncSender<Vec<Columns>>>,
-    thread: Option<std::thread::JoinHandle<Result<Writers, OutputError>>>,
+/// Builds the rows of finished chunks and writes them on a thread of its own while the
+/// solver runs the next chunk (row building, formatting and compressing overlap the
+/// computation); at most one chunk waits for it, so at most three chunks are in memory.
+struct Background<'scope> {
+    queue: Option<std::sync::mpsc::SyncSender<Chunk>>,
+    thread: Option<std::thread::ScopedJoinHandle<'scope, Result<Writers, OutputError>>>,
 }
 
-impl Background {
-    fn start(mut w: Writers) -> Background {
-        let (queue, jobs) = std::sync::mpsc::sync_channel::<Vec<Columns>>(1);
-        let thread = std::thread::spawn(move || {
-            for blocks in jobs {
+impl<'scope> Background<'scope> {
+    fn start<'env>(
+        scope: &'scope std::thread::Scope<'scope, 'env>,
+        mut w: Writers,
+        plan: &'env Plan,
+        outputs: Outputs,
+    ) -> Background<'scope> {
+        let (queue, jobs) = std::sync::mpsc::sync_channel::<Chunk>(1);
+        let thread = scope.spawn(move || {
+            for ch in jobs {
+                let building = std::time::Instant::now();
+                let blocks = chunk_blocks(outputs, plan, &ch);
+                // The positions go before the rows are written.
+                drop(ch);
+                let writing = std::time::Instant::now();
                 w.write_chunk(&blocks)?;
+                log::debug!(
+                    "chunk rows: built in {:.2} s, written in {:.2} s",
+                    (writing - building).as_secs_f64(),
+                    writing.elapsed().as_secs_f64()
+                );
             }
             Ok(w)
         });
@@ -524,9 +540,9 @@ impl Background {
         }
     }
 
-    /// Queues blocks; an error of the writer comes back here (or from [`Self::finish`]).
-    fn send(&mut self, blocks: Vec<Columns>) -> Result<(), OutputError> {
-        let sent = self.queue.as_ref().is_some_and(|q| q.send(blocks).is_ok());
+    /// Queues a chunk; an error of the writer comes back here (or from [`Self::finish`]).
+    fn send(&mut self, chunk: Chunk) -> Result<(), OutputError> {
+        let sent = self.queue.as_ref().is_some_and(|q| q.send(chunk).is_ok());
         if sent {
             Ok(())
         } else {
@@ -548,7 +564,7 @@ impl Background {
     }
 }
 
-impl Drop for Background {
+impl Drop for Background<'_> {
     fn drop(&mut self) {
         if self.thread.is_some() {
             let _ = self.finish();
@@ -557,8 +573,8 @@ impl Drop for Background {
 }
 
 /// Saves an interrupted chunk's exact state in `resume/` (always CSV: floats round-trip).
-fn save_chunk(dir: &mut OutDir, ch: &Chunk<'_>) -> Result<(), OutputError> {
-    let e = ch.ensemble;
+fn save_chunk(dir: &mut OutDir, ch: &Chunk) -> Result<(), OutputError> {
+    let e = &ch.ensemble;
     let polygons = polygon_blocks(&chunk_polygons(ch));
     let tables = [
         (
@@ -572,7 +588,7 @@ fn save_chunk(dir: &mut OutDir, ch: &Chunk<'_>) -> Result<(), OutputError> {
             vec![series_block(
                 ch.valid
                     .iter()
-                    .zip(ch.series)
+                    .zip(&ch.series)
                     .map(|(&i, s)| (i, s.as_slice())),
             )],
         ),
@@ -581,7 +597,7 @@ fn save_chunk(dir: &mut OutDir, ch: &Chunk<'_>) -> Result<(), OutputError> {
             vec![snapshot_block(
                 ch.valid
                     .iter()
-                    .zip(ch.snapshots)
+                    .zip(&ch.snapshots)
                     .filter_map(|(&i, s)| s.as_ref().map(|s| (i, s.as_slice()))),
             )],
         ),
@@ -803,39 +819,47 @@ pub fn run(
         earlier_steps = m.node_steps.saturating_sub(partial);
     }
     let mut saved_chunk = false;
-    let mut background = Background::start(w);
-    let outcome = {
+    let (outcome, mut w) = std::thread::scope(|scope| -> Result<_, RunError> {
+        let mut background = Background::start(scope, w, plan, info.outputs);
         let dir_ref = &mut *dir;
-        let bg = &mut background;
         let saved_ref = &mut saved_chunk;
-        let outputs = info.outputs;
-        let mut write = |ch: &Chunk<'_>| -> Result<(), RunError> {
-            let building = std::time::Instant::now();
-            let blocks = chunk_blocks(outputs, plan, ch);
-            let built = building.elapsed();
-            let waiting = std::time::Instant::now();
-            bg.send(blocks)?;
-            log::debug!(
-                "chunk rows: built in {:.2} s, then {:.2} s waiting for the writer",
-                built.as_secs_f64(),
-                waiting.elapsed().as_secs_f64()
-            );
+        let bg = &mut background;
+        let mut write = |ch: Chunk| -> Result<(), RunError> {
             if ch.interrupted_at.is_some() {
-                save_chunk(dir_ref, ch)?;
+                save_chunk(dir_ref, &ch)?;
                 *saved_ref = true;
             }
+            let waiting = std::time::Instant::now();
+            bg.send(ch)?;
+            log::debug!(
+                "chunk handed to the writer after {:.2} s waiting for it",
+                waiting.elapsed().as_secs_f64()
+            );
             Ok(())
         };
-        ensemble::run(solver, plan, shard, info.chunk, saved, observe, &mut write)?
-    };
-    let mut w = background.finish()?;
+        let outcome = ensemble::run(solver, plan, shard, info.chunk, saved, observe, &mut write);
+        let finishing = std::time::Instant::now();
+        // The run's error first: the writer's, if it stopped first, is in it.
+        let w = background.finish();
+        log::debug!(
+            "writer drained {:.2} s after the last chunk",
+            finishing.elapsed().as_secs_f64()
+        );
+        Ok((outcome?, w?))
+    })?;
     if !outcome.pending.is_empty() {
         w.write(&summary_block(plan, &outcome.pending, |_| None, &[], true))?;
     }
     let counts = w.counts.clone();
     let failures = std::mem::take(&mut w.failures);
     let curves = w.curves;
+    let syncing = std::time::Instant::now();
     let (tables, sample) = w.finish()?;
+    log::debug!(
+        "tables finished and synced in {:.2} s",
+        syncing.elapsed().as_secs_f64()
+    );
+    let drawing = std::time::Instant::now();
     if let Some(sample) = sample {
         for (name, svg) in sample
             .draw()
@@ -844,6 +868,7 @@ pub fn run(
             dir.write(name, svg.as_bytes())?;
         }
     }
+    log::debug!("plots drawn in {:.2} s", drawing.elapsed().as_secs_f64());
     let interrupted = outcome.interrupted_at.is_some();
     let resume_from = outcome.resume_from.map(|i| i as u64);
     let r = &outcome.report;
@@ -900,7 +925,9 @@ pub fn run(
         stale.push(RESUME.to_string());
     }
     let stale: Vec<&str> = stale.iter().map(String::as_str).collect();
+    let committing = std::time::Instant::now();
     let files = dir.commit(&stale, &text)?;
+    log::debug!("committed in {:.2} s", committing.elapsed().as_secs_f64());
     Ok(Finished {
         outcome,
         counts,

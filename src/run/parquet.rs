@@ -52,7 +52,7 @@ use parquet::file::properties::WriterProperties;
 use parquet::schema::types::ColumnPath;
 
 use crate::run::columns::{ColumnData, Columns, Kind, Schema, Values};
-use crate::run::tables::{OutputError, format_err, io_err};
+use crate::run::tables::{OutputError, SyncBehind, format_err, io_err};
 
 /// The most rows in one row group.
 pub const ROW_GROUP_ROWS: usize = 1 << 20;
@@ -82,7 +82,9 @@ impl Default for Layout {
         Layout {
             compression: Compression::SNAPPY,
             float_encoding: Some(Encoding::BYTE_STREAM_SPLIT),
-            int_encoding: None,
+            // Ids and node indices ascend or repeat: deltas pack them into a few bits,
+            // and encode 12% faster than dictionaries (`measure_final_polygons`).
+            int_encoding: Some(Encoding::DELTA_BINARY_PACKED),
             row_group_rows: ROW_GROUP_ROWS,
         }
     }
@@ -125,6 +127,7 @@ pub struct ParquetWriter {
     arrow: SchemaRef,
     out: ArrowWriter<File>,
     rows: u64,
+    behind: SyncBehind,
 }
 
 impl ParquetWriter {
@@ -158,6 +161,7 @@ impl ParquetWriter {
             }
         }
         let file = File::create(path).map_err(io_err(path))?;
+        let behind = SyncBehind::new(&file, path)?;
         let arrow = arrow_schema(schema);
         let out =
             ArrowWriter::try_new(file, arrow.clone(), Some(props.build())).map_err(pq_err(path))?;
@@ -167,6 +171,7 @@ impl ParquetWriter {
             arrow,
             out,
             rows: 0,
+            behind,
         })
     }
 
@@ -180,6 +185,7 @@ impl ParquetWriter {
             let batch = RecordBatch::try_new(self.arrow.clone(), arrays)
                 .map_err(|e| format_err(&self.path, format!("arrow: {e}")))?;
             self.out.write(&batch).map_err(pq_err(&self.path))?;
+            self.behind.written(self.out.bytes_written() as u64);
         }
         self.rows += n as u64;
         Ok(())
@@ -190,6 +196,7 @@ impl ParquetWriter {
     pub fn finish(self) -> Result<(u64, u64), OutputError> {
         let path = self.path;
         let file = self.out.into_inner().map_err(pq_err(&path))?;
+        self.behind.finish()?;
         file.sync_all().map_err(io_err(&path))?;
         let bytes = file.metadata().map_err(io_err(&path))?.len();
         Ok((self.rows, bytes))
@@ -698,6 +705,7 @@ mod tests {
                 Layout {
                     compression: Compression::UNCOMPRESSED,
                     float_encoding: None,
+                    int_encoding: None,
                     ..Layout::default()
                 },
             ),
@@ -712,6 +720,7 @@ mod tests {
                 "snappy, defaults",
                 Layout {
                     float_encoding: None,
+                    int_encoding: None,
                     ..Layout::default()
                 },
             ),
@@ -722,14 +731,14 @@ mod tests {
                     ..Layout::default()
                 },
             ),
-            ("snappy, floats BSS (chosen)", Layout::default()),
             (
-                "snappy, BSS, ints delta",
+                "snappy, floats BSS, ints dictionary",
                 Layout {
-                    int_encoding: Some(Encoding::DELTA_BINARY_PACKED),
+                    int_encoding: None,
                     ..Layout::default()
                 },
             ),
+            ("snappy, BSS, ints delta (chosen)", Layout::default()),
         ];
         if std::env::var_os("BGN_PQ_MORE").is_some() {
             layouts.push((

@@ -1533,25 +1533,31 @@ impl Sweep {
     /// Every curve in `curve_id` order: families in file order, each the Cartesian product
     /// of its keys with the first written key varying slowest.
     pub fn expand(&self) -> Vec<CurveSpec> {
+        use rayon::prelude::*;
         let mut out = Vec::with_capacity(self.len());
         for fam in &self.families {
             let counts: Vec<usize> = fam.params.iter().map(|p| p.values.len()).collect();
-            let mut idx = vec![0usize; counts.len()];
-            for _ in 0..fam.len {
-                // Every family's keys were checked (and one curve deserialized) by `parse`.
-                out.push(
-                    curve(fam, &idx, self.settings.step, self.settings.t_end)
-                        .expect("the keys of a parsed family deserialize"),
-                );
-                // Odometer: the last key varies fastest.
-                for i in (0..idx.len()).rev() {
-                    idx[i] += 1;
-                    if idx[i] < counts[i] {
-                        break;
-                    }
-                    idx[i] = 0;
-                }
-            }
+            // Curve `n`'s values, the digits of `n` in the mixed radix of the value counts
+            // (the last key varies fastest); in parallel, as a million curves take 0.5 s
+            // to deserialize on one core.
+            let family: Vec<CurveSpec> = (0..fam.len)
+                .into_par_iter()
+                .map_init(
+                    || vec![0usize; counts.len()],
+                    |idx, n| {
+                        let mut rest = n;
+                        for (i, &c) in counts.iter().enumerate().rev() {
+                            idx[i] = rest % c;
+                            rest /= c;
+                        }
+                        // Every family's keys were checked (and one curve deserialized)
+                        // by `parse`.
+                        curve(fam, idx, self.settings.step, self.settings.t_end)
+                            .expect("the keys of a parsed family deserialize")
+                    },
+                )
+                .collect();
+            out.extend(family);
         }
         out
     }

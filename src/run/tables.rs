@@ -27,6 +27,75 @@ pub enum OutputError {
     Locked { path: PathBuf, holder: String },
 }
 
+/// Flushes a table file's bytes to disk on a thread of its own while more are written,
+/// so that the sync when the table is finished finds little left to do. The final
+/// polygons of a million curves are about 1 GB, which took 1.5 s of a 13 s run to sync
+/// at the end alone (`bgn run` of issue 12's million stars, debug log "tables finished
+/// and synced"); synced behind, the disk works while the solver does. Small tables never
+/// start the thread.
+pub(crate) struct SyncBehind {
+    path: PathBuf,
+    file: Option<fs::File>,
+    wake: Option<std::sync::mpsc::SyncSender<()>>,
+    thread: Option<std::thread::JoinHandle<io::Result<()>>>,
+    /// File size at the last request.
+    requested: u64,
+}
+
+impl SyncBehind {
+    /// Bytes written between two requests.
+    const EVERY: u64 = 64 << 20;
+
+    /// For `file` at `path` (a handle of its own is taken only once the file is large).
+    pub fn new(file: &fs::File, path: &Path) -> Result<SyncBehind, OutputError> {
+        Ok(SyncBehind {
+            path: path.to_path_buf(),
+            file: Some(file.try_clone().map_err(io_err(path))?),
+            wake: None,
+            thread: None,
+            requested: 0,
+        })
+    }
+
+    /// The file now has `size` bytes: every [`Self::EVERY`] bytes the thread is asked to
+    /// flush what is there (a request while it is still flushing is dropped: the next
+    /// one covers it).
+    pub fn written(&mut self, size: u64) {
+        if size < self.requested + Self::EVERY {
+            return;
+        }
+        self.requested = size;
+        if self.wake.is_none()
+            && let Some(file) = self.file.take()
+        {
+            let (wake, woken) = std::sync::mpsc::sync_channel::<()>(1);
+            self.thread = Some(std::thread::spawn(move || {
+                for () in woken {
+                    file.sync_data()?;
+                }
+                Ok(())
+            }));
+            self.wake = Some(wake);
+        }
+        if let Some(w) = &self.wake {
+            let _ = w.try_send(());
+        }
+    }
+
+    /// Waits for the thread; its error, if it had one (the caller syncs the whole file
+    /// next, which reports the same error again if the disk still refuses).
+    pub fn finish(mut self) -> Result<(), OutputError> {
+        self.wake = None;
+        match self.thread.take() {
+            Some(t) => t
+                .join()
+                .unwrap_or_else(|_| Err(io::Error::other("the sync thread panicked")))
+                .map_err(io_err(&self.path)),
+            None => Ok(()),
+        }
+    }
+}
+
 pub(crate) fn io_err(path: &Path) -> impl FnOnce(io::Error) -> OutputError + '_ {
     move |error| OutputError::Io {
         path: path.to_path_buf(),
