@@ -18,10 +18,12 @@
 //!   data: 6.6 B per x or y, 0.13 B/row for `curve_id`, 0.05 B/row for `node`), about a
 //!   fifth smaller, for a codec that is pure Rust (`snap`) and cheap to build and run.
 //!   zstd (C library `zstd-sys`) and lz4 are not enabled: not measured yet.
-//! - **Encodings**: integer and text columns keep Parquet's dictionary encoding, whose
-//!   RLE/bit-packed indices make `curve_id` (runs of one id) and `node` (64 distinct
-//!   values) nearly free; float columns skip the dictionary (their values are all
-//!   distinct, so it only costs time before falling back) and use `BYTE_STREAM_SPLIT`,
+//! - **Encodings**: integer columns are `DELTA_BINARY_PACKED`: `curve_id` (runs of one
+//!   id) and `node` (0, 1, ..., J-1 again and again) pack into a few bits per value, a
+//!   little smaller than with Parquet's default dictionary and 12% faster to write
+//!   (release build, `measure_final_polygons`: 0.258 against 0.292 s for 4Mi rows, reads
+//!   the same); text columns keep the dictionary; float columns skip it (their values are
+//!   all distinct, so it only costs time before falling back) and use `BYTE_STREAM_SPLIT`,
 //!   which groups the exponent bytes of smooth values so snappy can compress them.
 //! - **Row groups of at most [`ROW_GROUP_ROWS`] rows** (1Mi), whatever the size of the
 //!   blocks written: the arrow writer buffers small blocks and splits large ones, and a
