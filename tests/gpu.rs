@@ -1229,6 +1229,33 @@ fn validation_errors_are_caught_by_error_scopes() {
     );
 }
 
+/// An error scope dropped without being popped (an early `?` return on the way to its
+/// `pop`) must drop its two guards innermost first: wgpu 31 panics otherwise. After it,
+/// a new scope still catches its own error.
+#[test]
+fn an_error_scope_dropped_unpopped_leaves_the_scopes_in_order() {
+    let Some(ctx) = context(false) else { return };
+    let invalid_buffer = || {
+        // A buffer with MAP_READ and STORAGE usage is invalid.
+        let _ = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("invalid on purpose"),
+            size: 16,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::STORAGE,
+            mapped_at_creation: false,
+        });
+    };
+    let early_return = || -> Result<(), String> {
+        let _scope = ErrorScope::push(&ctx.device);
+        invalid_buffer();
+        Err("gave up before popping".into())
+    };
+    assert!(early_return().is_err());
+    let scope = ErrorScope::push(&ctx.device);
+    invalid_buffer();
+    let err = scope.pop("after a dropped scope").unwrap_err();
+    assert!(err.to_string().contains("after a dropped scope"), "{err}");
+}
+
 #[test]
 fn too_few_nodes_is_a_typed_error() {
     let Some(ctx) = context(false) else { return };

@@ -558,6 +558,19 @@ impl Assembled {
         }
     }
 
+    /// Puts generated lines before everything else (directives such as `enable`, which
+    /// WGSL wants first); `origin` names them in messages.
+    pub fn push_front_generated(&mut self, origin: &str, text: &str) {
+        let mut front = Assembled {
+            text: String::new(),
+            lines: Vec::new(),
+        };
+        front.push_generated(origin, text);
+        front.text.push_str(&self.text);
+        front.lines.append(&mut self.lines);
+        *self = front;
+    }
+
     /// `file:line:column` of the 1-based `line` and `column` of the assembled text.
     pub fn origin(&self, line: usize, column: usize) -> String {
         match self.lines.get(line.wrapping_sub(1)) {
@@ -675,6 +688,14 @@ pub fn assembled(kernel: Kernel, variant: Variant) -> Assembled {
         &format!("<preamble {variant}, src/kernels/wgsl.rs>"),
         &preamble(variant),
     );
+    if variant.needs_f64() {
+        // naga 31 (wgpu 31) accepts f64 only behind this directive; wgpu enables it where
+        // the device has `SHADER_F64`.
+        a.push_front_generated(
+            &format!("<directives {variant}, src/kernels/wgsl.rs>"),
+            "enable wgpu_f64;",
+        );
+    }
     a
 }
 
@@ -822,8 +843,8 @@ mod tests {
             "shaders/kernel.wgsl",
             "//!include shared/good.wgsl\n//!include shared/bad_type.wgsl\n",
         );
-        // naga points at the function, line 2 of the shared file.
-        assert!(err.contains("shaders/shared/bad_type.wgsl:2:"), "{err}");
+        // naga 31 points at the returned expression, line 3 of the shared file, column 12.
+        assert!(err.contains("shaders/shared/bad_type.wgsl:3:12:"), "{err}");
         // A missing file.
         let e = Assembled::new(
             "shaders/k.wgsl",

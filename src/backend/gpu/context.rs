@@ -141,7 +141,7 @@ fn no_adapter(why: &str) -> Error {
 /// `MESA_VK_DEVICE_SELECT` unset) and `XDG_RUNTIME_DIR` is not a directory, this sets
 /// `NODEVICE_SELECT=1`, the layer's own off switch (the Vulkan loader reads it at
 /// instance creation). With a valid `XDG_RUNTIME_DIR` nothing is printed and nothing is
-/// changed. wgpu 30 has no option to disable an implicit layer.
+/// changed. wgpu (30 and 31) has no option to disable an implicit layer.
 ///
 /// Runs once per process, from [`compute_instance`], the only place this crate creates a
 /// `wgpu::Instance`.
@@ -280,6 +280,9 @@ impl GpuContext {
                 label: Some("bgn"),
                 required_features,
                 required_limits: limits.clone(),
+                default_queue: wgpu::QueueDescriptor {
+                    label: Some("bgn queue"),
+                },
                 experimental_features: wgpu::ExperimentalFeatures::disabled(),
                 memory_hints: wgpu::MemoryHints::Performance,
                 trace: wgpu::Trace::Off,
@@ -354,8 +357,10 @@ impl GpuContext {
 /// Validation and out-of-memory error scopes around a piece of GPU work, turned into an
 /// [`Error::Gpu`] when popped.
 pub struct ErrorScope {
-    oom: wgpu::ErrorScopeGuard,
+    // Fields drop in this order when the scope is dropped unpopped (an early return): the
+    // inner scope first, as wgpu 31 requires (it panics on any other order).
     validation: wgpu::ErrorScopeGuard,
+    oom: wgpu::ErrorScopeGuard,
 }
 
 impl ErrorScope {
