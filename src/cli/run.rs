@@ -307,9 +307,10 @@ pub fn main(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     if !args.quiet {
         tell!(
-            "bgn run: {} curves{} of {}, {} node-steps planned; backend {} ({}), {} -> {} \
+            "bgn run: {} curve{}{} of {}, {} node-steps planned; backend {} ({}), {} -> {} \
              ({format}; planned in {:.1} s)",
             ids.len(),
+            if ids.len() == 1 { "" } else { "s" },
             if shard.count > 1 {
                 format!(" (shard {shard})")
             } else {
