@@ -3,7 +3,9 @@
 //! curves, and [`run`] advances chunk after chunk through the [`Solver`] API, handing each
 //! finished chunk (its final states and polygons, a time series per curve at every output
 //! time, snapshots of a few curves for the plots) to the caller, which writes it and lets
-//! it go. Memory is bounded by one chunk, whatever the number of curves or output times.
+//! it go; the next chunk is built while one runs. Memory is bounded by a few chunks (the
+//! one built, the one run, and what the caller still holds), whatever the number of
+//! curves or output times.
 //!
 //! The runner never writes files (that is `output`) and never decides how progress is
 //! shown or when to stop (the caller's observer does). Results depend only on the sweep,
