@@ -504,7 +504,8 @@ fn chunk_blocks(outputs: Outputs, plan: &Plan, ch: &Chunk) -> Vec<Columns> {
 
 /// Builds the rows of finished chunks and writes them on a thread of its own while the
 /// solver runs the next chunk (row building, formatting and compressing overlap the
-/// computation); at most one chunk waits for it, so at most three chunks are in memory.
+/// computation); at most one chunk waits for it, so besides the chunk it works on and the
+/// one queued, only the chunk running and the one being built are in memory.
 struct Background<'scope> {
     queue: Option<std::sync::mpsc::SyncSender<Chunk>>,
     thread: Option<std::thread::ScopedJoinHandle<'scope, Result<Writers, OutputError>>>,

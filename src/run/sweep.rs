@@ -1540,24 +1540,20 @@ impl Sweep {
             // Curve `n`'s values, the digits of `n` in the mixed radix of the value counts
             // (the last key varies fastest); in parallel, as a million curves take 0.5 s
             // to deserialize on one core.
-            let family: Vec<CurveSpec> = (0..fam.len)
-                .into_par_iter()
-                .map_init(
-                    || vec![0usize; counts.len()],
-                    |idx, n| {
-                        let mut rest = n;
-                        for (i, &c) in counts.iter().enumerate().rev() {
-                            idx[i] = rest % c;
-                            rest /= c;
-                        }
-                        // Every family's keys were checked (and one curve deserialized)
-                        // by `parse`.
-                        curve(fam, idx, self.settings.step, self.settings.t_end)
-                            .expect("the keys of a parsed family deserialize")
-                    },
-                )
-                .collect();
-            out.extend(family);
+            out.par_extend((0..fam.len).into_par_iter().map_init(
+                || vec![0usize; counts.len()],
+                |idx, n| {
+                    let mut rest = n;
+                    for (i, &c) in counts.iter().enumerate().rev() {
+                        idx[i] = rest % c;
+                        rest /= c;
+                    }
+                    // Every family's keys were checked (and one curve deserialized)
+                    // by `parse`.
+                    curve(fam, idx, self.settings.step, self.settings.t_end)
+                        .expect("the keys of a parsed family deserialize")
+                },
+            ));
         }
         out
     }

@@ -46,7 +46,7 @@ impl SyncBehind {
     /// Bytes written between two requests.
     const EVERY: u64 = 64 << 20;
 
-    /// For `file` at `path` (a handle of its own is taken only once the file is large).
+    /// For `file` at `path`: a duplicate handle, which the thread takes when it starts.
     pub fn new(file: &fs::File, path: &Path) -> Result<SyncBehind, OutputError> {
         Ok(SyncBehind {
             path: path.to_path_buf(),
