@@ -18,7 +18,8 @@
 // second assembly and elimination, which a memory-bound device has the time for.
 // Bindings (declared by src/kernels/wgsl.rs from `Kernel::bindings`): the batch
 // (curves, curve_real, state, diagnostics), then the arguments of `kernels::step::step`
-// in order (x, sinv, d).
+// in order (x, sinv, d), read and written through shared/nodes.wgsl (storage buffers, or
+// storage textures on software adapters).
 // Positions are `pos2` as the variant stores them (shared/position.wgsl: floats in `real`
 // or f64, or fixed point): differences are formed exactly or in `pos` and then rounded to
 // `real`; area and length are summed as the positions are stored.
@@ -30,6 +31,7 @@
 //!include shared/algebra.wgsl
 //!include shared/fail.wgsl
 //!include shared/record.wgsl
+//!include shared/nodes.wgsl
 
 // One curve c that takes a step (the entry point is shared/per_curve.wgsl).
 fn run(c: u32, cu: Curve) {
@@ -40,9 +42,9 @@ fn run(c: u32, cu: Curve) {
     let cr = curve_real[c];
     let tau = cr.tau;
 
-    let x0_old = x[o];
-    let x_last_old = x[o + (n - 1u) * s];
-    let x1_old = x[o + s];
+    let x0_old = load_x(o);
+    let x_last_old = load_x(o + (n - 1u) * s);
+    let x1_old = load_x(o + s);
     let f = cr.offset;
     let node0 = node_entries(pos_diff(x_last_old, x0_old), pos_diff(x0_old, x1_old), tau, f);
     let a0 = node0.diag.w;
@@ -52,7 +54,7 @@ fn run(c: u32, cu: Curve) {
     var prev = x0_old;
     var here = x1_old;
     for (var j = 1u; j < n; j++) {
-        let next = x[o + next_node(j, n) * s];
+        let next = load_x(o + next_node(j, n) * s);
         let nd = node_entries(pos_diff(prev, here), pos_diff(here, next), tau, f);
         prev = here;
         here = next;
@@ -73,7 +75,7 @@ fn run(c: u32, cu: Curve) {
     prev = x0_old;
     here = x1_old;
     for (var j = 1u; j < n; j++) {
-        let next = x[o + next_node(j, n) * s];
+        let next = load_x(o + next_node(j, n) * s);
         let nd = node_entries(pos_diff(prev, here), pos_diff(here, next), tau, f);
         prev = here;
         here = next;
@@ -82,8 +84,8 @@ fn run(c: u32, cu: Curve) {
             fail(c);
             return;
         }
-        sinv[o + j * s] = lk.sinv;
-        d[o + j * s] = lk.g;
+        store_sinv(o + j * s, lk.sinv);
+        store_d(o + j * s, lk.g);
     }
 
     // Backward sweep; carried from node j+1: old position, old length of edge j+1, new
@@ -99,16 +101,16 @@ fn run(c: u32, cu: Curve) {
     var here_carry = x_last_old;
     for (var k = 1u; k < n; k++) {
         let j = n - k;
-        let p = sinv[o + j * s];
-        let dj = chain_back_substitute(p, d[o + j * s], j < n - 1u, a_next, d_next);
+        let p = load_sinv(o + j * s);
+        let dj = chain_back_substitute(p, load_d(o + j * s), j < n - 1u, a_next, d_next);
         let here_old = here_carry;
-        let prev_old = x[o + (j - 1u) * s];
+        let prev_old = load_x(o + (j - 1u) * s);
         here_carry = prev_old;
         let len_here = edge_length(prev_old, here_old);
         let new_here = pos_add(here_old, dj);
         add_curvature_offset(&acc, prev_old, old_next, len_here, len_next, dj, tau, f);
         add_edge(&acc, x0_new, new_here, new_next);
-        x[o + j * s] = new_here;
+        store_x(o + j * s, new_here);
         old_next = here_old;
         len_next = len_here;
         new_next = new_here;
@@ -118,7 +120,7 @@ fn run(c: u32, cu: Curve) {
     let len0 = edge_length(x_last_old, x0_old);
     add_curvature_offset(&acc, x_last_old, old_next, len0, len_next, d0, tau, f);
     add_edge(&acc, x0_new, x0_new, new_next);
-    x[o] = x0_new;
-    d[o] = d0;
+    store_x(o, x0_new);
+    store_d(o, d0);
     finish(c, cu, cr, acc);
 }

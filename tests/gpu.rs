@@ -20,7 +20,7 @@ use bgn_ensemble::backend::gpu::{GpuContext, GpuEngine};
 use bgn_ensemble::backend::solver::{RunConfig, Solver, accurate_f32_positions, default_positions};
 use bgn_ensemble::kernels::position::{Fixed, Position};
 use bgn_ensemble::kernels::sequence::{HostBatch, Sequence};
-use bgn_ensemble::kernels::wgsl::Kernel;
+use bgn_ensemble::kernels::wgsl::{Kernel, NodeStorage};
 use bgn_ensemble::kernels::{assemble, diffusion, solve, step, update};
 use bgn_ensemble::model::curve::Batch;
 use bgn_ensemble::model::flow::{Flow, FlowKind};
@@ -705,6 +705,121 @@ fn every_layout_gives_bit_identical_results() {
             );
         }
     }
+}
+
+/// The step kernels with `x`, `sinv` and `d` in storage textures (`NodeStorage::Textures`,
+/// the default on software adapters) give the bits of the storage-buffer form: the same
+/// f32 operations on the same values, only loaded and stored another way. Exact equality
+/// is the criterion. The batch is ragged (J = 3 to 4,100, so chunks have partial and
+/// several texture rows), split into several chunks, has a curve that fails (a zero
+/// edge) and one that goes extinct, takes mean curvature and forced flow, every f32
+/// position form (plain, f64, fixed point), and is read back halfway (the texture ->
+/// staging copy, then more steps) and, for `x`, through a kernel that binds buffers
+/// (`update` after the fused steps: the texture -> buffer copy).
+#[test]
+fn node_textures_give_the_bits_of_node_buffers() {
+    let Some(ctx) = context(false) else { return };
+    let ci = std::env::var("CI").is_ok_and(|v| v == "true" || v == "1");
+    if !ctx.has_node_textures {
+        assert!(
+            !ci,
+            "CI: adapter {} has no node textures",
+            ctx.adapter_name()
+        );
+        eprintln!(
+            "SKIPPED: adapter {} has no node textures",
+            ctx.adapter_name()
+        );
+        return;
+    }
+    let mut nodes = mixed_nodes(29, 5);
+    nodes.extend([3, 4100, 64, 4096, 17]);
+    let mut batch = random_batch(71, &nodes);
+    batch.push_unchecked(&[[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [0.0, 1.0]]);
+    batch.push_unchecked(
+        &Shape::Circle {
+            radius: 0.02,
+            centre: [3.0, 0.0],
+        }
+        .sample(16),
+    );
+    let base = params_h2(&batch, 1e-3, 30);
+    fn case<X: Position<f32>>(ctx: &Arc<GpuContext>, ens: &Ensemble, what: &str) {
+        let mut results = Vec::new();
+        for storage in NodeStorage::ALL {
+            let mut gpu = GpuEngine::<f32, X>::with_context(ctx.clone()).unwrap();
+            gpu.set_node_storage(storage).unwrap();
+            assert_eq!(gpu.node_storage(), storage);
+            gpu.max_chunk_nodes = 9000;
+            let mut e = ens.clone();
+            let half: Vec<u64> = e.params.iter().map(|p| p.steps / 2).collect();
+            let stop: Vec<u64> = e.params.iter().map(|p| p.steps).collect();
+            let (mid, end) = scoped(ctx, &format!("{what}, node {}", storage.name()), || {
+                gpu.load(&e, &Limits::default()).unwrap();
+                gpu.advance(&half, &mut e.states).unwrap();
+                let mut mid = e.batch.clone();
+                gpu.positions(&mut mid).unwrap();
+                gpu.advance(&stop, &mut e.states).unwrap();
+                gpu.positions(&mut e.batch).unwrap();
+                (mid, e)
+            });
+            assert!(gpu.chunks() > 1, "{what}: one chunk");
+            results.push((storage, mid, end));
+        }
+        let (_, mid0, end0) = &results[0];
+        let (storage, mid, end) = &results[1];
+        let s = storage.name();
+        assert_eq!(
+            mid.points(),
+            mid0.points(),
+            "{what}, {s}: positions halfway"
+        );
+        assert_eq!(end.states, end0.states, "{what}, {s}: states");
+        assert_eq!(
+            end.batch.points(),
+            end0.batch.points(),
+            "{what}, {s}: positions"
+        );
+        let statuses: Vec<Status> = end.states.iter().map(|c| c.status).collect();
+        assert!(statuses.contains(&Status::Singular), "{what}: {statuses:?}");
+        assert!(statuses.contains(&Status::Extinct), "{what}: {statuses:?}");
+    }
+    for flow in [Flow::Mcf, Flow::Forced { forcing: -0.7 }] {
+        let mut params = base.clone();
+        for (i, p) in params.iter_mut().enumerate() {
+            p.flow = flow;
+            p.steps = 24 + (i as u64 * 5) % 13;
+        }
+        let ens = ensemble(batch.clone(), params);
+        case::<[f32; 2]>(&ctx, &ens, &format!("{flow}, f32 positions"));
+        case::<Fixed>(&ctx, &ens, &format!("{flow}, fixed positions"));
+        if ctx.has_f64 {
+            case::<[f64; 2]>(&ctx, &ens, &format!("{flow}, f64 positions"));
+        } else {
+            assert!(!ci, "CI: adapter {} has no SHADER_F64", ctx.adapter_name());
+        }
+    }
+
+    // x current in the texture after fused steps, then a kernel that binds buffers: the
+    // texture -> buffer copy gives `update` the positions the steps left.
+    let ens = ensemble(batch.clone(), params_h2(&batch, 1e-3, 3));
+    let mut after = Vec::new();
+    for storage in NodeStorage::ALL {
+        let mut gpu = GpuEngine::<f32>::with_context(ctx.clone()).unwrap();
+        gpu.set_node_storage(storage).unwrap();
+        let mut e = ens.clone();
+        scoped(&ctx, "steps then update", || {
+            gpu.load(&e, &Limits::default()).unwrap();
+            gpu.advance(&vec![2; e.len()], &mut e.states).unwrap();
+            gpu.set_stops(&vec![3; e.len()]).unwrap();
+            for k in [Kernel::Assemble, Kernel::Solve, Kernel::Update] {
+                gpu.run_kernel(k).unwrap();
+            }
+            gpu.positions(&mut e.batch).unwrap();
+        });
+        after.push(e.batch);
+    }
+    assert_eq!(after[1].points(), after[0].points(), "steps then update");
 }
 
 /// Both sequences played dispatch by dispatch on the GPU and on the CPU player

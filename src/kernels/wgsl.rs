@@ -266,6 +266,99 @@ impl Kernel {
     }
 }
 
+/// Where the step kernels (`step`, `step_forced`) keep the per-node arrays `x`, `sinv` and
+/// `d`: in storage buffers (every adapter; `shared/nodes_buffer.wgsl`), or in read-write
+/// storage textures, one texel per element ([`NODE_TEXTURE_WIDTH`] texels a row,
+/// `shared/nodes_texture.wgsl`; f32 arithmetic only). The values are the same bits either
+/// way. Textures are for software adapters: lavapipe turns every storage-buffer load at a
+/// lane-varying address into a loop over its lanes, while an image load is one gather
+/// (docs/gpu.md). Every other kernel binds buffers only.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum NodeStorage {
+    Buffers,
+    Textures,
+}
+
+impl NodeStorage {
+    pub const ALL: [NodeStorage; 2] = [NodeStorage::Buffers, NodeStorage::Textures];
+
+    /// The name in `BGN_GPU_NODE_STORAGE` and in messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            NodeStorage::Buffers => "buffers",
+            NodeStorage::Textures => "textures",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<NodeStorage> {
+        NodeStorage::ALL.into_iter().find(|n| n.name() == s.trim())
+    }
+}
+
+/// Texels a row of a node texture; node `i` is texel `(i mod W, i / W)`.
+pub const NODE_TEXTURE_WIDTH: u32 = 1 << NODE_TEXTURE_SHIFT;
+const NODE_TEXTURE_SHIFT: u32 = 12;
+
+/// The storage-texture formats of the node textures: each texel holds one element with
+/// the element's bytes, so a copy between a node buffer and its texture is byte-exact.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TexelFormat {
+    Rg32Float,
+    Rgba32Float,
+    Rgba32Uint,
+}
+
+impl TexelFormat {
+    pub const ALL: [TexelFormat; 3] = [
+        TexelFormat::Rg32Float,
+        TexelFormat::Rgba32Float,
+        TexelFormat::Rgba32Uint,
+    ];
+
+    /// The WGSL texel format name.
+    pub fn wgsl(self) -> &'static str {
+        match self {
+            TexelFormat::Rg32Float => "rg32float",
+            TexelFormat::Rgba32Float => "rgba32float",
+            TexelFormat::Rgba32Uint => "rgba32uint",
+        }
+    }
+
+    pub fn bytes(self) -> u32 {
+        match self {
+            TexelFormat::Rg32Float => 8,
+            TexelFormat::Rgba32Float | TexelFormat::Rgba32Uint => 16,
+        }
+    }
+}
+
+impl Kernel {
+    /// The texel format of binding `name` of this kernel when it is built with `storage`
+    /// in `variant`; `None`: the binding is a storage buffer.
+    pub fn texel_format(
+        self,
+        name: &str,
+        variant: Variant,
+        storage: NodeStorage,
+    ) -> Option<TexelFormat> {
+        if storage != NodeStorage::Textures
+            || !matches!(self, Kernel::Step | Kernel::StepForced)
+            || variant.real != Precision::F32
+        {
+            return None;
+        }
+        match name {
+            "x" => Some(match variant.positions {
+                Positions::F32 => TexelFormat::Rg32Float,
+                Positions::F64 | Positions::Fixed => TexelFormat::Rgba32Uint,
+            }),
+            "sinv" => Some(TexelFormat::Rgba32Float),
+            "d" => Some(TexelFormat::Rg32Float),
+            _ => None,
+        }
+    }
+}
+
 /// The precisions a kernel is built for: `real` for all arithmetic, `positions` for how
 /// node positions are stored and area and length summed (`kernels::position`): plainly
 /// in `real`, or with f32 arithmetic in f64 or in fixed point.
@@ -423,10 +516,18 @@ pub fn element_type(name: &str) -> &'static str {
 
 /// The `@group(0) @binding(i)` declarations of `kernel`, generated from
 /// [`Kernel::bindings`] (list index = `@binding`).
-pub fn bindings_wgsl(kernel: Kernel) -> String {
+pub fn bindings_wgsl(kernel: Kernel, variant: Variant, storage: NodeStorage) -> String {
     let mut s = String::new();
     for (i, b) in kernel.bindings().iter().enumerate() {
         let access = if b.read_only { "read" } else { "read_write" };
+        if let Some(f) = kernel.texel_format(b.name, variant, storage) {
+            s.push_str(&format!(
+                "@group(0) @binding({i}) var {}: texture_storage_2d<{}, {access}>;\n",
+                b.name,
+                f.wgsl()
+            ));
+            continue;
+        }
         s.push_str(&format!(
             "@group(0) @binding({i}) var<storage, {access}> {}: array<{}>;\n",
             b.name,
@@ -486,6 +587,14 @@ pub const SHARED: &[(&str, &str)] = &[
     (
         "shared/mat3.wgsl",
         include_str!("../../shaders/shared/mat3.wgsl"),
+    ),
+    (
+        "shared/nodes_buffer.wgsl",
+        include_str!("../../shaders/shared/nodes_buffer.wgsl"),
+    ),
+    (
+        "shared/nodes_texture.wgsl",
+        include_str!("../../shaders/shared/nodes_texture.wgsl"),
     ),
 ];
 
@@ -665,14 +774,67 @@ pub fn position_file(positions: Positions) -> &'static str {
     }
 }
 
+/// The include that stands for the node storage of the step kernels.
+pub const NODES_INCLUDE: &str = "shared/nodes.wgsl";
+
+/// What [`NODES_INCLUDE`] stands for in `kernel` built with `storage` in `variant`.
+pub fn nodes_file(kernel: Kernel, variant: Variant, storage: NodeStorage) -> &'static str {
+    if kernel.texel_format("x", variant, storage).is_some() {
+        "shared/nodes_texture.wgsl"
+    } else {
+        "shared/nodes_buffer.wgsl"
+    }
+}
+
+/// The conversions between a position and its texel in the node textures (generated:
+/// they name the position type), and the texture's row width.
+fn texel_functions(variant: Variant) -> String {
+    let (texel, of_texel, to_texel) = match variant.positions {
+        Positions::F32 => (
+            "vec4<f32>",
+            "return t.xy;",
+            "return vec4<f32>(p, 0.0, 0.0);",
+        ),
+        // The two words of each f64, low first: the bytes of the f64 buffer element.
+        Positions::F64 => (
+            "vec4<u32>",
+            "return vec2<f64>(bitcast<f64>(u64(t.x) | (u64(t.y) << 32u)), \
+             bitcast<f64>(u64(t.z) | (u64(t.w) << 32u)));",
+            "let a = bitcast<u64>(p.x);\n    let b = bitcast<u64>(p.y);\n    \
+             return vec4<u32>(u32(a & 0xfffffffflu), u32(a >> 32u), u32(b & 0xfffffffflu), u32(b >> 32u));",
+        ),
+        Positions::Fixed => ("vec4<u32>", "return t;", "return p;"),
+    };
+    format!(
+        "const NODE_TEXTURE_SHIFT: u32 = {NODE_TEXTURE_SHIFT}u;
+const NODE_TEXTURE_MASK: u32 = {}u;
+fn pos2_of_texel(t: {texel}) -> pos2 {{
+    {of_texel}
+}}
+fn texel_of_pos2(p: pos2) -> {texel} {{
+    {to_texel}
+}}
+",
+        NODE_TEXTURE_WIDTH - 1
+    )
+}
+
 /// The kernel file with its includes resolved, then its binding declarations and the
-/// preamble of `variant`.
+/// preamble of `variant`, with storage buffers.
 pub fn assembled(kernel: Kernel, variant: Variant) -> Assembled {
+    assembled_with(kernel, variant, NodeStorage::Buffers)
+}
+
+/// [`assembled`] with the node storage `storage` (which changes only the step kernels
+/// with f32 arithmetic).
+pub fn assembled_with(kernel: Kernel, variant: Variant, storage: NodeStorage) -> Assembled {
     let resolve = |name: &str| {
         let path = if name == POSITION_INCLUDE {
             position_file(variant.positions)
         } else if name == FLOW_INCLUDE {
             flow_file(kernel)
+        } else if name == NODES_INCLUDE {
+            nodes_file(kernel, variant, storage)
         } else {
             SHARED.iter().find(|(n, _)| *n == name)?.0
         };
@@ -682,12 +844,18 @@ pub fn assembled(kernel: Kernel, variant: Variant) -> Assembled {
         Assembled::new(kernel.file(), kernel.text(), &resolve).unwrap_or_else(|e| panic!("{e}"));
     a.push_generated(
         &format!("<bindings of {}, src/kernels/wgsl.rs>", kernel.name()),
-        &bindings_wgsl(kernel),
+        &bindings_wgsl(kernel, variant, storage),
     );
     a.push_generated(
         &format!("<preamble {variant}, src/kernels/wgsl.rs>"),
         &preamble(variant),
     );
+    if nodes_file(kernel, variant, storage) == "shared/nodes_texture.wgsl" {
+        a.push_generated(
+            &format!("<node texels {variant}, src/kernels/wgsl.rs>"),
+            &texel_functions(variant),
+        );
+    }
     if variant.needs_f64() {
         // naga 31 (wgpu 31) accepts f64 only behind this directive; wgpu enables it where
         // the device has `SHADER_F64`.
@@ -705,6 +873,11 @@ pub fn source(kernel: Kernel, variant: Variant) -> String {
     assembled(kernel, variant).text
 }
 
+/// [`source`] with the node storage `storage`.
+pub fn source_with(kernel: Kernel, variant: Variant, storage: NodeStorage) -> String {
+    assembled_with(kernel, variant, storage).text
+}
+
 /// The naga capabilities `variant` needs.
 fn capabilities(variant: Variant) -> naga::valid::Capabilities {
     use naga::valid::Capabilities;
@@ -718,10 +891,20 @@ fn capabilities(variant: Variant) -> naga::valid::Capabilities {
 /// Parses and validates one kernel with naga; the error names the file and line (in the
 /// kernel or in the shared file it includes).
 pub fn validate(kernel: Kernel, variant: Variant) -> Result<naga::Module, String> {
-    assembled(kernel, variant).validate(
-        &format!("{} ({variant})", kernel.file()),
-        capabilities(variant),
-    )
+    validate_with(kernel, variant, NodeStorage::Buffers)
+}
+
+/// [`validate`] with the node storage `storage`.
+pub fn validate_with(
+    kernel: Kernel,
+    variant: Variant,
+    storage: NodeStorage,
+) -> Result<naga::Module, String> {
+    let what = match storage {
+        NodeStorage::Buffers => format!("{} ({variant})", kernel.file()),
+        NodeStorage::Textures => format!("{} ({variant}, node textures)", kernel.file()),
+    };
+    assembled_with(kernel, variant, storage).validate(&what, capabilities(variant))
 }
 
 #[cfg(test)]
@@ -733,8 +916,10 @@ mod tests {
         let mut failures = Vec::new();
         for k in Kernel::ALL {
             for v in Variant::ALL {
-                if let Err(e) = validate(k, v) {
-                    failures.push(e);
+                for storage in NodeStorage::ALL {
+                    if let Err(e) = validate_with(k, v, storage) {
+                        failures.push(e);
+                    }
                 }
             }
         }

@@ -14,15 +14,16 @@
 
 use std::sync::{Arc, Mutex, Once, OnceLock};
 
-use crate::kernels::wgsl::{self, Kernel, Variant};
+use crate::kernels::wgsl::{self, Kernel, NodeStorage, TexelFormat, Variant};
 use crate::model::error::{Error, Result};
 
 /// One bind group layout and compute pipeline per kernel, for one variant (every variant
-/// has every kernel: they are written against `real` and the position functions), each
-/// built on its first use: a run of mean curvature flow compiles no kernel of the other
-/// flows.
+/// has every kernel: they are written against `real` and the position functions) and one
+/// node storage, each built on its first use: a run of mean curvature flow compiles no
+/// kernel of the other flows.
 pub struct Pipelines {
     pub variant: Variant,
+    pub storage: NodeStorage,
     device: wgpu::Device,
     /// Indexed like [`Kernel::ALL`].
     built: Vec<OnceLock<Built>>,
@@ -34,9 +35,10 @@ struct Built {
 }
 
 impl Pipelines {
-    fn new(device: &wgpu::Device, variant: Variant) -> Self {
+    fn new(device: &wgpu::Device, variant: Variant, storage: NodeStorage) -> Self {
         Pipelines {
             variant,
+            storage,
             device: device.clone(),
             built: Kernel::ALL.iter().map(|_| OnceLock::new()).collect(),
         }
@@ -61,7 +63,7 @@ impl Pipelines {
     }
 
     fn build(&self, k: Kernel) -> Result<Built> {
-        let (device, variant) = (&self.device, self.variant);
+        let (device, variant, storage) = (&self.device, self.variant, self.storage);
         let scope = ErrorScope::push(device);
         let entries: Vec<wgpu::BindGroupLayoutEntry> = k
             .bindings()
@@ -70,17 +72,28 @@ impl Pipelines {
             .map(|(i, b)| wgpu::BindGroupLayoutEntry {
                 binding: i as u32,
                 visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Storage {
-                        read_only: b.read_only,
+                ty: match k.texel_format(b.name, variant, storage) {
+                    Some(f) => wgpu::BindingType::StorageTexture {
+                        access: if b.read_only {
+                            wgpu::StorageTextureAccess::ReadOnly
+                        } else {
+                            wgpu::StorageTextureAccess::ReadWrite
+                        },
+                        format: texture_format(f),
+                        view_dimension: wgpu::TextureViewDimension::D2,
                     },
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
+                    None => wgpu::BindingType::Buffer {
+                        ty: wgpu::BufferBindingType::Storage {
+                            read_only: b.read_only,
+                        },
+                        has_dynamic_offset: false,
+                        min_binding_size: None,
+                    },
                 },
                 count: None,
             })
             .collect();
-        let label = format!("{} {variant}", k.name());
+        let label = format!("{} {variant} ({})", k.name(), storage.name());
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some(&label),
             entries: &entries,
@@ -90,7 +103,7 @@ impl Pipelines {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let src = wgsl::source(k, variant);
+        let src = wgsl::source_with(k, variant, storage);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(k.file()),
             source: wgpu::ShaderSource::Wgsl(src.into()),
@@ -118,8 +131,22 @@ pub struct GpuContext {
     /// The device was created with `TIMESTAMP_QUERY` (per-kernel times can be measured).
     pub has_timestamps: bool,
     pub limits: wgpu::Limits,
-    /// Compiled on first use, one set per variant (indexed like [`Variant::ALL`]).
-    pipelines: [Mutex<Option<Arc<Pipelines>>>; Variant::ALL.len()],
+    /// The device can keep the step kernels' node arrays in storage textures
+    /// ([`NodeStorage::Textures`]): read-write storage of every [`TexelFormat`] and
+    /// textures at least [`wgsl::NODE_TEXTURE_WIDTH`] wide.
+    pub has_node_textures: bool,
+    /// Compiled on first use, one set per variant and node storage (indexed by
+    /// [`Variant::index`] and the index in [`NodeStorage::ALL`]).
+    pipelines: [Mutex<Option<Arc<Pipelines>>>; 2 * Variant::ALL.len()],
+}
+
+/// The wgpu format of a node texture's texels.
+pub fn texture_format(f: TexelFormat) -> wgpu::TextureFormat {
+    match f {
+        TexelFormat::Rg32Float => wgpu::TextureFormat::Rg32Float,
+        TexelFormat::Rgba32Float => wgpu::TextureFormat::Rgba32Float,
+        TexelFormat::Rgba32Uint => wgpu::TextureFormat::Rgba32Uint,
+    }
 }
 
 fn no_adapter(why: &str) -> Error {
@@ -274,7 +301,22 @@ impl GpuContext {
         if has_timestamps {
             required_features |= wgpu::Features::TIMESTAMP_QUERY;
         }
+        // Read-write storage of rg32float, rgba32float and rgba32uint is an
+        // adapter-specific format feature (WebGPU guarantees it for r32 formats only).
+        let specific = wgpu::Features::TEXTURE_ADAPTER_SPECIFIC_FORMAT_FEATURES;
         let limits = adapter.limits();
+        let has_node_textures = adapter.features().contains(specific)
+            && limits.max_texture_dimension_2d >= wgsl::NODE_TEXTURE_WIDTH
+            && limits.max_storage_textures_per_shader_stage >= 3
+            && TexelFormat::ALL.iter().all(|&f| {
+                adapter
+                    .get_texture_format_features(texture_format(f))
+                    .flags
+                    .contains(wgpu::TextureFormatFeatureFlags::STORAGE_READ_WRITE)
+            });
+        if has_node_textures {
+            required_features |= specific;
+        }
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("bgn"),
@@ -301,6 +343,7 @@ impl GpuContext {
             has_f64,
             has_timestamps,
             limits,
+            has_node_textures,
             pipelines: std::array::from_fn(|_| Mutex::new(None)),
         })
     }
@@ -339,16 +382,58 @@ impl GpuContext {
         Ok(())
     }
 
-    /// The pipelines of one variant, compiled on first use.
-    pub fn pipelines(&self, variant: Variant) -> Result<Arc<Pipelines>> {
+    /// The node storage the step kernels use by default on this adapter: storage textures
+    /// on a software adapter that has them ([`is_software`], [`Self::has_node_textures`])
+    /// and with f32 arithmetic, else buffers. `BGN_GPU_NODE_STORAGE=buffers|textures`
+    /// chooses (to measure either; textures where the device has none is an error).
+    pub fn node_storage(&self, variant: Variant) -> Result<NodeStorage> {
+        let f32_arithmetic = variant.real == crate::model::real::Precision::F32;
+        match std::env::var("BGN_GPU_NODE_STORAGE") {
+            Ok(v) => {
+                let s = NodeStorage::parse(&v).ok_or_else(|| {
+                    Error::Gpu(format!(
+                        "BGN_GPU_NODE_STORAGE={v}: expected `buffers` or `textures`"
+                    ))
+                })?;
+                if s == NodeStorage::Textures && !self.has_node_textures {
+                    return Err(Error::Unsupported(format!(
+                        "BGN_GPU_NODE_STORAGE=textures, but the GPU adapter {} has no \
+                         read-write storage textures of rg32float, rgba32float and rgba32uint",
+                        self.adapter_name()
+                    )));
+                }
+                // f64 arithmetic has no node textures: its step kernels bind buffers.
+                Ok(if f32_arithmetic {
+                    s
+                } else {
+                    NodeStorage::Buffers
+                })
+            }
+            Err(_) if f32_arithmetic && self.has_node_textures && is_software(&self.info) => {
+                Ok(NodeStorage::Textures)
+            }
+            Err(_) => Ok(NodeStorage::Buffers),
+        }
+    }
+
+    /// The pipelines of one variant and node storage, compiled on first use.
+    pub fn pipelines(&self, variant: Variant, storage: NodeStorage) -> Result<Arc<Pipelines>> {
         self.check_variant(variant)?;
-        let mut slot = self.pipelines[variant.index()]
+        if storage == NodeStorage::Textures && !self.has_node_textures {
+            return Err(Error::Unsupported(format!(
+                "node textures were asked for, but the GPU adapter {} has no read-write \
+                 storage textures of rg32float, rgba32float and rgba32uint",
+                self.adapter_name()
+            )));
+        }
+        let at = 2 * variant.index() + usize::from(storage == NodeStorage::Textures);
+        let mut slot = self.pipelines[at]
             .lock()
             .map_err(|_| Error::Gpu("pipeline cache lock poisoned".into()))?;
         if let Some(p) = slot.as_ref() {
             return Ok(p.clone());
         }
-        let p = Arc::new(Pipelines::new(&self.device, variant));
+        let p = Arc::new(Pipelines::new(&self.device, variant, storage));
         *slot = Some(p.clone());
         Ok(p)
     }

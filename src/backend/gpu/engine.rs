@@ -14,6 +14,11 @@
 //! A batch larger than one storage binding allows is split into chunks of whole curves,
 //! each with its own buffers, all recorded into the same command buffers.
 //!
+//! With [`NodeStorage::Textures`] (software adapters, f32 arithmetic) the step kernels
+//! bind `x`, `sinv` and `d` as storage textures ([`NodeTexture`]); `x` keeps its buffer
+//! too, for the upload, the read-back and the kernels that bind buffers, and a copy
+//! before a dispatch or a read brings whichever form is behind up to date.
+//!
 //! One engine plays the dispatches of one flow kind ([`Sequence::dispatches_for`]; the
 //! kind of the loaded curves); a batch that mixes flows is split by kind into one engine
 //! each by `backend::flows::FlowGroups`, so mean curvature flow runs exactly the kernels it
@@ -22,14 +27,17 @@
 use std::marker::PhantomData;
 use std::sync::Arc;
 
-use crate::backend::gpu::context::{ErrorScope, GpuContext, Pipelines};
+use crate::backend::gpu::context::{ErrorScope, GpuContext, Pipelines, texture_format};
 use crate::backend::gpu::profile::Profiler;
 use crate::backend::reference::positions_as;
 use crate::backend::{Engine, KernelTimes};
 use crate::kernels::layout::Layout;
 use crate::kernels::position::Position;
 use crate::kernels::sequence::{Dispatch, Sequence};
-use crate::kernels::wgsl::{GpuCurve, GpuState, Kernel, Variant, WORKGROUP_SIZE, curve_real, diag};
+use crate::kernels::wgsl::{
+    GpuCurve, GpuState, Kernel, NODE_TEXTURE_WIDTH, NodeStorage, TexelFormat, Variant,
+    WORKGROUP_SIZE, curve_real, diag,
+};
 use crate::model::curve::Batch;
 use crate::model::error::{CurveProblem, Error, Result};
 use crate::model::flow::FlowKind;
@@ -58,6 +66,102 @@ struct Chunk {
     bind_groups: Vec<Option<wgpu::BindGroup>>,
     /// Read-back buffers by source buffer name, made on the first read and reused.
     staging: Vec<(&'static str, wgpu::Buffer)>,
+    /// The node arrays that a kernel played so far binds as storage textures.
+    textures: Vec<NodeTexture>,
+}
+
+/// A node array (`x`, `sinv` or `d`) of a chunk in a storage texture: element `i` is
+/// texel `(i mod W, i / W)`, `W` = [`NODE_TEXTURE_WIDTH`], with the element's bytes, so
+/// copies between it and the buffer of the same name are byte-exact.
+struct NodeTexture {
+    name: &'static str,
+    format: TexelFormat,
+    texture: wgpu::Texture,
+    view: wgpu::TextureView,
+    /// The texture holds the array's current values (else the buffer does, or the array
+    /// was never written).
+    current: bool,
+}
+
+impl NodeTexture {
+    /// Texture rows for `nodes` elements.
+    fn rows(nodes: usize) -> u32 {
+        (nodes.div_ceil(NODE_TEXTURE_WIDTH as usize) as u32).max(1)
+    }
+
+    fn bytes_per_row(&self) -> u32 {
+        NODE_TEXTURE_WIDTH * self.format.bytes()
+    }
+
+    /// Bytes of the whole texture (whole rows).
+    fn size(&self, nodes: usize) -> u64 {
+        u64::from(Self::rows(nodes)) * u64::from(self.bytes_per_row())
+    }
+
+    fn at(&self, row: u32) -> wgpu::TexelCopyTextureInfo<'_> {
+        wgpu::TexelCopyTextureInfo {
+            texture: &self.texture,
+            mip_level: 0,
+            origin: wgpu::Origin3d { x: 0, y: row, z: 0 },
+            aspect: wgpu::TextureAspect::All,
+        }
+    }
+
+    /// The copies of the first `nodes` elements between `buffer` (element `i` at byte
+    /// `i * texel`) and the texture: the full rows, then the part of the last row.
+    fn copies(&self, nodes: usize) -> Vec<(wgpu::TexelCopyBufferLayout, u32, wgpu::Extent3d)> {
+        let w = NODE_TEXTURE_WIDTH as usize;
+        let (full, rest) = ((nodes / w) as u32, (nodes % w) as u32);
+        let layout = |row: u32| wgpu::TexelCopyBufferLayout {
+            offset: u64::from(row) * u64::from(self.bytes_per_row()),
+            bytes_per_row: Some(self.bytes_per_row()),
+            rows_per_image: None,
+        };
+        let mut out = Vec::new();
+        if full > 0 {
+            out.push((
+                layout(0),
+                0,
+                wgpu::Extent3d {
+                    width: NODE_TEXTURE_WIDTH,
+                    height: full,
+                    depth_or_array_layers: 1,
+                },
+            ));
+        }
+        if rest > 0 {
+            out.push((
+                layout(full),
+                full,
+                wgpu::Extent3d {
+                    width: rest,
+                    height: 1,
+                    depth_or_array_layers: 1,
+                },
+            ));
+        }
+        out
+    }
+
+    fn copy_from(&self, enc: &mut wgpu::CommandEncoder, buffer: &wgpu::Buffer, nodes: usize) {
+        for (layout, row, extent) in self.copies(nodes) {
+            enc.copy_buffer_to_texture(
+                wgpu::TexelCopyBufferInfo { buffer, layout },
+                self.at(row),
+                extent,
+            );
+        }
+    }
+
+    fn copy_to(&self, enc: &mut wgpu::CommandEncoder, buffer: &wgpu::Buffer, nodes: usize) {
+        for (layout, row, extent) in self.copies(nodes) {
+            enc.copy_texture_to_buffer(
+                self.at(row),
+                wgpu::TexelCopyBufferInfo { buffer, layout },
+                extent,
+            );
+        }
+    }
 }
 
 /// The per-node scratch buffers and their reals per node.
@@ -107,6 +211,48 @@ impl Chunk {
     /// Whether buffer `name` exists (the scratch buffers only once bound by a kernel).
     fn has(&self, name: &str) -> bool {
         SCRATCH.iter().all(|(s, _)| *s != name) || self.scratch_slot(name).is_some()
+    }
+
+    /// Whether node array or buffer `name` exists in either form.
+    fn has_data(&self, name: &str) -> bool {
+        self.has(name) || self.texture(name).is_some()
+    }
+
+    fn texture(&self, name: &str) -> Option<&NodeTexture> {
+        self.textures.iter().find(|t| t.name == name)
+    }
+
+    /// Brings the node arrays that `k` binds up to date in the form `k` binds them
+    /// (`pipes` decides which are textures): a copy from the other form where that one is
+    /// current.
+    fn sync_for(&mut self, enc: &mut wgpu::CommandEncoder, k: Kernel, pipes: &Pipelines) {
+        for b in k.bindings() {
+            let wants_texture = k
+                .texel_format(b.name, pipes.variant, pipes.storage)
+                .is_some();
+            let Some(i) = self.textures.iter().position(|t| t.name == b.name) else {
+                continue;
+            };
+            let current = self.textures[i].current;
+            if wants_texture && !current && self.has(b.name) {
+                self.textures[i].copy_from(enc, self.buffer(b.name), self.nodes);
+            } else if !wants_texture && current && self.has(b.name) {
+                self.textures[i].copy_to(enc, self.buffer(b.name), self.nodes);
+            }
+            self.textures[i].current = wants_texture || (current && !self.has(b.name));
+        }
+    }
+
+    /// After `k` ran: the arrays it writes are current in the form it binds.
+    fn written_by(&mut self, k: Kernel, pipes: &Pipelines) {
+        for b in k.bindings().iter().filter(|b| !b.read_only) {
+            let in_texture = k
+                .texel_format(b.name, pipes.variant, pipes.storage)
+                .is_some();
+            if let Some(t) = self.textures.iter_mut().find(|t| t.name == b.name) {
+                t.current = in_texture;
+            }
+        }
     }
 
     fn scratch_slot(&self, name: &str) -> &Option<wgpu::Buffer> {
@@ -226,14 +372,15 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
     }
 
     pub fn with_context(ctx: Arc<GpuContext>) -> Result<Self> {
-        let pipes = ctx.pipelines(Self::variant()?)?;
+        let variant = Self::variant()?;
+        let pipes = ctx.pipelines(variant, ctx.node_storage(variant)?)?;
         // The largest per-node buffers hold 4 reals or 2 positions per node.
         let binding = ctx
             .limits
             .max_storage_buffer_binding_size
             .min(ctx.limits.max_buffer_size);
         let per_node = (4 * real_size::<T>()).max(real_size::<X>());
-        let max_chunk_nodes = (binding / per_node).min(u32::MAX as u64) as usize;
+        let max_chunk_nodes = Self::chunk_cap(&ctx, binding / per_node, pipes.storage);
         let group_width = default_group_width(&ctx.info);
         Ok(GpuEngine {
             ctx,
@@ -256,6 +403,44 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
 
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
+    }
+
+    /// Nodes a chunk may hold: what one storage binding allows (`by_binding`), and with
+    /// node textures also what one texture holds.
+    fn chunk_cap(ctx: &GpuContext, by_binding: u64, storage: NodeStorage) -> usize {
+        let by_texture = match storage {
+            NodeStorage::Buffers => u64::MAX,
+            NodeStorage::Textures => {
+                u64::from(NODE_TEXTURE_WIDTH) * u64::from(ctx.limits.max_texture_dimension_2d)
+            }
+        };
+        by_binding.min(by_texture).min(u32::MAX as u64) as usize
+    }
+
+    /// Where the step kernels keep `x`, `sinv` and `d` ([`GpuContext::node_storage`] by
+    /// default).
+    pub fn node_storage(&self) -> NodeStorage {
+        self.pipes.storage
+    }
+
+    /// Chooses the node storage of the step kernels; before [`Engine::load`] (an engine
+    /// with a batch loaded keeps its storage). f64 arithmetic has buffers only.
+    pub fn set_node_storage(&mut self, storage: NodeStorage) -> Result<()> {
+        if !self.chunks.is_empty() {
+            return Err(Error::Gpu(
+                "set_node_storage: a batch is loaded; choose the storage before load".into(),
+            ));
+        }
+        let variant = self.pipes.variant;
+        let storage = if variant.real == crate::model::real::Precision::F32 {
+            storage
+        } else {
+            NodeStorage::Buffers
+        };
+        self.pipes = self.ctx.pipelines(variant, storage)?;
+        let per_node = (4 * real_size::<T>()).max(real_size::<X>());
+        self.max_chunk_nodes = Self::chunk_cap(&self.ctx, self.binding_bytes / per_node, storage);
+        Ok(())
     }
 
     fn storage(&self, label: &str, bytes: &[u8], extra: wgpu::BufferUsages) -> wgpu::Buffer {
@@ -282,9 +467,42 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some(label),
             size,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            // COPY_DST: a node texture may be copied into it (`Chunk::sync_for`).
+            usage: wgpu::BufferUsages::STORAGE
+                | wgpu::BufferUsages::COPY_SRC
+                | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         })
+    }
+
+    /// The storage texture of node array `name` of a chunk of `nodes` nodes (not yet
+    /// current: `Chunk::sync_for` fills it before a kernel reads it).
+    fn node_texture(&self, name: &'static str, format: TexelFormat, nodes: usize) -> NodeTexture {
+        let texture = self.ctx.device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(name),
+            size: wgpu::Extent3d {
+                width: NODE_TEXTURE_WIDTH,
+                height: NodeTexture::rows(nodes),
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: texture_format(format),
+            usage: wgpu::TextureUsages::STORAGE_BINDING
+                | wgpu::TextureUsages::COPY_SRC
+                | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+            texture_binding_view_dimension: None,
+        });
+        let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+        NodeTexture {
+            name,
+            format,
+            texture,
+            view,
+            current: false,
+        }
     }
 
     /// The chunk of device curves `first_curve..end_curve` (whole groups); `positions`
@@ -375,6 +593,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             curves_host,
             bind_groups: vec![None; Kernel::ALL.len()],
             staging: Vec::new(),
+            textures: Vec::new(),
         };
         for d in self.dispatches() {
             self.prepare_kernel(&mut chunk, d.kernel)?;
@@ -402,8 +621,14 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             return Ok(());
         }
         let layout = self.pipes.layout(k)?;
+        let (variant, storage) = (self.pipes.variant, self.pipes.storage);
         for b in k.bindings() {
-            if let Some(i) = SCRATCH.iter().position(|(s, _)| *s == b.name)
+            if let Some(format) = k.texel_format(b.name, variant, storage) {
+                if chunk.texture(b.name).is_none() {
+                    let t = self.node_texture(b.name, format, chunk.nodes);
+                    chunk.textures.push(t);
+                }
+            } else if let Some(i) = SCRATCH.iter().position(|(s, _)| *s == b.name)
                 && chunk.scratch[i].is_none()
             {
                 chunk.scratch[i] = Some(self.scratch_buffer(b.name, chunk.nodes, SCRATCH[i].1));
@@ -417,7 +642,13 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                 .enumerate()
                 .map(|(i, b)| wgpu::BindGroupEntry {
                     binding: i as u32,
-                    resource: chunk.buffer(b.name).as_entire_binding(),
+                    resource: match k.texel_format(b.name, variant, storage) {
+                        Some(_) => match chunk.texture(b.name) {
+                            Some(t) => wgpu::BindingResource::TextureView(&t.view),
+                            None => unreachable!("node texture {} made above", b.name),
+                        },
+                        None => chunk.buffer(b.name).as_entire_binding(),
+                    },
                 })
                 .collect();
             self.ctx
@@ -544,6 +775,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("steps"),
                 });
+            self.sync_for(&mut enc, dispatches)?;
             if let Some(prof) = profiler.as_deref_mut() {
                 let slot =
                     prof.begin_submission(&self.ctx.device, (m as usize * dispatches.len()) as u32);
@@ -568,6 +800,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                     }
                 }
             }
+            self.written_by(dispatches);
             self.ctx.queue.submit([enc.finish()]);
             left -= m;
             submissions += 1;
@@ -605,6 +838,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some(k.name()),
             });
+        self.sync_for(&mut enc, &[Dispatch { kernel: k }])?;
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some(k.name()),
@@ -612,8 +846,50 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             });
             self.dispatch(&mut pass, Dispatch { kernel: k }, &all);
         }
+        self.written_by(&[Dispatch { kernel: k }]);
         self.ctx.queue.submit([enc.finish()]);
         scope.pop(&format!("running {}", k.name()))
+    }
+
+    /// Records, before a pass of `dispatches`, the copies that bring every node array they
+    /// bind up to date in the form they bind it (`Chunk::sync_for`). The dispatches must
+    /// agree on the form of each array, since nothing can be copied inside the pass; the
+    /// sequences do (the step kernels, the only ones with textures, are played alone).
+    fn sync_for(&mut self, enc: &mut wgpu::CommandEncoder, dispatches: &[Dispatch]) -> Result<()> {
+        let pipes = self.pipes.clone();
+        let form = |k: Kernel, name: &str| k.texel_format(name, pipes.variant, pipes.storage);
+        for (i, a) in dispatches.iter().enumerate() {
+            for b in &dispatches[i + 1..] {
+                for x in a.kernel.bindings() {
+                    let both = b.kernel.bindings().iter().any(|y| y.name == x.name);
+                    if both && form(a.kernel, x.name).is_some() != form(b.kernel, x.name).is_some()
+                    {
+                        return Err(Error::Gpu(format!(
+                            "internal: {} and {} bind `{}` in different forms in one pass",
+                            a.kernel.name(),
+                            b.kernel.name(),
+                            x.name
+                        )));
+                    }
+                }
+            }
+        }
+        for chunk in &mut self.chunks {
+            for d in dispatches {
+                chunk.sync_for(enc, d.kernel, &pipes);
+            }
+        }
+        Ok(())
+    }
+
+    /// After a pass of `dispatches`: what they wrote is current in their form.
+    fn written_by(&mut self, dispatches: &[Dispatch]) {
+        let pipes = self.pipes.clone();
+        for chunk in &mut self.chunks {
+            for d in dispatches {
+                chunk.written_by(d.kernel, &pipes);
+            }
+        }
     }
 
     /// Copies the buffers `names` of every chunk to the host, in one submission (an empty
@@ -628,27 +904,55 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             });
         for chunk in &mut self.chunks {
             for &name in names {
-                if !chunk.has(name) {
+                if !chunk.has_data(name) {
                     continue;
                 }
-                let size = chunk.buffer(name).size();
+                // The texture where it holds the current values (whole rows), else the
+                // buffer; the staging buffer is large enough for either.
+                let tex_size = chunk.texture(name).map_or(0, |t| t.size(chunk.nodes));
+                let buf_size = if chunk.has(name) {
+                    chunk.buffer(name).size()
+                } else {
+                    0
+                };
                 if !chunk.staging.iter().any(|(n, _)| *n == name) {
                     let st = ctx.device.create_buffer(&wgpu::BufferDescriptor {
                         label: Some("staging"),
-                        size,
+                        size: tex_size.max(buf_size),
                         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                         mapped_at_creation: false,
                     });
                     chunk.staging.push((name, st));
                 }
                 let st = chunk.staging_buffer(name);
-                enc.copy_buffer_to_buffer(chunk.buffer(name), 0, st, 0, size);
+                match chunk
+                    .texture(name)
+                    .filter(|t| t.current || !chunk.has(name))
+                {
+                    Some(t) => enc.copy_texture_to_buffer(
+                        t.at(0),
+                        wgpu::TexelCopyBufferInfo {
+                            buffer: st,
+                            layout: wgpu::TexelCopyBufferLayout {
+                                offset: 0,
+                                bytes_per_row: Some(t.bytes_per_row()),
+                                rows_per_image: None,
+                            },
+                        },
+                        wgpu::Extent3d {
+                            width: NODE_TEXTURE_WIDTH,
+                            height: NodeTexture::rows(chunk.nodes),
+                            depth_or_array_layers: 1,
+                        },
+                    ),
+                    None => enc.copy_buffer_to_buffer(chunk.buffer(name), 0, st, 0, buf_size),
+                }
             }
         }
         ctx.queue.submit([enc.finish()]);
         let (tx, rx) = std::sync::mpsc::channel();
         for chunk in &self.chunks {
-            for &name in names.iter().filter(|n| chunk.has(n)) {
+            for &name in names.iter().filter(|n| chunk.has_data(n)) {
                 let tx = tx.clone();
                 chunk
                     .staging_buffer(name)
@@ -667,7 +971,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         for chunk in &self.chunks {
             let mut v = Vec::new();
             for &name in names {
-                if !chunk.has(name) {
+                if !chunk.has_data(name) {
                     v.push(Vec::new());
                     continue;
                 }
@@ -802,7 +1106,8 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
     }
 
     /// Bytes of device memory allocated for the batch (storage buffers, including the
-    /// scratch of the kernels played so far; read-back buffers not counted).
+    /// scratch of the kernels played so far, and node textures; read-back buffers not
+    /// counted).
     pub fn device_bytes(&self) -> u64 {
         self.chunks
             .iter()
@@ -819,6 +1124,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                 .map(|b| b.size())
                 .sum::<u64>()
                     + c.scratch.iter().flatten().map(|b| b.size()).sum::<u64>()
+                    + c.textures.iter().map(|t| t.size(c.nodes)).sum::<u64>()
             })
             .sum()
     }
@@ -954,7 +1260,10 @@ impl<T: Real, X: Position<T>> Engine for GpuEngine<T, X> {
     }
 
     fn device(&self) -> String {
-        self.ctx.adapter_name()
+        match self.pipes.storage {
+            NodeStorage::Buffers => self.ctx.adapter_name(),
+            NodeStorage::Textures => format!("{}, node textures", self.ctx.adapter_name()),
+        }
     }
 
     fn enable_profiling(&mut self) -> std::result::Result<(), String> {

@@ -38,6 +38,8 @@ pub struct FlowGroups<T, X = [T; 2]> {
     ctx: Arc<GpuContext>,
     parts: Vec<Part<T, X>>,
     profiling: bool,
+    /// The adapter and node storage, as the engines report them.
+    device: String,
 }
 
 impl<T: Real, X: Position<T>> FlowGroups<T, X> {
@@ -47,11 +49,12 @@ impl<T: Real, X: Position<T>> FlowGroups<T, X> {
 
     /// Fails as [`GpuEngine::with_context`] does where the variant cannot run.
     pub fn with_context(ctx: Arc<GpuContext>) -> Result<Self> {
-        GpuEngine::<T, X>::with_context(ctx.clone())?;
+        let device = GpuEngine::<T, X>::with_context(ctx.clone())?.device();
         Ok(FlowGroups {
             ctx,
             parts: Vec::new(),
             profiling: false,
+            device,
         })
     }
 
@@ -138,7 +141,7 @@ impl<T: Real, X: Position<T>> Engine for FlowGroups<T, X> {
     }
 
     fn device(&self) -> String {
-        self.ctx.adapter_name()
+        self.device.clone()
     }
 
     fn enable_profiling(&mut self) -> std::result::Result<(), String> {
