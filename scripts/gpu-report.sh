@@ -69,6 +69,10 @@ bench() {
 
 # Plain f32 on both (--positions f32: the GPU's default would store f64 or fixed point).
 bench f32 --backend gpu,cpu --precision f32 --positions f32
+# The step kernels with their node arrays in storage textures (the default on software
+# adapters only; docs/gpu.md): the same bits, loaded and stored another way.
+BGN_GPU_NODE_STORAGE=textures bench f32-textures --backend gpu --precision f32 --positions f32 \
+    || echo "node textures: not available on this adapter (see the error above)"
 # f32 arithmetic on f64 and on fixed-point positions (the GPU's accurate f32; the CPU
 # rows say it has none).
 bench f32-f64pos --backend gpu,cpu --precision f32 --positions f64
@@ -90,7 +94,7 @@ import json, pathlib, sys
 out = pathlib.Path(sys.argv[1])
 rows = {}
 notes = []
-for tag in ["f32", "f32-f64pos", "f32-fixed", "f64"]:
+for tag in ["f32", "f32-textures", "f32-f64pos", "f32-fixed", "f64"]:
     path = out / f"bench-{tag}.json"
     if not path.exists():
         continue
@@ -107,9 +111,11 @@ if path.exists():
     for r in json.loads(path.read_text())["records"]:
         for k in r.get("profile") or []:
             prof[(r["curves"], r["nodes"])] = (k["kernel"], k["ns_per_node_step"], k["fraction_of_wall"])
-print(f"{'prec':<11} {'B':>7} {'J':>5} {'gpu':>10} {'cpu':>10} {'gpu/cpu':>8}  profile (f32 gpu, --profile run)")
+print(f"{'prec':<12} {'B':>7} {'J':>5} {'gpu':>10} {'cpu':>10} {'gpu/cpu':>8}  profile (f32 gpu, --profile run)")
 for (tag, b, j), v in sorted(rows.items(), key=lambda kv: (kv[0][0], kv[0][2], kv[0][1])):
     g, c = v.get("gpu"), v.get("cpu")
+    if tag == "f32-textures":
+        c = rows.get(("f32", b, j), {}).get("cpu")
     ratio = f"{g / c:.2f}x" if g and c else "-"
     if tag in ("f32-f64pos", "f32-fixed") and g and not c:
         # The CPU backends have no accurate-f32 variant; compare with their f64.
@@ -120,7 +126,7 @@ for (tag, b, j), v in sorted(rows.items(), key=lambda kv: (kv[0][0], kv[0][2], k
     ptxt = f"{p[0]} {p[1]:.3f} ns/node-step, {100 * p[2]:.0f}% of wall" if p else ""
     gs = f"{g:.1f}" if g else "-"
     cs = f"{c:.1f}" if c else "-"
-    print(f"{tag:<11} {b:>7} {j:>5} {gs:>10} {cs:>10} {ratio:>8}  {ptxt}")
+    print(f"{tag:<12} {b:>7} {j:>5} {gs:>10} {cs:>10} {ratio:>8}  {ptxt}")
 for n in notes:
     print("skipped:", n)
 EOF
