@@ -27,7 +27,8 @@
 use std::marker::PhantomData;
 use std::sync::Arc;
 
-use crate::backend::gpu::context::{ErrorScope, GpuContext, Pipelines, texture_format};
+use crate::backend::gpu::context::{ErrorScope, GpuContext, Pipelines};
+use crate::backend::gpu::node_texture::NodeTexture;
 use crate::backend::gpu::profile::Profiler;
 use crate::backend::reference::positions_as;
 use crate::backend::{Engine, KernelTimes};
@@ -35,8 +36,8 @@ use crate::kernels::layout::Layout;
 use crate::kernels::position::Position;
 use crate::kernels::sequence::{Dispatch, Sequence};
 use crate::kernels::wgsl::{
-    GpuCurve, GpuState, Kernel, NODE_TEXTURE_WIDTH, NodeStorage, TexelFormat, Variant,
-    WORKGROUP_SIZE, curve_real, diag,
+    GpuCurve, GpuState, Kernel, NODE_TEXTURE_WIDTH, NodeStorage, Variant, WORKGROUP_SIZE,
+    curve_real, diag,
 };
 use crate::model::curve::Batch;
 use crate::model::error::{CurveProblem, Error, Result};
@@ -68,100 +69,6 @@ struct Chunk {
     staging: Vec<(&'static str, wgpu::Buffer)>,
     /// The node arrays that a kernel played so far binds as storage textures.
     textures: Vec<NodeTexture>,
-}
-
-/// A node array (`x`, `sinv` or `d`) of a chunk in a storage texture: element `i` is
-/// texel `(i mod W, i / W)`, `W` = [`NODE_TEXTURE_WIDTH`], with the element's bytes, so
-/// copies between it and the buffer of the same name are byte-exact.
-struct NodeTexture {
-    name: &'static str,
-    format: TexelFormat,
-    texture: wgpu::Texture,
-    view: wgpu::TextureView,
-    /// The texture holds the array's current values (else the buffer does, or the array
-    /// was never written).
-    current: bool,
-}
-
-impl NodeTexture {
-    /// Texture rows for `nodes` elements.
-    fn rows(nodes: usize) -> u32 {
-        (nodes.div_ceil(NODE_TEXTURE_WIDTH as usize) as u32).max(1)
-    }
-
-    fn bytes_per_row(&self) -> u32 {
-        NODE_TEXTURE_WIDTH * self.format.bytes()
-    }
-
-    /// Bytes of the whole texture (whole rows).
-    fn size(&self, nodes: usize) -> u64 {
-        u64::from(Self::rows(nodes)) * u64::from(self.bytes_per_row())
-    }
-
-    fn at(&self, row: u32) -> wgpu::TexelCopyTextureInfo<'_> {
-        wgpu::TexelCopyTextureInfo {
-            texture: &self.texture,
-            mip_level: 0,
-            origin: wgpu::Origin3d { x: 0, y: row, z: 0 },
-            aspect: wgpu::TextureAspect::All,
-        }
-    }
-
-    /// The copies of the first `nodes` elements between `buffer` (element `i` at byte
-    /// `i * texel`) and the texture: the full rows, then the part of the last row.
-    fn copies(&self, nodes: usize) -> Vec<(wgpu::TexelCopyBufferLayout, u32, wgpu::Extent3d)> {
-        let w = NODE_TEXTURE_WIDTH as usize;
-        let (full, rest) = ((nodes / w) as u32, (nodes % w) as u32);
-        let layout = |row: u32| wgpu::TexelCopyBufferLayout {
-            offset: u64::from(row) * u64::from(self.bytes_per_row()),
-            bytes_per_row: Some(self.bytes_per_row()),
-            rows_per_image: None,
-        };
-        let mut out = Vec::new();
-        if full > 0 {
-            out.push((
-                layout(0),
-                0,
-                wgpu::Extent3d {
-                    width: NODE_TEXTURE_WIDTH,
-                    height: full,
-                    depth_or_array_layers: 1,
-                },
-            ));
-        }
-        if rest > 0 {
-            out.push((
-                layout(full),
-                full,
-                wgpu::Extent3d {
-                    width: rest,
-                    height: 1,
-                    depth_or_array_layers: 1,
-                },
-            ));
-        }
-        out
-    }
-
-    fn copy_from(&self, enc: &mut wgpu::CommandEncoder, buffer: &wgpu::Buffer, nodes: usize) {
-        for (layout, row, extent) in self.copies(nodes) {
-            enc.copy_buffer_to_texture(
-                wgpu::TexelCopyBufferInfo { buffer, layout },
-                self.at(row),
-                extent,
-            );
-        }
-    }
-
-    fn copy_to(&self, enc: &mut wgpu::CommandEncoder, buffer: &wgpu::Buffer, nodes: usize) {
-        for (layout, row, extent) in self.copies(nodes) {
-            enc.copy_texture_to_buffer(
-                self.at(row),
-                wgpu::TexelCopyBufferInfo { buffer, layout },
-                extent,
-            );
-        }
-    }
 }
 
 /// The per-node scratch buffers and their reals per node.
@@ -475,36 +382,6 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         })
     }
 
-    /// The storage texture of node array `name` of a chunk of `nodes` nodes (not yet
-    /// current: `Chunk::sync_for` fills it before a kernel reads it).
-    fn node_texture(&self, name: &'static str, format: TexelFormat, nodes: usize) -> NodeTexture {
-        let texture = self.ctx.device.create_texture(&wgpu::TextureDescriptor {
-            label: Some(name),
-            size: wgpu::Extent3d {
-                width: NODE_TEXTURE_WIDTH,
-                height: NodeTexture::rows(nodes),
-                depth_or_array_layers: 1,
-            },
-            mip_level_count: 1,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: texture_format(format),
-            usage: wgpu::TextureUsages::STORAGE_BINDING
-                | wgpu::TextureUsages::COPY_SRC
-                | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-            texture_binding_view_dimension: None,
-        });
-        let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
-        NodeTexture {
-            name,
-            format,
-            texture,
-            view,
-            current: false,
-        }
-    }
-
     /// The chunk of device curves `first_curve..end_curve` (whole groups); `positions`
     /// is the whole batch in the device layout.
     fn build_chunk(
@@ -625,7 +502,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         for b in k.bindings() {
             if let Some(format) = k.texel_format(b.name, variant, storage) {
                 if chunk.texture(b.name).is_none() {
-                    let t = self.node_texture(b.name, format, chunk.nodes);
+                    let t = NodeTexture::new(&self.ctx.device, b.name, format, chunk.nodes);
                     chunk.textures.push(t);
                 }
             } else if let Some(i) = SCRATCH.iter().position(|(s, _)| *s == b.name)
@@ -929,22 +806,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                     .texture(name)
                     .filter(|t| t.current || !chunk.has(name))
                 {
-                    Some(t) => enc.copy_texture_to_buffer(
-                        t.at(0),
-                        wgpu::TexelCopyBufferInfo {
-                            buffer: st,
-                            layout: wgpu::TexelCopyBufferLayout {
-                                offset: 0,
-                                bytes_per_row: Some(t.bytes_per_row()),
-                                rows_per_image: None,
-                            },
-                        },
-                        wgpu::Extent3d {
-                            width: NODE_TEXTURE_WIDTH,
-                            height: NodeTexture::rows(chunk.nodes),
-                            depth_or_array_layers: 1,
-                        },
-                    ),
+                    Some(t) => t.copy_rows_to(&mut enc, st, chunk.nodes),
                     None => enc.copy_buffer_to_buffer(chunk.buffer(name), 0, st, 0, buf_size),
                 }
             }

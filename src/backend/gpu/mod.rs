@@ -7,6 +7,8 @@
 //!   sequence of one flow kind;
 //! - [`flows`]: [`FlowGroups`], the engine the solver uses: one `GpuEngine` per flow kind
 //!   of the batch;
+//! - [`node_texture`]: the step kernels' node arrays in storage textures on software
+//!   adapters (`NodeStorage::Textures`) and the copies to and from their buffers;
 //! - [`profile`]: per-kernel device time from timestamp queries (`bgn bench --profile`).
 //!
 //! Kernel sources, the include step, the f32/f64 preamble, bind group lists and shared
@@ -22,6 +24,7 @@
 pub mod context;
 pub mod engine;
 pub mod flows;
+pub mod node_texture;
 pub mod profile;
 
 pub use crate::kernels::wgsl::{Kernel, Variant};
