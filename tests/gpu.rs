@@ -1688,6 +1688,73 @@ fn child_small_run() {
     println!("CHILD_OK");
 }
 
+/// `BGN_GPU_NODE_STORAGE` chooses the node storage of the step kernels; a value that is
+/// neither `buffers` nor `textures` is an error that quotes it; f64 arithmetic has
+/// buffers whatever is asked. Each value in a child process (the variable is read when an
+/// engine is made, and the environment is the process's).
+#[test]
+fn node_storage_follows_the_environment() {
+    let Some(ctx) = context(false) else { return };
+    let exe = std::env::current_exe().unwrap();
+    let mut values = vec!["bogus", "buffers"];
+    if ctx.has_node_textures {
+        values.push("textures");
+    }
+    for value in values {
+        let out = std::process::Command::new(&exe)
+            .args([
+                "--ignored",
+                "--exact",
+                "child_node_storage",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env("BGN_GPU_NODE_STORAGE", value)
+            .output()
+            .unwrap();
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            out.status.success(),
+            "{value}: child failed:\n{stdout}{stderr}"
+        );
+        assert!(stdout.contains("CHILD_OK"), "{value}: {stdout}{stderr}");
+    }
+}
+
+#[test]
+#[ignore]
+fn child_node_storage() {
+    let value = std::env::var("BGN_GPU_NODE_STORAGE").unwrap();
+    let f32_engine = GpuEngine::<f32>::new();
+    match value.as_str() {
+        "bogus" => {
+            let e = f32_engine
+                .err()
+                .expect("a bogus node storage is an error")
+                .to_string();
+            assert!(
+                e.contains("BGN_GPU_NODE_STORAGE=bogus: expected `buffers` or `textures`"),
+                "{e}"
+            );
+        }
+        "buffers" | "textures" => {
+            let engine = f32_engine.unwrap();
+            assert_eq!(engine.node_storage().name(), value);
+            assert_eq!(
+                engine.device().ends_with(", node textures"),
+                value == "textures"
+            );
+            if GpuContext::shared().unwrap().has_f64 {
+                let f64_engine = GpuEngine::<f64>::new().unwrap();
+                assert_eq!(f64_engine.node_storage(), NodeStorage::Buffers);
+            }
+        }
+        other => panic!("unexpected value {other}"),
+    }
+    println!("CHILD_OK");
+}
+
 // ---------------------------------------------------------------------------------------
 // f32 arithmetic with f64 positions through the Solver API
 
