@@ -7,7 +7,7 @@
 //!
 //! The solver runs with the GIL released. It is interrupted as the CLI is, between slices
 //! of about 0.1 s (`Solver::set_interrupt`), but the question "stop?" is put to Python:
-//! [`python_asks_to_stop`] runs Python's signal handlers, so Ctrl-C raises
+//! `python_asks_to_stop` runs Python's signal handlers, so Ctrl-C raises
 //! `KeyboardInterrupt` (and any other handler's exception) within about 0.1 s.
 
 use std::cell::RefCell;

@@ -13,10 +13,10 @@
 //! snapshot curves), so memory stays bounded whatever the number of curves.
 //!
 //! Plots never fail on data (issue #13): every axis range comes from finite values only
-//! and passes [`axis`] (padded when degenerate, refused when too large, so that plotters
+//! and passes `axis` (padded when degenerate, refused when too large, so that plotters
 //! is never asked for ticks over a range where its tick search does not end); a curve
 //! that cannot be placed is left out with a note in the title; and every text goes
-//! through [`svg_text`], so that any name or path keeps the SVG well-formed XML.
+//! through `svg_text`, so that any name or path keeps the SVG well-formed XML.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::f64::consts::PI;
