@@ -8,8 +8,8 @@
 //
 // Why: lavapipe compiles a storage-buffer load at a lane-varying address into a loop over
 // its 8 lanes that inserts each scalar through the stack (a store-forwarding stall per
-// lane and component), while an image load is one gather (docs/gpu.md, "Storage
-// textures on software adapters").
+// lane and component); a read-write storage texture loads and stores an element for a
+// quarter to a half of that (docs/gpu.md, "Storage textures on software adapters").
 
 fn node_texel(i: u32) -> vec2<u32> {
     return vec2<u32>(i & NODE_TEXTURE_MASK, i >> NODE_TEXTURE_SHIFT);

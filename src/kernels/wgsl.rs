@@ -271,8 +271,10 @@ impl Kernel {
 /// storage textures, one texel per element ([`NODE_TEXTURE_WIDTH`] texels a row,
 /// `shared/nodes_texture.wgsl`; f32 arithmetic only). The values are the same bits either
 /// way. Textures are for software adapters: lavapipe turns every storage-buffer load at a
-/// lane-varying address into a loop over its lanes, while an image load is one gather
-/// (docs/gpu.md). Every other kernel binds buffers only.
+/// lane-varying address into a loop over its lanes with a store-forwarding stall per lane,
+/// and a read-write storage texture loads and stores an element for a quarter to a half
+/// of that (measured: docs/gpu.md, `examples/lavapipe_loads.rs`). Every other kernel
+/// binds buffers only.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum NodeStorage {
     Buffers,
