@@ -820,6 +820,35 @@ fn node_textures_give_the_bits_of_node_buffers() {
         after.push(e.batch);
     }
     assert_eq!(after[1].points(), after[0].points(), "steps then update");
+
+    // The other way round: an engine of the unfused sequence reads the positions back (its
+    // staging buffer made for the buffer), then plays the fused step, whose texture is
+    // read back through the same staging buffer (whole rows: more bytes).
+    let mut after = Vec::new();
+    for storage in NodeStorage::ALL {
+        let mut gpu = GpuEngine::<f32>::with_context(ctx.clone()).unwrap();
+        gpu.set_node_storage(storage).unwrap();
+        gpu.sequence = Sequence::Unfused;
+        let mut e = ens.clone();
+        scoped(&ctx, "read back, then a fused step", || {
+            gpu.load(&e, &Limits::default()).unwrap();
+            gpu.positions(&mut e.batch).unwrap();
+            gpu.set_stops(&vec![1; e.len()]).unwrap();
+            gpu.run_kernel(Kernel::Step).unwrap();
+            gpu.positions(&mut e.batch).unwrap();
+        });
+        after.push(e.batch);
+    }
+    assert_eq!(
+        after[1].points(),
+        after[0].points(),
+        "read back, then a fused step"
+    );
+    assert_ne!(
+        after[0].points(),
+        batch.points(),
+        "the step moved the nodes"
+    );
 }
 
 /// Both sequences played dispatch by dispatch on the GPU and on the CPU player

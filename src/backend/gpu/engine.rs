@@ -784,30 +784,29 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                 if !chunk.has_data(name) {
                     continue;
                 }
-                // The texture where it holds the current values (whole rows), else the
-                // buffer; the staging buffer is large enough for either.
-                let tex_size = chunk.texture(name).map_or(0, |t| t.size(chunk.nodes));
-                let buf_size = if chunk.has(name) {
-                    chunk.buffer(name).size()
-                } else {
-                    0
-                };
-                if !chunk.staging.iter().any(|(n, _)| *n == name) {
+                // From the texture where it holds the current values (whole rows), else
+                // from the buffer; a staging buffer too small for that (made before the
+                // texture existed) is made again.
+                let texture = chunk
+                    .texture(name)
+                    .filter(|t| t.current || !chunk.has(name))
+                    .map(|t| t.size(chunk.nodes));
+                let size = texture.unwrap_or_else(|| chunk.buffer(name).size());
+                let fits = |(n, st): &(&str, wgpu::Buffer)| *n == name && st.size() >= size;
+                if !chunk.staging.iter().any(fits) {
                     let st = ctx.device.create_buffer(&wgpu::BufferDescriptor {
                         label: Some("staging"),
-                        size: tex_size.max(buf_size),
+                        size,
                         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
                         mapped_at_creation: false,
                     });
+                    chunk.staging.retain(|(n, _)| *n != name);
                     chunk.staging.push((name, st));
                 }
                 let st = chunk.staging_buffer(name);
-                match chunk
-                    .texture(name)
-                    .filter(|t| t.current || !chunk.has(name))
-                {
+                match chunk.texture(name).filter(|_| texture.is_some()) {
                     Some(t) => t.copy_rows_to(&mut enc, st, chunk.nodes),
-                    None => enc.copy_buffer_to_buffer(chunk.buffer(name), 0, st, 0, buf_size),
+                    None => enc.copy_buffer_to_buffer(chunk.buffer(name), 0, st, 0, size),
                 }
             }
         }
