@@ -383,11 +383,11 @@ impl GpuContext {
     }
 
     /// The node storage the step kernels use by default on this adapter: storage textures
-    /// on a software adapter that has them ([`is_software`], [`Self::has_node_textures`])
-    /// and with f32 arithmetic, else buffers. `BGN_GPU_NODE_STORAGE=buffers|textures`
-    /// chooses (to measure either; textures where the device has none is an error).
-    pub fn node_storage(&self, variant: Variant) -> Result<NodeStorage> {
-        let f32_arithmetic = variant.real == crate::model::real::Precision::F32;
+    /// on a software adapter that has them ([`is_software`], [`Self::has_node_textures`]),
+    /// else buffers. `BGN_GPU_NODE_STORAGE=buffers|textures` chooses (to measure either;
+    /// textures where the device has none is an error). [`Self::pipelines`] gives f64
+    /// arithmetic buffers whatever this says.
+    pub fn node_storage(&self) -> Result<NodeStorage> {
         match std::env::var("BGN_GPU_NODE_STORAGE") {
             Ok(v) => {
                 let s = NodeStorage::parse(&v).ok_or_else(|| {
@@ -402,23 +402,24 @@ impl GpuContext {
                         self.adapter_name()
                     )));
                 }
-                // f64 arithmetic has no node textures: its step kernels bind buffers.
-                Ok(if f32_arithmetic {
-                    s
-                } else {
-                    NodeStorage::Buffers
-                })
+                Ok(s)
             }
-            Err(_) if f32_arithmetic && self.has_node_textures && is_software(&self.info) => {
+            Err(_) if self.has_node_textures && is_software(&self.info) => {
                 Ok(NodeStorage::Textures)
             }
             Err(_) => Ok(NodeStorage::Buffers),
         }
     }
 
-    /// The pipelines of one variant and node storage, compiled on first use.
+    /// The pipelines of one variant and node storage, compiled on first use. f64
+    /// arithmetic has no node textures (no f64 texel formats): it gets the buffer pipelines
+    /// whatever `storage` says, and [`Pipelines::storage`] says so.
     pub fn pipelines(&self, variant: Variant, storage: NodeStorage) -> Result<Arc<Pipelines>> {
         self.check_variant(variant)?;
+        let storage = match variant.real {
+            crate::model::real::Precision::F32 => storage,
+            crate::model::real::Precision::F64 => NodeStorage::Buffers,
+        };
         if storage == NodeStorage::Textures && !self.has_node_textures {
             return Err(Error::Unsupported(format!(
                 "node textures were asked for, but the GPU adapter {} has no read-write \

@@ -140,13 +140,16 @@ impl Chunk {
             let Some(i) = self.textures.iter().position(|t| t.name == b.name) else {
                 continue;
             };
-            let current = self.textures[i].current;
-            if wants_texture && !current && self.has(b.name) {
-                self.textures[i].copy_from(enc, self.buffer(b.name), self.nodes);
-            } else if !wants_texture && current && self.has(b.name) {
-                self.textures[i].copy_to(enc, self.buffer(b.name), self.nodes);
+            // A kernel that binds buffers has them allocated (`prepare_kernel`); a scratch
+            // array the texture kernel binds may have no buffer (nothing to copy then).
+            let (t, has_buffer) = (&self.textures[i], self.has(b.name));
+            if wants_texture && !t.current && has_buffer {
+                t.copy_from(enc, self.buffer(b.name), self.nodes);
+            } else if !wants_texture && t.current && has_buffer {
+                t.copy_to(enc, self.buffer(b.name), self.nodes);
             }
-            self.textures[i].current = wants_texture || (current && !self.has(b.name));
+            // Both forms are equal now where a copy was made; the one bound is current.
+            self.textures[i].current = wants_texture || (t.current && !has_buffer);
         }
     }
 
@@ -279,15 +282,12 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
     }
 
     pub fn with_context(ctx: Arc<GpuContext>) -> Result<Self> {
-        let variant = Self::variant()?;
-        let pipes = ctx.pipelines(variant, ctx.node_storage(variant)?)?;
-        // The largest per-node buffers hold 4 reals or 2 positions per node.
+        let pipes = ctx.pipelines(Self::variant()?, ctx.node_storage()?)?;
         let binding = ctx
             .limits
             .max_storage_buffer_binding_size
             .min(ctx.limits.max_buffer_size);
-        let per_node = (4 * real_size::<T>()).max(real_size::<X>());
-        let max_chunk_nodes = Self::chunk_cap(&ctx, binding / per_node, pipes.storage);
+        let max_chunk_nodes = Self::chunk_cap(&ctx, binding, pipes.storage);
         let group_width = default_group_width(&ctx.info);
         Ok(GpuEngine {
             ctx,
@@ -312,9 +312,11 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         &self.ctx
     }
 
-    /// Nodes a chunk may hold: what one storage binding allows (`by_binding`), and with
-    /// node textures also what one texture holds.
-    fn chunk_cap(ctx: &GpuContext, by_binding: u64, storage: NodeStorage) -> usize {
+    /// Nodes a chunk may hold: what one storage binding of `binding` bytes allows for the
+    /// largest per-node buffers (4 reals or 2 positions per node), and with node textures
+    /// also what one texture holds.
+    fn chunk_cap(ctx: &GpuContext, binding: u64, storage: NodeStorage) -> usize {
+        let by_binding = binding / (4 * real_size::<T>()).max(real_size::<X>());
         let by_texture = match storage {
             NodeStorage::Buffers => u64::MAX,
             NodeStorage::Textures => {
@@ -331,22 +333,16 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
     }
 
     /// Chooses the node storage of the step kernels; before [`Engine::load`] (an engine
-    /// with a batch loaded keeps its storage). f64 arithmetic has buffers only.
+    /// with a batch loaded keeps its storage). f64 arithmetic has buffers only
+    /// ([`GpuContext::pipelines`]).
     pub fn set_node_storage(&mut self, storage: NodeStorage) -> Result<()> {
         if !self.chunks.is_empty() {
             return Err(Error::Gpu(
                 "set_node_storage: a batch is loaded; choose the storage before load".into(),
             ));
         }
-        let variant = self.pipes.variant;
-        let storage = if variant.real == crate::model::real::Precision::F32 {
-            storage
-        } else {
-            NodeStorage::Buffers
-        };
-        self.pipes = self.ctx.pipelines(variant, storage)?;
-        let per_node = (4 * real_size::<T>()).max(real_size::<X>());
-        self.max_chunk_nodes = Self::chunk_cap(&self.ctx, self.binding_bytes / per_node, storage);
+        self.pipes = self.ctx.pipelines(self.pipes.variant, storage)?;
+        self.max_chunk_nodes = Self::chunk_cap(&self.ctx, self.binding_bytes, self.pipes.storage);
         Ok(())
     }
 
@@ -635,6 +631,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
 
     fn submit_steps_with(&mut self, mut profiler: Option<&mut Profiler>) -> Result<()> {
         let dispatches = self.dispatches();
+        self.check_one_form(dispatches)?;
         for d in dispatches {
             self.prepare(d.kernel)?;
         }
@@ -652,7 +649,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                 .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                     label: Some("steps"),
                 });
-            self.sync_for(&mut enc, dispatches)?;
+            self.sync_for(&mut enc, dispatches);
             if let Some(prof) = profiler.as_deref_mut() {
                 let slot =
                     prof.begin_submission(&self.ctx.device, (m as usize * dispatches.len()) as u32);
@@ -715,7 +712,7 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
             .create_command_encoder(&wgpu::CommandEncoderDescriptor {
                 label: Some(k.name()),
             });
-        self.sync_for(&mut enc, &[Dispatch { kernel: k }])?;
+        self.sync_for(&mut enc, &[Dispatch { kernel: k }]);
         {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: Some(k.name()),
@@ -728,12 +725,11 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
         scope.pop(&format!("running {}", k.name()))
     }
 
-    /// Records, before a pass of `dispatches`, the copies that bring every node array they
-    /// bind up to date in the form they bind it (`Chunk::sync_for`). The dispatches must
-    /// agree on the form of each array, since nothing can be copied inside the pass; the
-    /// sequences do (the step kernels, the only ones with textures, are played alone).
-    fn sync_for(&mut self, enc: &mut wgpu::CommandEncoder, dispatches: &[Dispatch]) -> Result<()> {
-        let pipes = self.pipes.clone();
+    /// The dispatches of one pass must agree on the form (texture or buffer) of every node
+    /// array they share, since nothing can be copied inside a pass; the sequences do (the
+    /// step kernels, the only ones with textures, are played alone).
+    fn check_one_form(&self, dispatches: &[Dispatch]) -> Result<()> {
+        let pipes = &self.pipes;
         let form = |k: Kernel, name: &str| k.texel_format(name, pipes.variant, pipes.storage);
         for (i, a) in dispatches.iter().enumerate() {
             for b in &dispatches[i + 1..] {
@@ -751,12 +747,19 @@ impl<T: Real, X: Position<T>> GpuEngine<T, X> {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Records, before a pass of `dispatches` ([`Self::check_one_form`]), the copies that
+    /// bring every node array they bind up to date in the form they bind it
+    /// (`Chunk::sync_for`).
+    fn sync_for(&mut self, enc: &mut wgpu::CommandEncoder, dispatches: &[Dispatch]) {
+        let pipes = self.pipes.clone();
         for chunk in &mut self.chunks {
             for d in dispatches {
                 chunk.sync_for(enc, d.kernel, &pipes);
             }
         }
-        Ok(())
     }
 
     /// After a pass of `dispatches`: what they wrote is current in their form.
